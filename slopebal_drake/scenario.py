@@ -1,0 +1,394 @@
+"""Scenarios: what one simulated experiment is, as typed dataclasses loaded from YAML.
+
+A scenario file is loaded with ``pydrake.common.yaml.yaml_load_typed`` into :class:`Scenario`;
+unknown keys and wrong types are errors there, and :func:`validate` then checks every value's
+range.  Every error is a :class:`ScenarioError` (a ``ValueError``) whose one-line message names
+the field, as a dotted path such as ``controller.K_d``, and the allowed range.
+
+The paper's three experiments ship as ``experiment_I.yaml``, ``experiment_II.yaml`` and
+``experiment_III.yaml`` in ``slopebal_drake/scenarios/``; :func:`load_scenario` takes either one
+of those names or a path to a YAML file.
+
+Angles in scenario files are in degrees (people write them), everything else in SI units.
+Two-axis values are ordered ``[x, y]`` = ``[lateral (about x), sagittal (about y)]``.
+"""
+
+
+
+import dataclasses
+import math
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from pydrake.common.yaml import yaml_load, yaml_load_typed
+
+SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
+ESTIMATOR_MODES = ("logic", "always_update", "none")
+ROBOT_VARIANTS = ("series_elastic", "rigid")
+CONTACT_MODELS = ("point", "hydroelastic")
+# The board's joints are limited to +-30 deg (see slopebal_drake.robot.board).
+BOARD_LIMIT_DEG = 30.0
+# The two-foot support polygon in B [m] (paper Fig. 6).
+POLYGON_X = (-0.06, 0.13)
+POLYGON_Y = (-0.123, 0.123)
+
+
+class ScenarioError(ValueError):
+    """A scenario field is missing, of the wrong type, or out of range."""
+
+
+@dataclass
+class Sinusoid:
+    """One sinusoidal component ``a sin(2 pi t / period + phase)`` of a board axis profile."""
+
+    amplitude_deg: float = 0.0  # peak amplitude (half the peak-to-peak) [deg]
+    period_s: float = 2.8  # [s]
+    phase_deg: float = 0.0  # [deg]
+
+
+@dataclass
+class AxisProfile:
+    """Commanded angle of one board axis: offset plus sinusoids, or a ramp to a constant slope.
+
+    ``angle(t) = offset + sum_k a_k sin(2 pi t' / P_k + phi_k)`` with ``t' = t - start``, all
+    scaled by the board's smooth ramp-in; or, when ``ramp_to_deg`` is set, a ramp from 0 to that
+    angle at ``ramp_rate_deg_s`` (smoothed at both ends), then held.
+    """
+
+    offset_deg: float = 0.0  # [deg]
+    sinusoids: list[Sinusoid] = field(default_factory=list)
+    ramp_to_deg: float | None = None  # [deg]; None = no ramp
+    ramp_rate_deg_s: float = 2.0  # [deg/s]
+
+
+@dataclass
+class BoardScenario:
+    """The tilting board's motion: roll (about x) and pitch (about y)."""
+
+    roll: AxisProfile = field(default_factory=AxisProfile)
+    pitch: AxisProfile = field(default_factory=AxisProfile)
+    start_s: float = 1.0  # profile starts here; before it the board is flat [s]
+    ramp_in_s: float = 1.4  # smooth (smoothstep) ramp-in of the whole profile [s]
+
+
+@dataclass
+class ImpactScenario:
+    """Experiment I's pendulum: a bob on a rod, released from rest, striking the torso."""
+
+    enabled: bool = False
+    mass_kg: float = 5.0  # bob mass [kg]
+    length_m: float = 0.75  # pivot to bob centre [m]
+    release_angle_deg: float = 25.0  # from the vertical [deg]
+    impact_angle_deg: float = 5.0  # from the vertical, at contact [deg]
+    target_height_m: float = 0.80  # strike point above the sole plane [m]
+    direction: str = "front"  # "front": pushes the robot backward; "back": forward
+    release_time_s: float = 1.0  # [s]
+
+
+@dataclass
+class BottleScenario:
+    """Experiment III's bottle: a free cylinder standing on a tray on the waist."""
+
+    enabled: bool = False
+    mass_kg: float = 0.5  # [kg]
+    height_m: float = 0.20  # [m]
+    radius_m: float = 0.035  # [m]
+
+
+@dataclass
+class SensorNoise:
+    """Sensor noise (Gaussian, seeded with the scenario's seed) and constant biases."""
+
+    ft_force_std_n: float = 0.0  # [N]
+    ft_torque_std_nm: float = 0.0  # [N m]
+    ft_force_bias_n: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])  # sensor frame
+    imu_angle_std_rad: float = 0.0  # [rad]
+    imu_bias_rad: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])  # [rad] r/p/y
+    encoder_std_rad: float = 0.0  # [rad]
+
+
+@dataclass
+class ControllerScenario:
+    """The controller's parameters (defaults are the paper's, Section III)."""
+
+    estimator_mode: str = "logic"  # "logic" | "always_update" | "none" (flat assumption)
+    K_d: list[float] = field(default_factory=lambda: [225.0, 110.0])  # [x, y] [N m/rad]
+    B_d: list[float] = field(default_factory=lambda: [135.0, 50.0])  # [x, y] [N m s/rad]
+    K_s: list[float] | None = None  # [x, y] [N m/rad]; None = identified value of the variant
+    filter_cutoff_hz: float = 8.0  # [Hz]
+    cop_region: list[float] = field(
+        default_factory=lambda: [-0.03, 0.10, -0.095, 0.095]
+    )  # [x-, x+, y-, y+] in B [m]
+    period_s: float = 1e-3  # controller period T [s]
+    compliant: bool = True  # eq. (12) (True) or the stiff formula (13)
+
+
+@dataclass
+class Scenario:
+    """One experiment: robot, board, extra bodies, controller, sensors, and how long."""
+
+    name: str = "custom"
+    description: str = ""
+    duration_s: float = 10.0  # [s]
+    seed: int = 0
+    robot_variant: str = "series_elastic"  # "series_elastic" | "rigid"
+    contact: str = "point"  # "point" | "hydroelastic"
+    time_step_s: float = 1e-3  # plant time step [s]
+    # Experiment I runs the same impact once per estimator mode listed here; empty = once.
+    compare_estimator_modes: list[str] = field(default_factory=list)
+    board: BoardScenario = field(default_factory=BoardScenario)
+    impact: ImpactScenario = field(default_factory=ImpactScenario)
+    bottle: BottleScenario = field(default_factory=BottleScenario)
+    sensors: SensorNoise = field(default_factory=SensorNoise)
+    controller: ControllerScenario = field(default_factory=ControllerScenario)
+
+
+def builtin_scenarios() -> list[str]:
+    """Names of the scenarios that ship with the package."""
+    return sorted(p.stem for p in SCENARIO_DIR.glob("*.yaml"))
+
+
+def load_scenario(name_or_path: str | Path) -> Scenario:
+    """Load and validate a scenario from a shipped name (``experiment_II``) or a YAML path.
+
+    Raises:
+        ScenarioError: unknown name, missing file, unknown key, wrong type, or a value out of
+            range; the message names the field.
+    """
+    text = str(name_or_path)
+    path = Path(text)
+    if not path.suffix:
+        candidate = SCENARIO_DIR / f"{text}.yaml"
+        if not candidate.is_file():
+            raise ScenarioError(
+                f"unknown scenario {text!r}: choose one of {', '.join(builtin_scenarios())} "
+                "or give a path to a .yaml file"
+            )
+        path = candidate
+    if not path.is_file():
+        raise ScenarioError(f"scenario file not found: {path}")
+    try:
+        text = path.read_text()
+    except OSError as e:
+        raise ScenarioError(f"scenario file {path} cannot be read: {e.strerror}") from None
+    try:
+        return scenario_from_yaml_text(text)
+    except ScenarioError as e:
+        raise ScenarioError(f"{path.name}: {e}") from None
+
+
+def scenario_from_yaml_text(text: str) -> Scenario:
+    """Like :func:`load_scenario`, from YAML text (for tests and notebooks)."""
+    try:
+        raw = yaml_load(data=text) if text.strip() else {}
+    except Exception as e:  # the YAML parser's own error types vary
+        raise ScenarioError(f"not valid YAML: {_one_line(e)}") from None
+    if raw is None:
+        raw = {}
+    if not isinstance(raw, dict):
+        raise ScenarioError("a scenario must be a YAML mapping of field: value")
+    _check_types("", raw, Scenario)
+    try:
+        scenario = yaml_load_typed(schema=Scenario, data=text) if raw else Scenario()
+    except (RuntimeError, ValueError, TypeError, AssertionError) as e:
+        raise ScenarioError(_one_line(e)) from None
+    validate(scenario)
+    return scenario
+
+
+_TYPE_NAMES = {float: "a number", int: "an integer", str: "a string", bool: "true or false"}
+
+
+def _check_value(path: str, value, annotation) -> None:
+    """Raise a ScenarioError naming ``path`` if ``value`` does not fit ``annotation``."""
+    origin = typing.get_origin(annotation)
+    args = typing.get_args(annotation)
+    if origin in (typing.Union, types.UnionType):
+        if value is None and type(None) in args:
+            return
+        annotation = next(a for a in args if a is not type(None))
+        origin, args = typing.get_origin(annotation), typing.get_args(annotation)
+    if dataclasses.is_dataclass(annotation):
+        if not isinstance(value, dict):
+            raise ScenarioError(f"{path} must be a mapping of the fields of "
+                                f"{annotation.__name__} (got {value!r})")
+        _check_types(path + ".", value, annotation)
+    elif origin is list:
+        if not isinstance(value, list):
+            raise ScenarioError(f"{path} must be a list (got {value!r})")
+        for i, item in enumerate(value):
+            _check_value(f"{path}[{i}]", item, args[0])
+    elif annotation is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ScenarioError(f"{path} must be a number (got {value!r})")
+    elif annotation in (int, str, bool):
+        if isinstance(value, bool) != (annotation is bool) or not isinstance(value, annotation):
+            raise ScenarioError(f"{path} must be {_TYPE_NAMES[annotation]} (got {value!r})")
+
+
+def _check_types(prefix: str, raw: dict, schema) -> None:
+    hints = typing.get_type_hints(schema)
+    for key, value in raw.items():
+        if key not in hints:
+            raise ScenarioError(
+                f"unknown field {prefix}{key}: allowed fields are {', '.join(hints)}"
+            )
+        _check_value(f"{prefix}{key}", value, hints[key])
+
+
+def with_overrides(scenario: Scenario, **changes) -> Scenario:
+    """A copy of ``scenario`` with top-level fields replaced, validated again."""
+    new = dataclasses.replace(scenario, **changes)
+    validate(new)
+    return new
+
+
+def _one_line(e: Exception) -> str:
+    return " ".join(str(e).split())
+
+
+def _finite(path: str, value) -> None:
+    if isinstance(value, bool):
+        return
+    if isinstance(value, (int, float)) and not math.isfinite(value):
+        raise ScenarioError(f"{path} must be a finite number (got {value})")
+
+
+def _walk_finite(prefix: str, obj) -> None:
+    for f in dataclasses.fields(obj):
+        value = getattr(obj, f.name)
+        path = f"{prefix}{f.name}"
+        if dataclasses.is_dataclass(value):
+            _walk_finite(path + ".", value)
+        elif isinstance(value, list):
+            for i, item in enumerate(value):
+                if dataclasses.is_dataclass(item):
+                    _walk_finite(f"{path}[{i}].", item)
+                else:
+                    _finite(f"{path}[{i}]", item)
+        else:
+            _finite(path, value)
+
+
+def _positive(path: str, value: float) -> None:
+    if not value > 0:
+        raise ScenarioError(f"{path} must be > 0 (got {value})")
+
+
+def _non_negative(path: str, value: float) -> None:
+    if not value >= 0:
+        raise ScenarioError(f"{path} must be >= 0 (got {value})")
+
+
+def _choice(path: str, value: str, allowed) -> None:
+    if value not in allowed:
+        raise ScenarioError(f"{path} must be one of {', '.join(allowed)} (got {value!r})")
+
+
+def _pair(path: str, value) -> None:
+    if value is None or len(value) != 2:
+        raise ScenarioError(f"{path} must be a list of 2 numbers [x, y] (got {value})")
+
+
+def _board_peak_deg(axis: AxisProfile) -> float:
+    if axis.ramp_to_deg is not None:
+        return abs(axis.ramp_to_deg) + abs(axis.offset_deg)
+    return abs(axis.offset_deg) + sum(abs(s.amplitude_deg) for s in axis.sinusoids)
+
+
+def validate(s: Scenario) -> None:
+    """Check every field's range; raise :class:`ScenarioError` naming the first bad field."""
+    _walk_finite("", s)
+    _positive("duration_s", s.duration_s)
+    _positive("time_step_s", s.time_step_s)
+    if s.time_step_s > 5e-3:
+        raise ScenarioError(f"time_step_s must be in (0, 0.005] s (got {s.time_step_s})")
+    if s.seed < 0:
+        raise ScenarioError(f"seed must be >= 0 (got {s.seed})")
+    _choice("robot_variant", s.robot_variant, ROBOT_VARIANTS)
+    _choice("contact", s.contact, CONTACT_MODELS)
+    for i, mode in enumerate(s.compare_estimator_modes):
+        _choice(f"compare_estimator_modes[{i}]", mode, ESTIMATOR_MODES)
+
+    b = s.board
+    _non_negative("board.start_s", b.start_s)
+    _non_negative("board.ramp_in_s", b.ramp_in_s)
+    for axis_name in ("roll", "pitch"):
+        axis = getattr(b, axis_name)
+        prefix = f"board.{axis_name}"
+        for i, sin in enumerate(axis.sinusoids):
+            _positive(f"{prefix}.sinusoids[{i}].period_s", sin.period_s)
+        _positive(f"{prefix}.ramp_rate_deg_s", axis.ramp_rate_deg_s)
+        peak = _board_peak_deg(axis)
+        if peak > BOARD_LIMIT_DEG:
+            raise ScenarioError(
+                f"{prefix}: peak angle {peak:g} deg exceeds the board joints' range "
+                f"[-{BOARD_LIMIT_DEG:g}, {BOARD_LIMIT_DEG:g}] deg"
+            )
+
+    im = s.impact
+    _positive("impact.mass_kg", im.mass_kg)
+    _positive("impact.length_m", im.length_m)
+    if not 0 <= im.impact_angle_deg < im.release_angle_deg <= 90:
+        raise ScenarioError(
+            "impact.release_angle_deg and impact.impact_angle_deg must satisfy "
+            f"0 <= impact < release <= 90 deg (got {im.release_angle_deg}, {im.impact_angle_deg})"
+        )
+    if not 0.3 <= im.target_height_m <= 0.95:
+        raise ScenarioError(
+            f"impact.target_height_m must be in [0.3, 0.95] m, on the torso (got "
+            f"{im.target_height_m})"
+        )
+    _choice("impact.direction", im.direction, ("front", "back"))
+    _non_negative("impact.release_time_s", im.release_time_s)
+
+    bo = s.bottle
+    _positive("bottle.mass_kg", bo.mass_kg)
+    _positive("bottle.height_m", bo.height_m)
+    _positive("bottle.radius_m", bo.radius_m)
+    if bo.radius_m > 0.06:
+        raise ScenarioError(f"bottle.radius_m must be in (0, 0.06] m to fit the tray (got "
+                            f"{bo.radius_m})")
+
+    n = s.sensors
+    for name in ("ft_force_std_n", "ft_torque_std_nm", "imu_angle_std_rad", "encoder_std_rad"):
+        _non_negative(f"sensors.{name}", getattr(n, name))
+    if len(n.ft_force_bias_n) != 3:
+        raise ScenarioError("sensors.ft_force_bias_n must be a list of 3 numbers [N]")
+    if len(n.imu_bias_rad) != 3:
+        raise ScenarioError("sensors.imu_bias_rad must be a list of 3 numbers [rad]")
+
+    c = s.controller
+    _choice("controller.estimator_mode", c.estimator_mode, ESTIMATOR_MODES)
+    _positive("controller.period_s", c.period_s)
+    _pair("controller.K_d", c.K_d)
+    _pair("controller.B_d", c.B_d)
+    for i in range(2):
+        _positive(f"controller.K_d[{i}]", c.K_d[i])
+        _positive(f"controller.B_d[{i}]", c.B_d[i])
+    if c.K_s is not None:
+        _pair("controller.K_s", c.K_s)
+        for i in range(2):
+            _positive(f"controller.K_s[{i}]", c.K_s[i])
+            if c.K_d[i] >= c.K_s[i]:
+                raise ScenarioError(
+                    f"controller.K_d[{i}] must be < controller.K_s[{i}] = {c.K_s[i]:g} N m/rad "
+                    f"(got {c.K_d[i]:g}): the paper's design condition K_d < K_s"
+                )
+    nyquist = 0.5 / c.period_s
+    if not 0 < c.filter_cutoff_hz < nyquist:
+        raise ScenarioError(
+            f"controller.filter_cutoff_hz must be in (0, {nyquist:g}) Hz, below the Nyquist "
+            f"frequency of the controller period (got {c.filter_cutoff_hz})"
+        )
+    if len(c.cop_region) != 4:
+        raise ScenarioError("controller.cop_region must be [x-, x+, y-, y+] in m")
+    xm, xp, ym, yp = c.cop_region
+    if not (POLYGON_X[0] < xm < xp < POLYGON_X[1] and POLYGON_Y[0] < ym < yp < POLYGON_Y[1]):
+        raise ScenarioError(
+            f"controller.cop_region must satisfy {POLYGON_X[0]} < x- < x+ < {POLYGON_X[1]} and "
+            f"{POLYGON_Y[0]} < y- < y+ < {POLYGON_Y[1]} m, inside the support polygon "
+            f"(got {c.cop_region})"
+        )

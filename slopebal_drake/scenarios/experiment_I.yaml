@@ -1,0 +1,17 @@
+# Experiment I (paper Sec. III-A): impact on flat ground, with and without the logic.
+# A 5 kg bob on a 0.75 m pendulum, released from rest at 25 deg, strikes the torso at 5 deg from
+# the vertical (about 1.15 m/s). The same impact is run once per estimator mode.
+name: experiment_I
+description: "Impact on flat ground: logic-based estimation vs always_update (paper Fig. 7, 8)"
+duration_s: 6.0
+seed: 1
+compare_estimator_modes: [logic, always_update]
+impact:
+  enabled: true
+  mass_kg: 5.0
+  length_m: 0.75
+  release_angle_deg: 25.0
+  impact_angle_deg: 5.0
+  target_height_m: 0.80
+  direction: front
+  release_time_s: 1.0

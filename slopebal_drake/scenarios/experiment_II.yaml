@@ -1,0 +1,14 @@
+# Experiment II (paper Sec. III-B): a changing slope leaning the robot backward.
+# Board pitch alpha_y(t) = -7 + 7 cos(2 pi t / 2.8) deg: from 0 to -14 deg and back (toes up),
+# 14 deg peak to peak, period 2.8 s; 4.5 periods after the 1.4 s ramp-in.
+name: experiment_II
+description: "Changing slope, 14 deg peak to peak at 2.8 s, leaning backward (paper Fig. 9-11)"
+duration_s: 15.0
+seed: 2
+board:
+  start_s: 1.0
+  ramp_in_s: 1.4
+  pitch:
+    offset_deg: -7.0
+    sinusoids:
+      - {amplitude_deg: 7.0, period_s: 2.8, phase_deg: 90.0}

@@ -1,0 +1,21 @@
+# Experiment III (paper Sec. III-C): the surfboard, pitch and roll at once, with a bottle
+# standing on a tray on the waist. Pitch 14 deg peak to peak at 2.8 s, roll 10 deg peak to peak
+# at 3.3 s (incommensurate with the pitch period over the run).
+name: experiment_III
+description: "Surfboard: pitch 14 deg p-p at 2.8 s and roll 10 deg p-p at 3.3 s, bottle on the waist"
+duration_s: 15.0
+seed: 3
+board:
+  start_s: 1.0
+  ramp_in_s: 1.4
+  pitch:
+    sinusoids:
+      - {amplitude_deg: 7.0, period_s: 2.8, phase_deg: 0.0}
+  roll:
+    sinusoids:
+      - {amplitude_deg: 5.0, period_s: 3.3, phase_deg: 0.0}
+bottle:
+  enabled: true
+  mass_kg: 0.5
+  height_m: 0.20
+  radius_m: 0.035
