@@ -1,0 +1,156 @@
+"""Metrics of a run, computed from its recorded logs (never from inside the systems).
+
+A run's log is a mapping of channel name to array, with ``t`` (N,) the sample times [s] and
+every other channel of shape (k, N).  Channels used here (all recorded by
+:func:`slopebal_drake.diagram.build_diagram`):
+
+========================  =====  ================================================================
+channel                   size   meaning
+========================  =====  ================================================================
+``board_angles``          2      true board [roll, pitch] = true ``[alpha_x, alpha_y]`` [rad]
+``alpha_est``             2      controller's estimate (eq. 20) [rad]
+``alpha_foot``            2      foot inclination (eq. 19) [rad]
+``gate``                  1      1 while the COP is inside the firm region (eq. 21)
+``alpha_filter``          2      filtered estimate [rad]
+``alpha_filter_dot``      2      its rate [rad/s]
+``p_cop``                 2      COP in B from the F/T sensors (eq. 16) [m]
+``p_cop_true``            2      COP in B from the simulator's contact forces [m]
+``pelvis_rpy``            3      true waist (pelvis) roll, pitch, yaw in W [rad]
+``pelvis_height``         1      true pelvis height above the world origin [m]
+``foot_tilt``             2      true tilt of the left and right sole relative to the board [rad]
+``bottle_tilt``           1      bottle axis vs world vertical [rad] (Experiment III)
+``bottle_offset``         1      bottle's horizontal distance from the tray centre [m] (Exp. III)
+========================  =====  ================================================================
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+DEG = 180.0 / math.pi
+
+# What the paper reports (Sec. III), the reference column of every comparison table.
+PAPER = {
+    "experiment_I": {
+        "logic": "recovers",
+        "always_update": "falls",
+    },
+    "experiment_II": {
+        "mean_abs_alpha_rate_deg_s": 9.5,
+        "cop_x_range_m": (-0.04, 0.11),
+        "waist_pitch_range_deg": (-7.0, 3.0),
+    },
+    "experiment_III": {
+        "bottle_upright": True,
+    },
+}
+
+
+def _window(t: np.ndarray, t0: float, t1: float | None = None) -> np.ndarray:
+    mask = t >= t0
+    if t1 is not None:
+        mask &= t <= t1
+    if not mask.any():
+        raise ValueError(f"no samples in the window [{t0}, {t1}] s (log covers "
+                         f"[{t[0] if t.size else 'nan'}, {t[-1] if t.size else 'nan'}] s)")
+    return mask
+
+
+def value_range(x: np.ndarray) -> list[float]:
+    """``[min, max]`` of a 1-D array, as plain floats."""
+    return [float(np.min(x)), float(np.max(x))]
+
+
+def slope_metrics(log: dict, t_start: float) -> dict:
+    """Experiment II's numbers, over ``t >= t_start`` (after the board's ramp-in).
+
+    Returns:
+        ``cop_x_range_m`` (F/T-measured x_cop), ``cop_x_range_true_m`` (simulator contact COP),
+        ``waist_pitch_range_deg``, ``mean_abs_alpha_rate_deg_s`` (mean |d alpha_y^filter / dt|),
+        ``true_mean_abs_board_rate_deg_s`` (mean |d board pitch / dt|, by differentiating the
+        logged true angle), and ``alpha_rms_error_deg`` (filtered estimate vs true board pitch).
+    """
+    t = log["t"]
+    w = _window(t, t_start)
+    board_pitch = log["board_angles"][1]
+    board_rate = np.gradient(board_pitch, t)
+    return {
+        "cop_x_range_m": value_range(log["p_cop"][0][w]),
+        "cop_x_range_true_m": value_range(log["p_cop_true"][0][w]),
+        "waist_pitch_range_deg": value_range(log["pelvis_rpy"][1][w] * DEG),
+        "mean_abs_alpha_rate_deg_s": float(np.mean(np.abs(log["alpha_filter_dot"][1][w])) * DEG),
+        "true_mean_abs_board_rate_deg_s": float(np.mean(np.abs(board_rate[w])) * DEG),
+        "alpha_rms_error_deg": float(
+            np.sqrt(np.mean((log["alpha_filter"][1][w] - board_pitch[w]) ** 2)) * DEG
+        ),
+    }
+
+
+def surfboard_metrics(log: dict, t_start: float, *, max_tilt_deg: float = 20.0,
+                      tray_half_size: float = 0.07) -> dict:
+    """Experiment III's numbers over ``t >= t_start``.
+
+    ``bottle_upright`` is True when the bottle never tilted past ``max_tilt_deg`` and its centre
+    never left the tray (horizontal distance from the tray centre below ``tray_half_size``) over
+    the whole run.
+    """
+    t = log["t"]
+    w = _window(t, t_start)
+    tilt = log["bottle_tilt"][0] * DEG
+    offset = log["bottle_offset"][0]
+    return {
+        "bottle_upright": bool(np.max(tilt) < max_tilt_deg and np.max(offset) < tray_half_size),
+        "bottle_max_tilt_deg": float(np.max(tilt)),
+        "bottle_max_offset_m": float(np.max(offset)),
+        "waist_roll_range_deg": value_range(log["pelvis_rpy"][0][w] * DEG),
+        "waist_pitch_range_deg": value_range(log["pelvis_rpy"][1][w] * DEG),
+        "alpha_rms_error_deg": [
+            float(np.sqrt(np.mean((log["alpha_filter"][i][w] - log["board_angles"][i][w]) ** 2))
+                  * DEG)
+            for i in range(2)
+        ],
+    }
+
+
+def recovery_time(t: np.ndarray, signal: np.ndarray, t_event: float, reference: float,
+                  tolerance: float) -> float | None:
+    """Time after ``t_event`` from which ``signal`` stays within ``tolerance`` of ``reference``.
+
+    Returns ``None`` if it never settles by the end of the log, or if it never left the band
+    then the recovery time is 0.
+    """
+    after = t >= t_event
+    outside = after & (np.abs(signal - reference) > tolerance)
+    if not outside.any():
+        return 0.0
+    last_outside = np.flatnonzero(outside)[-1]
+    if last_outside == t.size - 1:
+        return None
+    return float(t[last_outside + 1] - t_event)
+
+
+def impact_metrics(log: dict, t_impact: float, fell: bool) -> dict:
+    """Experiment I's numbers for one estimator mode.
+
+    ``max_alpha_est_error_deg`` is the largest |alpha_est| (the truth is the flat board, 0),
+    ``max_foot_tilt_deg`` the largest true sole tilt relative to the board, and
+    ``recovery_time_s`` the time after the impact from which the waist pitch stays within 1 deg
+    of its value just before the impact (``None`` if never, or if the robot fell).
+    """
+    t = log["t"]
+    before = _window(t, t_impact - 0.2, t_impact)
+    pitch = log["pelvis_rpy"][1]
+    reference = float(np.mean(pitch[before]))
+    rec = None if fell else recovery_time(t, pitch, t_impact, reference, math.radians(1.0))
+    error = log["alpha_est"] - log["board_angles"]
+    return {
+        "fell": bool(fell),
+        "max_foot_tilt_deg": float(np.max(np.abs(log["foot_tilt"])) * DEG),
+        "max_alpha_est_error_deg": float(np.max(np.abs(error)) * DEG),
+        "recovery_time_s": rec,
+        "gate_closed_fraction_after_impact": float(
+            1.0 - np.mean(log["gate"][0][t >= t_impact])
+        ),
+    }

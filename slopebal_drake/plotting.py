@@ -1,0 +1,135 @@
+"""Figures that redraw the paper's plots from a run's logs (see :mod:`slopebal_drake.metrics`).
+
+Every function takes logs (mappings of channel name to array) and returns a matplotlib Figure;
+none of them touches a Drake system.
+"""
+
+from __future__ import annotations
+
+import math
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+DEG = 180.0 / math.pi
+_REGION = (-0.03, 0.10, -0.095, 0.095)
+
+
+def _shade_gate(ax, log):
+    """Shade where the logic gate was closed (estimate held)."""
+    t, gate = log["t"], log["gate"][0]
+    ax.fill_between(t, 0, 1, where=gate < 0.5, transform=ax.get_xaxis_transform(),
+                    color="0.85", step="mid", label="estimate held (gate closed)")
+
+
+def fig8_impact(logs_by_mode: dict, region=_REGION, t_impact: float | None = None):
+    """Paper Fig. 8: foot vs estimated inclination and the COP, one column per estimator mode."""
+    modes = list(logs_by_mode)
+    fig, axes = plt.subplots(2, len(modes), figsize=(6 * len(modes), 6.5), sharex=True,
+                             squeeze=False)
+    for col, mode in enumerate(modes):
+        log = logs_by_mode[mode]
+        t = log["t"]
+        ax = axes[0, col]
+        _shade_gate(ax, log)
+        ax.plot(t, log["alpha_foot"][1] * DEG, label=r"$\alpha_y^{foot}$")
+        ax.plot(t, log["alpha_est"][1] * DEG, "--", label=r"$\alpha_y^{est}$")
+        ax.plot(t, log["board_angles"][1] * DEG, "k:", label="true board pitch")
+        ax.set_ylabel("inclination [deg]")
+        ax.set_title(f"{mode}")
+        ax.legend(loc="best", fontsize=8)
+        ax = axes[1, col]
+        ax.plot(t, log["p_cop"][0], label=r"$x_{cop}$ (F/T)")
+        ax.plot(t, log["p_cop"][1], label=r"$y_{cop}$ (F/T)")
+        for bound in region[:2]:
+            ax.axhline(bound, color="C0", lw=0.8, ls=":")
+        ax.axhline(-0.06, color="k", lw=0.8)
+        ax.axhline(0.13, color="k", lw=0.8)
+        ax.set_ylabel("COP in B [m]")
+        ax.set_xlabel("time [s]")
+        ax.legend(loc="best", fontsize=8)
+        if t_impact is not None:
+            for a in axes[:, col]:
+                a.axvline(t_impact, color="r", lw=0.8, ls="--")
+    fig.suptitle("Experiment I: foot/estimated inclination and COP (cf. paper Fig. 8)")
+    fig.tight_layout()
+    return fig
+
+
+def fig10_inclination(log: dict, t_start: float | None = None):
+    """Paper Fig. 10: the filtered estimate of the sagittal inclination and its rate."""
+    t = log["t"]
+    fig, axes = plt.subplots(2, 1, figsize=(8, 5.5), sharex=True)
+    ax = axes[0]
+    ax.plot(t, log["board_angles"][1] * DEG, "k:", label="true board pitch")
+    ax.plot(t, log["alpha_filter"][1] * DEG, label=r"$\alpha_y^{filter}$")
+    ax.set_ylabel("inclination [deg]")
+    ax.legend(loc="best", fontsize=8)
+    ax = axes[1]
+    ax.plot(t, log["alpha_filter_dot"][1] * DEG, label=r"$\dot\alpha_y^{filter}$")
+    ax.set_ylabel("rate [deg/s]")
+    ax.set_xlabel("time [s]")
+    ax.legend(loc="best", fontsize=8)
+    if t_start is not None:
+        for a in axes:
+            a.axvline(t_start, color="0.5", lw=0.8, ls="--")
+    fig.suptitle("Experiment II: estimated inclination and its rate (cf. paper Fig. 10)")
+    fig.tight_layout()
+    return fig
+
+
+def fig11_cop_attitude(log: dict, paper_cop=(-0.04, 0.11), paper_pitch=(-7.0, 3.0)):
+    """Paper Fig. 11: x_cop and the waist attitude, with the paper's reported ranges."""
+    t = log["t"]
+    fig, axes = plt.subplots(2, 1, figsize=(8, 5.5), sharex=True)
+    ax = axes[0]
+    ax.plot(t, log["p_cop"][0], label=r"$x_{cop}$ (F/T)")
+    ax.plot(t, log["p_cop_true"][0], lw=0.8, alpha=0.7, label=r"$x_{cop}$ (simulator contact)")
+    ax.axhspan(*paper_cop, color="C2", alpha=0.12, label="paper's range")
+    ax.axhline(-0.06, color="k", lw=0.8)
+    ax.axhline(0.13, color="k", lw=0.8, label="support polygon")
+    ax.set_ylabel("COP x in B [m]")
+    ax.legend(loc="best", fontsize=8)
+    ax = axes[1]
+    ax.plot(t, log["pelvis_rpy"][1] * DEG, label="waist pitch")
+    ax.plot(t, log["pelvis_rpy"][0] * DEG, label="waist roll")
+    ax.axhspan(*paper_pitch, color="C2", alpha=0.12, label="paper's pitch range")
+    ax.set_ylabel("waist attitude in W [deg]")
+    ax.set_xlabel("time [s]")
+    ax.legend(loc="best", fontsize=8)
+    fig.suptitle("COP and body attitude (cf. paper Fig. 11)")
+    fig.tight_layout()
+    return fig
+
+
+def fig_surfboard(log: dict):
+    """Experiment III: board angles, waist attitude and bottle tilt."""
+    t = log["t"]
+    fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
+    axes[0].plot(t, log["board_angles"][0] * DEG, label="board roll")
+    axes[0].plot(t, log["board_angles"][1] * DEG, label="board pitch")
+    axes[0].plot(t, log["alpha_filter"][0] * DEG, "--", label=r"$\alpha_x^{filter}$")
+    axes[0].plot(t, log["alpha_filter"][1] * DEG, "--", label=r"$\alpha_y^{filter}$")
+    axes[0].set_ylabel("[deg]")
+    axes[0].legend(loc="best", fontsize=8, ncol=2)
+    axes[1].plot(t, log["pelvis_rpy"][0] * DEG, label="waist roll")
+    axes[1].plot(t, log["pelvis_rpy"][1] * DEG, label="waist pitch")
+    axes[1].axhspan(-4, 4, color="C2", alpha=0.12, label="±4 deg")
+    axes[1].set_ylabel("waist in W [deg]")
+    axes[1].legend(loc="best", fontsize=8)
+    axes[2].plot(t, log["bottle_tilt"][0] * DEG, label="bottle tilt")
+    axes[2].axhline(20, color="r", lw=0.8, ls="--", label="20 deg: fallen")
+    axes[2].set_ylabel("[deg]")
+    axes[2].set_xlabel("time [s]")
+    axes[2].legend(loc="best", fontsize=8)
+    fig.suptitle("Experiment III: the surfboard with a bottle on the waist (cf. paper Fig. 12)")
+    fig.tight_layout()
+    return fig
+
+
+def save(fig, path) -> None:
+    """Write ``fig`` as a PNG and close it."""
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
