@@ -1,1 +1,22 @@
-"""systems subpackage."""
+"""The paper's blocks (Fig. 2) as Drake systems, one module per block.
+
+Two-axis vectors are ordered ``[x, y]`` = ``[lateral (about x), sagittal (about y)]``; frames and
+signs are those of ``docs/design.md``.  Parameters live in frozen dataclasses whose defaults are
+the paper's values; :func:`load_params` reads any of them from YAML.
+"""
+
+from ._params import load_params
+from .discrete_admittance import (
+    K_S_IDENTIFIED,
+    AdmittanceParams,
+    DiscreteAdmittance,
+    DiscreteAdmittance_,
+)
+
+__all__ = [
+    "K_S_IDENTIFIED",
+    "AdmittanceParams",
+    "DiscreteAdmittance",
+    "DiscreteAdmittance_",
+    "load_params",
+]

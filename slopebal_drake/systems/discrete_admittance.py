@@ -1,0 +1,253 @@
+"""The paper's passivity-based admittance controller, eqs. (11) to (15), as a Drake system.
+
+Per axis (lateral about x, sagittal about y) the 1-DOF admittance law turns the measured torque
+``tau`` about the base frame B into the angular COM reference ``theta_d`` that makes the robot
+behave, at the COM, like the desired spring-damper ``K_d``, ``B_d`` about the equilibrium
+``q0``; eq. (15) turns the two angles into the COM position reference in B.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from pydrake.systems.framework import BasicVector_, LeafSystem_
+from pydrake.systems.scalar_conversion import TemplateSystem
+
+from ._params import as_pair, check_positive, set_frozen
+
+# COM-level stiffness K_s = [x (lateral), y (sagittal)] [N m/rad] per robot variant.
+# PLACEHOLDERS, TO BE REPLACED BY THE IDENTIFICATION on the simulated robot (issue 3,
+# "K_s, identified on the simulated robot"): this dict is the only place the defaults live.
+# The sagittal series-elastic value is the estimate of shared/notes/coman_datasheet.md Sec. 8
+# (two ankle-pitch SEAs in parallel minus the gravity term, about 626 N m/rad); the others are
+# only "clearly above K_d" (the roll joints are stiff, the rigid variant has only the motor PD).
+K_S_IDENTIFIED: dict[str, tuple[float, float]] = {
+    "series_elastic": (2000.0, 600.0),
+    "rigid": (4000.0, 4000.0),
+}
+
+# COM-level pendulum of the whole robot about B's origin: placeholders from
+# shared/notes/coman_datasheet.md Sec. 9 (about 31.5 kg, COM 0.535 m above the sole).
+ROBOT_MASS_DEFAULT = 31.5  # [kg]
+COM_HEIGHT_DEFAULT = 0.535  # [m]
+
+_OWNER = "AdmittanceParams"
+
+
+@dataclass(frozen=True)
+class AdmittanceParams:
+    """Parameters of :class:`DiscreteAdmittance`; two-axis fields are ``(x, y)``.
+
+    Defaults are the paper's (Section III) where it gives them.  Every field is checked on
+    construction: ``K_d``, ``B_d``, ``K_s``, ``m``, ``l``, ``T``, ``g`` must be finite and > 0
+    and ``K_d < K_s`` per axis (the paper's design condition), else ``ValueError`` naming the
+    field.  Load from YAML with ``load_params(AdmittanceParams, filename=...)``.
+    """
+
+    K_d: tuple[float, float] = (225.0, 110.0)  # desired stiffness [N m/rad], Sec. III
+    B_d: tuple[float, float] = (135.0, 50.0)  # desired damping [N m s/rad], Sec. III
+    K_s: tuple[float, float] = K_S_IDENTIFIED["series_elastic"]  # COM stiffness [N m/rad]
+    m: float = ROBOT_MASS_DEFAULT  # pendulum mass, eq. (14) [kg]
+    l: float = COM_HEIGHT_DEFAULT  # pendulum length, COM to B's origin, eqs. (14), (15) [m]
+    T: float = 1e-3  # control period, eqs. (10), (11) [s]
+    g: float = 9.81  # gravity [m/s^2]
+    compliant: bool = True  # True: A from (12) (elastic robot); False: (13) (stiff robot)
+    theta_d_init: tuple[float, float] = (0.0, 0.0)  # initial theta_d(i-1) [rad]
+    tau_init: tuple[float, float] = (0.0, 0.0)  # initial tau(i-1) [N m]
+
+    def __post_init__(self):
+        for name in ("K_d", "B_d", "K_s", "theta_d_init", "tau_init"):
+            set_frozen(self, name, as_pair(_OWNER, name, getattr(self, name)))
+        for name in ("K_d", "B_d", "K_s"):
+            for axis, v in zip("xy", getattr(self, name), strict=True):
+                check_positive(_OWNER, f"{name}[{axis}]", v)
+        for axis, kd, ks in zip("xy", self.K_d, self.K_s, strict=True):
+            if not kd < ks:
+                raise ValueError(
+                    f"{_OWNER}.K_d[{axis}] = {kd:g} N m/rad must be < K_s[{axis}] = {ks:g} "
+                    f"N m/rad (allowed: 0 < K_d < K_s, the paper's design condition)"
+                )
+        for name in ("m", "l", "T", "g"):
+            set_frozen(self, name, check_positive(_OWNER, name, getattr(self, name)))
+        if not isinstance(self.compliant, bool):
+            raise ValueError(f"{_OWNER}.compliant must be true or false (got {self.compliant!r})")
+
+    @classmethod
+    def for_variant(cls, variant: str, **overrides) -> AdmittanceParams:
+        """The defaults with ``K_s`` of a robot variant (``"series_elastic"`` or ``"rigid"``)."""
+        if variant not in K_S_IDENTIFIED:
+            raise ValueError(
+                f"robot variant must be one of {', '.join(K_S_IDENTIFIED)} (got {variant!r})"
+            )
+        return cls(**{"K_s": K_S_IDENTIFIED[variant], **overrides})
+
+
+@TemplateSystem.define("DiscreteAdmittance_")
+def DiscreteAdmittance_(T):
+    """Scalar-type template of :class:`DiscreteAdmittance` (float, AutoDiffXd, Expression)."""
+
+    class Impl(LeafSystem_[T]):
+        r"""Discrete admittance control, eqs. (11) to (15), per axis ``[x, y]``.
+
+        .. pydrake_system::
+
+            name: DiscreteAdmittance
+            input_ports:
+            - tau
+            - q0
+            - q0_dot
+            - alpha
+            output_ports:
+            - theta_d
+            - p_BCom_d
+
+        Input ports (two-axis vectors are ``[x (lateral, about B_x), y (sagittal, about B_y)]``):
+
+        - ``tau`` (2): resultant torque about B's origin of the wrenches the feet apply to the
+          robot, eq. (16) [N m] (from :class:`FootForceTorqueResultant`).
+        - ``q0`` (2): equilibrium of the desired spring-damper, eq. (22) [rad].
+        - ``q0_dot`` (2): its rate [rad/s].
+        - ``alpha`` (2): terrain inclination used in the gravity torque (14) [rad].
+
+        Output ports (the discrete state: no direct feedthrough, one period of delay):
+
+        - ``theta_d`` (2): COM angular reference in B [rad]; ``theta_d^y > 0`` leans the COM
+          forward (+x), ``theta_d^x > 0`` toward -y (right-handed about B's axes).
+        - ``p_BCom_d`` (3): COM position reference ``[x_d, y_d, z_d]`` in B, eq. (15) [m].
+
+        Equations, at step ``i`` with period ``T``, per axis::
+
+            tau_dot(i) = (tau(i) - tau(i-1)) / T                          (backward difference)
+            tau_g(i)   = m g l sin(theta_d(i-1) - tau(i)/K_s + alpha(i))   (14), K_c -> K_s
+            A(i) = K_d q0 + B_d q0_dot + (K_d - K_s)/K_s tau + B_d/K_s tau_dot - tau_g   (12)
+            A(i) = K_d q0 + B_d q0_dot - tau - tau_g          (13), if params.compliant is False
+            theta_d(i) = T/(K_d T + B_d) A(i) + B_d/(K_d T + B_d) theta_d(i-1)           (11)
+
+        and from the two angles (15)::
+
+            z_d = l cos(atan2(sqrt(tan^2 theta_d^x + tan^2 theta_d^y), 1))
+                = l / sqrt(1 + tan^2 theta_d^x + tan^2 theta_d^y)
+            x_d = z_d tan(theta_d^y),   y_d = z_d tan(-theta_d^x)
+
+        The second form of ``z_d`` is the same number and is the one computed: it has no square
+        root of zero, so its derivatives (``ToAutoDiffXd``) exist at the upright pose.
+
+        Decisions the paper leaves open:
+
+        - State (one discrete group of 4): ``[theta_d(i-1) (2), tau(i-1) (2)]``, updated by a
+          periodic discrete update every ``T`` starting at t = 0.  Initial values are
+          ``params.theta_d_init`` and ``params.tau_init`` (both zero by default), or set per
+          context with :meth:`set_initial_state`.  Starting with ``tau(i-1)`` far from the
+          first measured ``tau`` gives a one-period spike of ``tau_dot``; set ``tau_init`` to
+          the expected initial torque to avoid it.
+        - The stiff formula (13) goes with (14) in the same limit ``K_s -> inf``, i.e.
+          ``tau_g = m g l sin(theta_d(i-1) + alpha(i))``; ``K_s`` is then unused (but still
+          validated).
+        - ``m`` and ``l`` describe the whole robot as one pendulum about B's origin (the sole
+          plane), ``l`` being the COM height above the soles at the upright pose.
+
+        Args:
+            params: :class:`AdmittanceParams` (defaults: the paper's gains).
+        """
+
+        def _construct(self, params: AdmittanceParams | None = None, converter=None):
+            LeafSystem_[T].__init__(self, converter=converter)
+            self.params = AdmittanceParams() if params is None else params
+            if not isinstance(self.params, AdmittanceParams):
+                raise TypeError("params must be an AdmittanceParams")
+            p = self.params
+            self._tau = self.DeclareVectorInputPort("tau", 2)
+            self._q0 = self.DeclareVectorInputPort("q0", 2)
+            self._q0_dot = self.DeclareVectorInputPort("q0_dot", 2)
+            self._alpha = self.DeclareVectorInputPort("alpha", 2)
+            self._state_index = self.DeclareDiscreteState(
+                BasicVector_[T](np.concatenate([p.theta_d_init, p.tau_init]))
+            )
+            self.DeclarePeriodicDiscreteUpdateEvent(p.T, 0.0, self._update)
+            self._theta_d = self.DeclareVectorOutputPort(
+                "theta_d", 2, self._calc_theta_d, prerequisites_of_calc={self.xd_ticket()}
+            )
+            self._p_BCom_d = self.DeclareVectorOutputPort(
+                "p_BCom_d", 3, self._calc_p_BCom_d, prerequisites_of_calc={self.xd_ticket()}
+            )
+            K_d, B_d = np.array(p.K_d), np.array(p.B_d)
+            self._K_d, self._B_d, self._K_s = K_d, B_d, np.array(p.K_s)
+            self._mgl = p.m * p.g * p.l
+            self._gain_A = p.T / (K_d * p.T + B_d)  # T / (K_d T + B_d), eq. (11)
+            self._gain_prev = B_d / (K_d * p.T + B_d)  # B_d / (K_d T + B_d), eq. (11)
+
+        def _construct_copy(self, other, converter=None):
+            Impl._construct(self, other.params, converter=converter)
+
+        # ---- ports --------------------------------------------------------------------------
+        def get_tau_input_port(self):
+            return self._tau
+
+        def get_q0_input_port(self):
+            return self._q0
+
+        def get_q0_dot_input_port(self):
+            return self._q0_dot
+
+        def get_alpha_input_port(self):
+            return self._alpha
+
+        def get_theta_d_output_port(self):
+            return self._theta_d
+
+        def get_p_BCom_d_output_port(self):
+            return self._p_BCom_d
+
+        # ---- state --------------------------------------------------------------------------
+        def set_initial_state(self, context, theta_d=None, tau=None):
+            """Set ``theta_d(i-1)`` [rad] and/or ``tau(i-1)`` [N m] (each 2, ``[x, y]``)."""
+            x = context.get_discrete_state(self._state_index).CopyToVector()
+            if theta_d is not None:
+                x[0:2] = np.asarray(theta_d).reshape(2)
+            if tau is not None:
+                x[2:4] = np.asarray(tau).reshape(2)
+            context.SetDiscreteState(self._state_index, x)
+
+        def _update(self, context, discrete_state):
+            p = self.params
+            x = context.get_discrete_state(self._state_index).CopyToVector()
+            theta_prev, tau_prev = x[0:2], x[2:4]
+            tau = self._tau.Eval(context)
+            q0 = self._q0.Eval(context)
+            q0_dot = self._q0_dot.Eval(context)
+            alpha = self._alpha.Eval(context)
+            tau_dot = (tau - tau_prev) / p.T
+            K_d, B_d, K_s = self._K_d, self._B_d, self._K_s
+            if p.compliant:
+                tau_g = self._mgl * np.sin(theta_prev - tau / K_s + alpha)  # (14)
+                A = (
+                    K_d * q0
+                    + B_d * q0_dot
+                    + (K_d - K_s) / K_s * tau
+                    + B_d / K_s * tau_dot
+                    - tau_g
+                )  # (12)
+            else:
+                tau_g = self._mgl * np.sin(theta_prev + alpha)  # (14) with K_s -> inf
+                A = K_d * q0 + B_d * q0_dot - tau - tau_g  # (13)
+            theta = self._gain_A * A + self._gain_prev * theta_prev  # (11)
+            discrete_state.get_mutable_vector(self._state_index).set_value(
+                np.concatenate([theta, tau])
+            )
+
+        def _calc_theta_d(self, context, output):
+            x = context.get_discrete_state(self._state_index).CopyToVector()
+            output.SetFromVector(x[0:2])
+
+        def _calc_p_BCom_d(self, context, output):
+            theta = context.get_discrete_state(self._state_index).CopyToVector()[0:2]
+            tan_x, tan_y = np.tan(theta[0]), np.tan(theta[1])
+            z_d = self.params.l / np.sqrt(1.0 + tan_x * tan_x + tan_y * tan_y)  # (15)
+            output.SetFromVector(np.array([z_d * tan_y, z_d * (-tan_x), z_d]))
+
+    return Impl
+
+
+#: The float instantiation; ``DiscreteAdmittance(params)``.
+DiscreteAdmittance = DiscreteAdmittance_[None]
