@@ -12,11 +12,19 @@ from .discrete_admittance import (
     DiscreteAdmittance,
     DiscreteAdmittance_,
 )
+from .foot_force_torque_resultant import (
+    FootForceTorqueParams,
+    FootForceTorqueResultant,
+    FootForceTorqueResultant_,
+)
 
 __all__ = [
     "K_S_IDENTIFIED",
     "AdmittanceParams",
     "DiscreteAdmittance",
     "DiscreteAdmittance_",
+    "FootForceTorqueParams",
+    "FootForceTorqueResultant",
+    "FootForceTorqueResultant_",
     "load_params",
 ]

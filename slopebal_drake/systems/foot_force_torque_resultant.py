@@ -1,0 +1,169 @@
+"""Resultant torque, normal force and COP of the two foot wrenches in the base frame, eq. (16)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pydrake.math as dmath
+from pydrake.math import RollPitchYaw
+from pydrake.systems.framework import LeafSystem_
+from pydrake.systems.scalar_conversion import TemplateSystem
+
+from ._params import as_vector, check_positive, set_frozen
+
+_OWNER = "FootForceTorqueParams"
+
+
+@dataclass(frozen=True)
+class FootForceTorqueParams:
+    """Poses of the two F/T sensor frames S in the base frame B, and the COP force threshold.
+
+    Defaults follow ``docs/design.md``: with the feet flat at the nominal stance the sensors are
+    at ``p_BSl = (0, +0.0726, 0.025)``, ``p_BSr = (0, -0.0726, 0.025)`` m with ``R_BS = I``.
+    """
+
+    p_BSl: tuple[float, float, float] = (0.0, 0.0726, 0.025)  # left sensor origin in B [m]
+    p_BSr: tuple[float, float, float] = (0.0, -0.0726, 0.025)  # right sensor origin in B [m]
+    rpy_BSl: tuple[float, float, float] = (0.0, 0.0, 0.0)  # R_BSl as roll-pitch-yaw [rad]
+    rpy_BSr: tuple[float, float, float] = (0.0, 0.0, 0.0)  # R_BSr as roll-pitch-yaw [rad]
+    f_z_min: float = 1.0  # COP denominator floor: p_cop uses max(f_z, f_z_min) [N]
+
+    def __post_init__(self):
+        for name in ("p_BSl", "p_BSr", "rpy_BSl", "rpy_BSr"):
+            set_frozen(self, name, as_vector(_OWNER, name, getattr(self, name), 3))
+        set_frozen(self, "f_z_min", check_positive(_OWNER, "f_z_min", self.f_z_min))
+
+
+def _cross(a, b):
+    """a x b for length-3 arrays of any scalar type."""
+    return np.array(
+        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+    )
+
+
+@TemplateSystem.define("FootForceTorqueResultant_")
+def FootForceTorqueResultant_(T):
+    """Scalar-type template of :class:`FootForceTorqueResultant`."""
+
+    class Impl(LeafSystem_[T]):
+        r"""Resultant of the two foot wrenches about B's origin, eq. (16), and the COP in B.
+
+        .. pydrake_system::
+
+            name: FootForceTorqueResultant
+            input_ports:
+            - wrench_left
+            - wrench_right
+            output_ports:
+            - tau
+            - f_z
+            - p_cop
+
+        Input ports (each 6 = ``[torque (3) [N m]; force (3) [N]]``, at the sensor origin,
+        expressed in the sensor frame S; the wrench the foot, below the sensor, exerts on the
+        leg above it, so ``f_z > 0`` when standing):
+
+        - ``wrench_left`` (6), ``wrench_right`` (6).
+
+        Output ports (stateless, direct feedthrough):
+
+        - ``tau`` (2): ``[tau_x, tau_y]`` about B's origin, expressed in B [N m].
+        - ``f_z`` (1): total force along B's z axis [N].
+        - ``p_cop`` (2): ``[x_cop, y_cop]`` in B [m].
+
+        Equations, with ``R_BS``, ``p_BS`` the sensor poses in B::
+
+            f_B     = R_BSl f_l + R_BSr f_r
+            tau_B   = R_BSl tau_l + R_BSr tau_r + p_BSl x (R_BSl f_l) + p_BSr x (R_BSr f_r)  (16)
+            tau     = tau_B[x, y],   f_z = f_B[z]
+            x_cop = -tau_y / max(f_z, f_z_min),   y_cop = tau_x / max(f_z, f_z_min)
+
+        A COP ahead of B's origin gives ``tau_y < 0``; to the left, ``tau_x > 0``.  Because B's
+        origin is on the sole plane, the COP formula is exact for contact forces acting on that
+        plane, whatever their horizontal components (the foot below the sensor is massless in
+        this computation).
+
+        Decision (low load): the COP's denominator is floored at ``params.f_z_min`` (1 N by
+        default), so as the normal force vanishes (a foot lifted, the robot in the air, or a
+        pulling force) the COP stays finite and continuous in the inputs: it equals the moment
+        divided by ``f_z_min`` and shrinks toward B's origin as the moments vanish.  Consumers
+        that must know about lost contact should read ``f_z``.
+
+        Args:
+            params: :class:`FootForceTorqueParams` (defaults: design.md sensor poses).
+        """
+
+        def _construct(self, params: FootForceTorqueParams | None = None, converter=None):
+            LeafSystem_[T].__init__(self, converter=converter)
+            self.params = FootForceTorqueParams() if params is None else params
+            if not isinstance(self.params, FootForceTorqueParams):
+                raise TypeError("params must be a FootForceTorqueParams")
+            p = self.params
+            self._R_BSl = RollPitchYaw(p.rpy_BSl).ToRotationMatrix().matrix()
+            self._R_BSr = RollPitchYaw(p.rpy_BSr).ToRotationMatrix().matrix()
+            self._p_BSl = np.array(p.p_BSl)
+            self._p_BSr = np.array(p.p_BSr)
+            self._wl = self.DeclareVectorInputPort("wrench_left", 6)
+            self._wr = self.DeclareVectorInputPort("wrench_right", 6)
+            inputs = {self.all_input_ports_ticket()}  # direct feedthrough, nothing else
+            self._tau = self.DeclareVectorOutputPort(
+                "tau", 2, self._calc_tau, prerequisites_of_calc=inputs
+            )
+            self._f_z = self.DeclareVectorOutputPort(
+                "f_z", 1, self._calc_f_z, prerequisites_of_calc=inputs
+            )
+            self._p_cop = self.DeclareVectorOutputPort(
+                "p_cop", 2, self._calc_p_cop, prerequisites_of_calc=inputs
+            )
+
+        def _construct_copy(self, other, converter=None):
+            Impl._construct(self, other.params, converter=converter)
+
+        def get_wrench_left_input_port(self):
+            return self._wl
+
+        def get_wrench_right_input_port(self):
+            return self._wr
+
+        def get_tau_output_port(self):
+            return self._tau
+
+        def get_f_z_output_port(self):
+            return self._f_z
+
+        def get_p_cop_output_port(self):
+            return self._p_cop
+
+        def _resultant(self, context):
+            """(tau_B about B's origin (3), f_B (3)), both expressed in B."""
+            terms = []
+            for port, R_BS, p_BS in (
+                (self._wl, self._R_BSl, self._p_BSl),
+                (self._wr, self._R_BSr, self._p_BSr),
+            ):
+                w = port.Eval(context)
+                f = R_BS @ w[3:6]
+                terms.append((R_BS @ w[0:3] + _cross(p_BS, f), f))
+            (tau_l, f_l), (tau_r, f_r) = terms
+            tau_B, f_B = tau_l + tau_r, f_l + f_r
+            return tau_B, f_B
+
+        def _calc_tau(self, context, output):
+            tau_B, _ = self._resultant(context)
+            output.SetFromVector(tau_B[0:2])
+
+        def _calc_f_z(self, context, output):
+            _, f_B = self._resultant(context)
+            output.SetFromVector(f_B[2:3])
+
+        def _calc_p_cop(self, context, output):
+            tau_B, f_B = self._resultant(context)
+            f_z = dmath.max(f_B[2], self.params.f_z_min)
+            output.SetFromVector(np.array([-tau_B[1] / f_z, tau_B[0] / f_z]))
+
+    return Impl
+
+
+#: The float instantiation; ``FootForceTorqueResultant(params)``.
+FootForceTorqueResultant = FootForceTorqueResultant_[None]
