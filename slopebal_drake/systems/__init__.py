@@ -17,8 +17,18 @@ from .foot_force_torque_resultant import (
     FootForceTorqueResultant,
     FootForceTorqueResultant_,
 )
+from .logic_terrain_estimator import (
+    ESTIMATOR_MODES,
+    EstimatorParams,
+    LogicTerrainEstimator,
+    LogicTerrainEstimator_,
+)
 
 __all__ = [
+    "ESTIMATOR_MODES",
+    "EstimatorParams",
+    "LogicTerrainEstimator",
+    "LogicTerrainEstimator_",
     "K_S_IDENTIFIED",
     "AdmittanceParams",
     "DiscreteAdmittance",

@@ -1,0 +1,331 @@
+"""Logic-based terrain inclination estimation, eqs. (17) to (21), as a Drake system.
+
+The feet probe the terrain: their orientation in the world, from the IMU and the joint angles
+(17), gives the base normal ``k_b`` (18) and the inclination ``alpha^foot`` (19); the estimate
+``alpha^est`` follows it only while the COP is inside the firm-contact region (20), (21).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import pydrake.math as dmath
+from pydrake.autodiffutils import AutoDiffXd
+from pydrake.common.eigen_geometry import Quaternion_
+from pydrake.math import RotationMatrix_
+from pydrake.systems.framework import BasicVector_, LeafSystem_
+from pydrake.systems.scalar_conversion import TemplateSystem
+
+from ._params import as_pair, check_positive, set_frozen
+
+_OWNER = "EstimatorParams"
+
+#: Update modes: ``logic`` is eq. (20); ``always_update`` the paper's "without logic" comparison
+#: (alpha^est = alpha^foot always); ``none`` never updates (alpha^est stays at its initial
+#: value: the flat-ground assumption of a controller without estimation).
+ESTIMATOR_MODES = ("logic", "always_update", "none")
+
+
+@dataclass(frozen=True)
+class EstimatorParams:
+    """Parameters of :class:`LogicTerrainEstimator` (paper Sec. II-B, eq. 21); lengths in B [m].
+
+    The firm-contact region ``[x_cop_minus, x_cop_plus] x [y_cop_minus, y_cop_plus]`` (bounds
+    inclusive) must lie strictly inside the support polygon
+    ``(x_cop_min, x_cop_max) x (y_cop_min, y_cop_max)``, as eq. (21) states:
+    ``x_cop_min < x_cop_minus <= x_cop_plus < x_cop_max`` (same for y); else ``ValueError``
+    naming the field.
+    """
+
+    mode: str = "logic"  # "logic" | "always_update" | "none", see ESTIMATOR_MODES
+    x_cop_minus: float = -0.03  # firm region, rear bound [m], Sec. II-B
+    x_cop_plus: float = 0.10  # firm region, front bound [m]
+    y_cop_minus: float = -0.095  # firm region, right bound [m]
+    y_cop_plus: float = 0.095  # firm region, left bound [m]
+    x_cop_min: float = -0.06  # support polygon, heel edge [m]
+    x_cop_max: float = 0.13  # support polygon, toe edge [m]
+    y_cop_min: float = -0.123  # support polygon, right edge [m]
+    y_cop_max: float = 0.123  # support polygon, left edge [m]
+    T: float = 1e-3  # update period [s]
+    alpha_est_init: tuple[float, float] = (0.0, 0.0)  # initial alpha^est [x, y] [rad]
+
+    def __post_init__(self):
+        if self.mode not in ESTIMATOR_MODES:
+            raise ValueError(
+                f"{_OWNER}.mode must be one of {', '.join(ESTIMATOR_MODES)} (got {self.mode!r})"
+            )
+        names = ("x_cop_minus", "x_cop_plus", "y_cop_minus", "y_cop_plus",
+                 "x_cop_min", "x_cop_max", "y_cop_min", "y_cop_max")
+        for name in names:
+            v = float(getattr(self, name))
+            if not math.isfinite(v):
+                raise ValueError(f"{_OWNER}.{name} must be finite (got {v})")
+            set_frozen(self, name, v)
+        for a in ("x", "y"):
+            lo, hi = getattr(self, f"{a}_cop_min"), getattr(self, f"{a}_cop_max")
+            minus, plus = getattr(self, f"{a}_cop_minus"), getattr(self, f"{a}_cop_plus")
+            if not lo < hi:
+                raise ValueError(
+                    f"{_OWNER}.{a}_cop_min = {lo:g} must be < {a}_cop_max = {hi:g} m"
+                )
+            rule = f"(allowed: {a}_cop_min < {a}_cop_minus <= {a}_cop_plus < {a}_cop_max, eq. 21)"
+            if not lo < minus:
+                raise ValueError(
+                    f"{_OWNER}.{a}_cop_minus = {minus:g} m must be > {a}_cop_min = {lo:g} m, "
+                    f"inside the support polygon {rule}"
+                )
+            if not plus < hi:
+                raise ValueError(
+                    f"{_OWNER}.{a}_cop_plus = {plus:g} m must be < {a}_cop_max = {hi:g} m, "
+                    f"inside the support polygon {rule}"
+                )
+            if not minus <= plus:
+                raise ValueError(
+                    f"{_OWNER}.{a}_cop_minus = {minus:g} m must be <= {a}_cop_plus = "
+                    f"{plus:g} m {rule}"
+                )
+        set_frozen(self, "T", check_positive(_OWNER, "T", self.T))
+        set_frozen(self, "alpha_est_init", as_pair(_OWNER, "alpha_est_init", self.alpha_est_init))
+
+    def in_region(self, x_cop: float, y_cop: float) -> bool:
+        """The firm-contact condition X and Y of eq. (21), bounds inclusive."""
+        return bool(
+            self.x_cop_minus <= x_cop <= self.x_cop_plus
+            and self.y_cop_minus <= y_cop <= self.y_cop_plus
+        )
+
+
+@TemplateSystem.define("LogicTerrainEstimator_", T_list=(float, AutoDiffXd))
+def LogicTerrainEstimator_(T):
+    """Scalar-type template of :class:`LogicTerrainEstimator` (float and AutoDiffXd)."""
+
+    class Impl(LeafSystem_[T]):
+        r"""Terrain inclination from the feet, gated by the COP, eqs. (17) to (21).
+
+        .. pydrake_system::
+
+            name: LogicTerrainEstimator
+            input_ports:
+            - imu_orientation
+            - q
+            - p_cop
+            output_ports:
+            - alpha_est
+            - alpha_foot
+            - gate
+
+        Input ports:
+
+        - ``imu_orientation`` (4): quaternion ``[w, x, y, z]`` of the IMU frame (fixed on the
+          pelvis) in the world W (normalised here; need not be unit).
+        - ``q`` (23): link-side joint angles [rad], in ``joint_names`` order (default
+          ``slopebal_drake.robot.model.JOINT_NAMES``).
+        - ``p_cop`` (2): ``[x_cop, y_cop]`` in B [m] (from :class:`FootForceTorqueResultant`).
+
+        Output ports (the discrete state: no direct feedthrough, one period of delay):
+
+        - ``alpha_est`` (2): estimated terrain inclination ``[alpha_x, alpha_y]`` [rad].
+        - ``alpha_foot`` (2): inclination of the feet, eq. (19) [rad].
+        - ``gate`` (1): 1 if ``alpha_est`` was updated to ``alpha_foot`` at the last step
+          (in mode ``logic``: the COP was inside the firm region), else 0.
+
+        Equations, at step ``i``::
+
+            R_W,Fs = R_W,IMU R_IMU,Fs(q)           s = l, r           (17), R_IMU,Fs by kinematics
+            k_b = (R_W,Fl k + R_W,Fr k) / ||R_W,Fl k + R_W,Fr k||,  k = [0, 0, 1]          (18)
+            alpha_x^foot = atan2(-k_b(y), k_b(z)),  alpha_y^foot = atan2(k_b(x), k_b(z))  (19)
+            alpha^est(i) = alpha^foot(i)  if X and Y  else  alpha^est(i-1)         (20), errata
+            X: x_cop^- <= x_cop <= x_cop^+,   Y: y_cop^- <= y_cop <= y_cop^+                (21)
+
+        (errata of paper eq. 19: the second line is ``alpha_y``; eq. 20: the estimate holds its
+        own previous value ``alpha^est(i-1)``, as the text says.)  ``R_IMU,Fs`` comes from the
+        forward kinematics of ``plant`` (the rigid controller model) at the measured ``q``; the
+        floating base of that plant is irrelevant (only relative poses are used).
+
+        Decisions the paper leaves open:
+
+        - State (one discrete group of 5): ``[alpha_est (2), alpha_foot (2), gate (1)]``,
+          updated every ``params.T`` from t = 0; initially ``alpha_est = alpha_foot =
+          params.alpha_est_init`` and ``gate = 0``.  :meth:`set_initial_state` sets it per
+          context.
+        - The gate uses the COP and ``alpha_foot`` of the same step ``i``; bounds inclusive.
+        - An invalid IMU quaternion (zero norm or not finite, e.g. before a sensor's first
+          sample) leaves ``alpha_foot`` and ``alpha_est`` unchanged and closes the gate; a
+          non-finite COP closes the gate.
+        - The foot frames' z axes are taken as the sole normals (``l_foot`` / ``r_foot`` are
+          parallel to the soles in the COMAN-like model).
+
+        Args:
+            plant: a finalized kinematic ``MultibodyPlant`` holding joints named
+                ``joint_names`` and the frames below; default (None):
+                ``slopebal_drake.robot.model.make_controller_plant()`` (the rigid URDF).
+            params: :class:`EstimatorParams` (defaults: the paper's region, mode ``logic``).
+            joint_names: the order of the ``q`` input (default ``JOINT_NAMES``).
+            imu_frame, left_foot_frame, right_foot_frame: frame names in ``plant``.
+        """
+
+        def _construct(
+            self,
+            plant=None,
+            params: EstimatorParams | None = None,
+            *,
+            joint_names=None,
+            imu_frame: str = "imu",
+            left_foot_frame: str = "l_foot",
+            right_foot_frame: str = "r_foot",
+            converter=None,
+        ):
+            LeafSystem_[T].__init__(self, converter=converter)
+            if plant is None:
+                from slopebal_drake.robot.model import make_controller_plant
+
+                plant, _ = make_controller_plant()
+            if joint_names is None:
+                from slopebal_drake.robot.model import JOINT_NAMES
+
+                joint_names = JOINT_NAMES
+            self.params = EstimatorParams() if params is None else params
+            if not isinstance(self.params, EstimatorParams):
+                raise TypeError("params must be an EstimatorParams")
+            self.plant = plant
+            self.joint_names = tuple(joint_names)
+            self.frame_names = (imu_frame, left_foot_frame, right_foot_frame)
+            self._plant_context = plant.CreateDefaultContext()
+            self._q_plant = plant.GetPositions(self._plant_context)
+            index = []
+            for name in self.joint_names:
+                if not plant.HasJointNamed(name):
+                    raise ValueError(f"LogicTerrainEstimator: plant has no joint {name!r}")
+                joint = plant.GetJointByName(name)
+                if joint.num_positions() != 1:
+                    raise ValueError(f"LogicTerrainEstimator: joint {name!r} is not 1-DOF")
+                index.append(joint.position_start())
+            self._q_index = np.array(index, dtype=int)
+            self._frame_imu, self._frame_l, self._frame_r = (
+                plant.GetFrameByName(n) for n in self.frame_names
+            )
+            p = self.params
+            self._imu = self.DeclareVectorInputPort("imu_orientation", 4)
+            self._q = self.DeclareVectorInputPort("q", len(self.joint_names))
+            self._p_cop = self.DeclareVectorInputPort("p_cop", 2)
+            x0 = np.array([*p.alpha_est_init, *p.alpha_est_init, 0.0])
+            self._state_index = self.DeclareDiscreteState(BasicVector_[T](x0))
+            self.DeclarePeriodicDiscreteUpdateEvent(p.T, 0.0, self._update)
+            state = {self.xd_ticket()}
+            self._alpha_est = self.DeclareVectorOutputPort(
+                "alpha_est", 2, self._calc_alpha_est, prerequisites_of_calc=state
+            )
+            self._alpha_foot = self.DeclareVectorOutputPort(
+                "alpha_foot", 2, self._calc_alpha_foot, prerequisites_of_calc=state
+            )
+            self._gate = self.DeclareVectorOutputPort(
+                "gate", 1, self._calc_gate, prerequisites_of_calc=state
+            )
+
+        def _construct_copy(self, other, converter=None):
+            plant = other.plant if T is float else other.plant.ToScalarType[T]()
+            imu, left, right = other.frame_names
+            Impl._construct(
+                self,
+                plant,
+                other.params,
+                joint_names=other.joint_names,
+                imu_frame=imu,
+                left_foot_frame=left,
+                right_foot_frame=right,
+                converter=converter,
+            )
+
+        # ---- ports --------------------------------------------------------------------------
+        def get_imu_orientation_input_port(self):
+            return self._imu
+
+        def get_q_input_port(self):
+            return self._q
+
+        def get_p_cop_input_port(self):
+            return self._p_cop
+
+        def get_alpha_est_output_port(self):
+            return self._alpha_est
+
+        def get_alpha_foot_output_port(self):
+            return self._alpha_foot
+
+        def get_gate_output_port(self):
+            return self._gate
+
+        # ---- computations -------------------------------------------------------------------
+        def set_initial_state(self, context, alpha_est=None, alpha_foot=None, gate=None):
+            """Set the state ``alpha_est`` (2), ``alpha_foot`` (2) [rad], ``gate`` (0 or 1)."""
+            x = context.get_discrete_state(self._state_index).CopyToVector()
+            if alpha_est is not None:
+                x[0:2] = np.asarray(alpha_est).reshape(2)
+            if alpha_foot is not None:
+                x[2:4] = np.asarray(alpha_foot).reshape(2)
+            if gate is not None:
+                x[4] = 1.0 if gate else 0.0
+            context.SetDiscreteState(self._state_index, x)
+
+        def calc_alpha_foot(self, imu_wxyz, q):
+            """``alpha^foot`` (2) from an IMU quaternion and joint angles, eqs. (17)-(19).
+
+            Returns None if the quaternion is invalid (zero norm or not finite).
+            """
+            imu_wxyz = np.asarray(imu_wxyz)
+            norm2 = sum(v * v for v in imu_wxyz)
+            norm2_value = norm2.value() if T is not float else norm2
+            if not (np.isfinite(norm2_value) and norm2_value > 1e-12):
+                return None
+            R_WI = RotationMatrix_[T](Quaternion_[T](imu_wxyz / np.sqrt(norm2)))
+            q_plant = np.array(self._q_plant, dtype=object if T is not float else float)
+            q_plant[self._q_index] = q
+            self.plant.SetPositions(self._plant_context, q_plant)
+            k_sum = 0
+            for frame in (self._frame_l, self._frame_r):
+                R_IF = self.plant.CalcRelativeRotationMatrix(
+                    self._plant_context, self._frame_imu, frame
+                )
+                k_sum = k_sum + (R_WI @ R_IF).matrix()[:, 2]  # (17), R_Wf k
+            k_b = k_sum / np.sqrt(sum(v * v for v in k_sum))  # (18)
+            return np.array([dmath.atan2(-k_b[1], k_b[2]), dmath.atan2(k_b[0], k_b[2])])  # (19)
+
+        def _update(self, context, discrete_state):
+            p = self.params
+            x = context.get_discrete_state(self._state_index).CopyToVector()
+            alpha_est, alpha_foot = x[0:2], x[2:4]
+            new_foot = self.calc_alpha_foot(
+                self._imu.Eval(context), self._q.Eval(context)
+            )
+            if new_foot is None:
+                update = False
+            else:
+                alpha_foot = new_foot
+                if p.mode == "logic":
+                    cop = self._p_cop.Eval(context)
+                    cop = [c.value() for c in cop] if T is not float else cop
+                    update = p.in_region(cop[0], cop[1])  # (21)
+                else:
+                    update = p.mode == "always_update"
+            if update:
+                alpha_est = alpha_foot  # (20)
+            discrete_state.get_mutable_vector(self._state_index).set_value(
+                np.array([*alpha_est, *alpha_foot, 1.0 if update else 0.0])
+            )
+
+        def _calc_alpha_est(self, context, output):
+            output.SetFromVector(context.get_discrete_state(self._state_index).CopyToVector()[0:2])
+
+        def _calc_alpha_foot(self, context, output):
+            output.SetFromVector(context.get_discrete_state(self._state_index).CopyToVector()[2:4])
+
+        def _calc_gate(self, context, output):
+            output.SetFromVector(context.get_discrete_state(self._state_index).CopyToVector()[4:5])
+
+    return Impl
+
+
+#: The float instantiation; ``LogicTerrainEstimator(plant, params)``.
+LogicTerrainEstimator = LogicTerrainEstimator_[None]
