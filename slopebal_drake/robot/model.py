@@ -501,3 +501,86 @@ def make_controller_plant():
     instance = add_robot(plant, "rigid")
     plant.Finalize()
     return plant, instance
+
+
+def nominal_com_in_base() -> np.ndarray:
+    """COM position in ``B`` [m] at :func:`nominal_posture` (rigid model, flat feet)."""
+    from pydrake.math import RigidTransform
+
+    plant, instance = make_controller_plant()
+    context = plant.CreateDefaultContext()
+    set_joint_posture(plant, context, instance, nominal_posture_vector())
+    X_WP = pelvis_pose_for_stance(plant, context, instance, RigidTransform())
+    plant.SetFreeBodyPose(context, plant.GetBodyByName(PELVIS_BODY, instance), X_WP)
+    return plant.CalcCenterOfMassPositionInWorld(context)
+
+
+def upright_stance_posture(roll: float = 0.0, pitch: float = 0.0, *, tol: float = 1e-6):
+    """Link-side posture that stands upright on a board tilted by ``[roll, pitch]`` [rad].
+
+    Solves an inverse-kinematics problem on the rigid kinematic model: both feet flat on the
+    board at their nominal places in ``B`` (``B`` = board surface frame at the world origin),
+    the pelvis level (same orientation as in the nominal stance), the COM on the vertical
+    through the nominal COM point of ``B``'s plane, the waist and arms at their nominal angles
+    and the leg joints as close as possible to :func:`nominal_posture`. On a flat board it
+    returns the nominal posture.
+
+    Returns:
+        (23,) array of link-side joint angles [rad] in :data:`JOINT_NAMES` order.
+
+    Raises:
+        RuntimeError: if the solver fails.
+    """
+    from pydrake.math import RigidTransform, RotationMatrix
+    from pydrake.multibody.inverse_kinematics import (
+        ComPositionConstraint,
+        InverseKinematics,
+    )
+    from pydrake.solvers import Solve
+
+    from slopebal_drake.robot.board import board_rotation
+
+    q_nom = nominal_posture_vector()
+    if roll == 0.0 and pitch == 0.0:
+        return q_nom
+    plant, instance = make_controller_plant()
+    context = plant.CreateDefaultContext()
+    set_joint_posture(plant, context, instance, q_nom)
+    pelvis = plant.GetBodyByName(PELVIS_BODY, instance)
+    plant.SetFreeBodyPose(
+        context, pelvis, pelvis_pose_for_stance(plant, context, instance, RigidTransform())
+    )
+    com_nom_B = plant.CalcCenterOfMassPositionInWorld(context)
+    q_start = plant.GetPositions(context)
+
+    X_WB = RigidTransform(RotationMatrix(board_rotation(roll, pitch)), np.zeros(3))
+    ik = InverseKinematics(plant, with_joint_limits=True)
+    q = ik.q()
+    W = plant.world_frame()
+    for body, p_B in zip(FOOT_BODIES, (P_BS_LEFT, P_BS_RIGHT), strict=True):
+        frame = plant.GetFrameByName(body, instance)
+        p_W = X_WB.multiply(p_B)
+        ik.AddPositionConstraint(frame, np.zeros(3), W, p_W - tol, p_W + tol)
+        ik.AddOrientationConstraint(frame, RotationMatrix(), W, X_WB.rotation(), 1e-5)
+    ik.AddOrientationConstraint(pelvis.body_frame(), RotationMatrix(), W, RotationMatrix(), 1e-5)
+    prog = ik.get_mutable_prog()
+    r = prog.NewContinuousVariables(3, "com")
+    prog.AddConstraint(ComPositionConstraint(plant, None, W, ik.context()), np.concatenate([q, r]))
+    target = X_WB.multiply(np.array([com_nom_B[0], com_nom_B[1], 0.0]))
+    prog.AddBoundingBoxConstraint(target[:2] - 1e-4, target[:2] + 1e-4, r[:2])
+    weights = np.zeros(plant.num_positions())
+    link = LinkSideMap(plant, instance)
+    weights[link.link_q] = 1.0
+    prog.AddQuadraticErrorCost(np.diag(weights), q_start, q)
+    for i, name in enumerate(JOINT_NAMES):  # the upper body keeps its nominal posture
+        if name[2:] not in LEG_JOINTS:
+            k = link.link_q[i]
+            prog.AddBoundingBoxConstraint(q_start[k], q_start[k], q[k])
+    prog.SetInitialGuess(q, q_start)
+    prog.SetInitialGuess(r, com_nom_B)
+    result = Solve(prog)
+    if not result.is_success():
+        raise RuntimeError(
+            f"upright_stance_posture({roll}, {pitch}) failed: {result.get_solution_result()}"
+        )
+    return link.joint_positions(result.GetSolution(q))
