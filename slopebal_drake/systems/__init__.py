@@ -17,6 +17,7 @@ from .foot_force_torque_resultant import (
     FootForceTorqueResultant,
     FootForceTorqueResultant_,
 )
+from .inclination_filter import FilterParams, InclinationFilter, InclinationFilter_
 from .logic_terrain_estimator import (
     ESTIMATOR_MODES,
     EstimatorParams,
@@ -36,5 +37,8 @@ __all__ = [
     "FootForceTorqueParams",
     "FootForceTorqueResultant",
     "FootForceTorqueResultant_",
+    "FilterParams",
+    "InclinationFilter",
+    "InclinationFilter_",
     "load_params",
 ]
