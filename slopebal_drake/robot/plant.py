@@ -145,12 +145,16 @@ def _select_contact(plant, scene_graph, robot, contact: str) -> None:
     )
 
 
-def build_robot_on_board(builder, config: PlantConfig = PlantConfig()) -> RobotOnBoard:
+def build_robot_on_board(
+    builder, config: PlantConfig = PlantConfig(), *, prefinalize_callback=None
+) -> RobotOnBoard:
     """Add the robot-on-board plant, its SceneGraph and the board drive to ``builder``.
 
     Args:
         builder: a DiagramBuilder.
         config: options.
+        prefinalize_callback: called as ``f(plant, robot_instance)`` after the robot and the
+            board are added and before ``Finalize``, to add an experiment's extra bodies.
 
     Returns:
         :class:`RobotOnBoard` handles. The robot's desired-state input is not connected.
@@ -166,6 +170,8 @@ def build_robot_on_board(builder, config: PlantConfig = PlantConfig()) -> RobotO
     springs = m.add_series_elastic_springs(plant, robot)
     alpha0 = evaluate_profile(config.board_profile, 0.0)[:2]
     board = add_board(plant, config.board, initial_angles=tuple(alpha0))
+    if prefinalize_callback is not None:
+        prefinalize_callback(plant, robot)
     plant.Finalize()
     _select_contact(plant, scene_graph, robot, config.contact)
 
