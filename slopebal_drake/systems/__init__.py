@@ -6,6 +6,12 @@ the paper's values; :func:`load_params` reads any of them from YAML.
 """
 
 from ._params import load_params
+from .attitude_compensator import (
+    TILT_MODELS,
+    AttitudeCompensator,
+    AttitudeCompensator_,
+    CompensatorParams,
+)
 from .discrete_admittance import (
     K_S_IDENTIFIED,
     AdmittanceParams,
@@ -26,6 +32,10 @@ from .logic_terrain_estimator import (
 )
 
 __all__ = [
+    "TILT_MODELS",
+    "AttitudeCompensator",
+    "AttitudeCompensator_",
+    "CompensatorParams",
     "ESTIMATOR_MODES",
     "EstimatorParams",
     "LogicTerrainEstimator",
