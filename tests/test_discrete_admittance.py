@@ -276,3 +276,22 @@ def test_for_variant():
         assert AdmittanceParams.for_variant(variant).K_s == K_s
     with pytest.raises(ValueError, match="variant"):
         AdmittanceParams.for_variant("wooden")
+
+
+def test_yaml_nested_container_of_frozen_params():
+    """A mutable dataclass holding frozen parameter dataclasses loads recursively."""
+    import dataclasses
+
+    from slopebal_drake.systems import FilterParams
+
+    @dataclasses.dataclass
+    class Container:
+        admittance: AdmittanceParams = dataclasses.field(default_factory=AdmittanceParams)
+        filter: FilterParams = dataclasses.field(default_factory=FilterParams)
+        name: str = "x"
+
+    c = load_params(Container, data="admittance: {B_d: [100.0, 40.0]}\nfilter: {cutoff_hz: 4}\n")
+    assert c.admittance == AdmittanceParams(B_d=(100.0, 40.0)) and c.filter.cutoff_hz == 4.0
+    assert c.name == "x"
+    with pytest.raises(ValueError, match=r"B_d\[x\]"):
+        load_params(Container, data="admittance: {B_d: [-1.0, 40.0]}\n")

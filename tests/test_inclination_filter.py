@@ -63,7 +63,7 @@ def test_minus_3_db_at_8_hz_by_simulation():
     assert f == pytest.approx(8.0, rel=0.01)  # 125 samples per period: exactly 8 Hz
     assert abs(g - 20 * math.log10(1 / math.sqrt(2))) < 0.3, g
     # Low-pass shape: near 0 dB well below the cutoff, about -20 dB/decade above it.
-    assert abs(_measured_gain_db(s, 0.5)[1]) < 0.05
+    assert abs(_measured_gain_db(s, 0.5, periods=2, settle=1)[1]) < 0.05
     assert _measured_gain_db(s, 80.0)[1] == pytest.approx(-20.0, abs=0.5)
 
 

@@ -3,6 +3,9 @@
 Two-axis vectors are ordered ``[x, y]`` = ``[lateral (about x), sagittal (about y)]``; frames and
 signs are those of ``docs/design.md``.  Parameters live in frozen dataclasses whose defaults are
 the paper's values; :func:`load_params` reads any of them from YAML.
+
+``Foo_`` is the scalar-type template of block ``Foo`` (``Foo = Foo_[None]``, the float system);
+all blocks here support ``ToAutoDiffXd()``.
 """
 
 from ._params import load_params
@@ -32,23 +35,23 @@ from .logic_terrain_estimator import (
 )
 
 __all__ = [
+    "ESTIMATOR_MODES",
+    "K_S_IDENTIFIED",
     "TILT_MODELS",
+    "AdmittanceParams",
     "AttitudeCompensator",
     "AttitudeCompensator_",
     "CompensatorParams",
-    "ESTIMATOR_MODES",
-    "EstimatorParams",
-    "LogicTerrainEstimator",
-    "LogicTerrainEstimator_",
-    "K_S_IDENTIFIED",
-    "AdmittanceParams",
     "DiscreteAdmittance",
     "DiscreteAdmittance_",
+    "EstimatorParams",
+    "FilterParams",
     "FootForceTorqueParams",
     "FootForceTorqueResultant",
     "FootForceTorqueResultant_",
-    "FilterParams",
     "InclinationFilter",
     "InclinationFilter_",
+    "LogicTerrainEstimator",
+    "LogicTerrainEstimator_",
     "load_params",
 ]

@@ -24,8 +24,14 @@ AXES = ("x", "y")  # two-axis values are [x (lateral), y (sagittal)]
 _P = typing.TypeVar("_P")
 
 
+def _is_dataclass_type(annotation) -> bool:
+    return isinstance(annotation, type) and dataclasses.is_dataclass(annotation)
+
+
 def _mirror_type(annotation):
     """The yaml_load_typed-compatible type for one field annotation."""
+    if _is_dataclass_type(annotation):
+        return _mutable_mirror(annotation)
     origin = typing.get_origin(annotation)
     if annotation is tuple or origin is tuple:
         args = [a for a in typing.get_args(annotation) if a is not Ellipsis]
@@ -36,24 +42,39 @@ def _mirror_type(annotation):
 
 @functools.cache
 def _mutable_mirror(schema: type) -> type:
-    """A plain (mutable) dataclass with the same fields as ``schema``."""
+    """A plain (mutable) dataclass with the same fields as ``schema`` (nested ones mirrored)."""
     hints = typing.get_type_hints(schema)
-    fields = []
-    for f in dataclasses.fields(schema):
-        if f.default is not dataclasses.MISSING:
-            default = f.default
-            value = list(default) if isinstance(default, tuple) else default
-            spec = dataclasses.field(default_factory=functools.partial(_copy, value))
-        elif f.default_factory is not dataclasses.MISSING:
-            spec = dataclasses.field(default_factory=f.default_factory)
-        else:
-            spec = dataclasses.field()
-        fields.append((f.name, _mirror_type(hints[f.name]), spec))
+    fields = [
+        (f.name, _mirror_type(hints[f.name]), dataclasses.field(default=None))
+        for f in dataclasses.fields(schema)
+    ]
     return dataclasses.make_dataclass(schema.__name__ + "Yaml", fields)
 
 
-def _copy(value):
-    return list(value) if isinstance(value, list) else value
+def _to_mirror(obj):
+    """A mirror instance holding the values of the dataclass instance ``obj``."""
+    mirror = _mutable_mirror(type(obj))
+    values = {}
+    for f in dataclasses.fields(obj):
+        v = getattr(obj, f.name)
+        if dataclasses.is_dataclass(v) and not isinstance(v, type):
+            v = _to_mirror(v)
+        elif isinstance(v, tuple):
+            v = list(v)
+        values[f.name] = v
+    return mirror(**values)
+
+
+def _from_mirror(schema: type, loaded):
+    """``schema(...)`` from a loaded mirror (runs the schemas' range checks)."""
+    hints = typing.get_type_hints(schema)
+    values = {}
+    for f in dataclasses.fields(schema):
+        v = getattr(loaded, f.name)
+        if _is_dataclass_type(hints[f.name]):
+            v = _from_mirror(hints[f.name], v)
+        values[f.name] = v
+    return schema(**values)
 
 
 def load_params(
@@ -62,16 +83,20 @@ def load_params(
     filename: str | Path | None = None,
     data: str | None = None,
     child_name: str | None = None,
+    defaults: _P | None = None,
 ) -> _P:
-    """Load a frozen parameter dataclass from YAML with ``yaml_load_typed``.
+    """Load a (frozen) parameter dataclass from YAML with ``yaml_load_typed``.
 
-    Keys missing from the YAML keep the dataclass defaults (the paper's values).
+    Keys missing from the YAML keep the defaults (the paper's values).  Fields that are
+    themselves dataclasses are loaded recursively, so a mutable container of frozen parameter
+    dataclasses (e.g. a controller's parameters) loads the same way.
 
     Args:
-        schema: the frozen dataclass type, e.g. ``AdmittanceParams``.
+        schema: the dataclass type, e.g. ``AdmittanceParams``.
         filename: a YAML file (give exactly one of ``filename`` and ``data``).
         data: YAML text.
         child_name: optional top-level key under which the parameters sit.
+        defaults: the values of keys the YAML leaves out (default: ``schema()``).
 
     Returns:
         an instance of ``schema``.
@@ -83,12 +108,13 @@ def load_params(
     if (filename is None) == (data is None):
         raise ValueError("load_params: give exactly one of filename= and data=")
     mirror = _mutable_mirror(schema)
-    kwargs = dict(schema=mirror, child_name=child_name, defaults=mirror())
+    start = _to_mirror(schema() if defaults is None else defaults)
+    kwargs = dict(schema=mirror, child_name=child_name, defaults=start)
     if filename is not None:
         loaded = yaml_load_typed(filename=str(filename), **kwargs)
     else:
         loaded = yaml_load_typed(data=data, **kwargs)
-    return schema(**{f.name: getattr(loaded, f.name) for f in dataclasses.fields(schema)})
+    return _from_mirror(schema, loaded)
 
 
 # ---- range checks used by the dataclasses' __post_init__ --------------------------------------
