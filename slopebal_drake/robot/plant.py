@@ -19,6 +19,8 @@ The robot's desired-state input port (``[qd; vd]`` in JointActuatorIndex order, 
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -55,6 +57,10 @@ class PlantConfig:
             None: :func:`~model.nominal_posture` on a level start, else
             :func:`~model.upright_stance_posture` for the initial board angles.
         use_sampled_output_ports: MultibodyPlantConfig option (see drake notes §2, §6).
+        settle_time: [s] if > 0, the default robot state is the static equilibrium found by
+            simulating the posture hold for this long on the static initial board with extra
+            spring damping (:func:`settled_robot_positions`); the series-elastic robot then
+            starts with its springs already deflected instead of swaying. 0 disables it.
     """
 
     variant: str = "series_elastic"
@@ -65,6 +71,7 @@ class PlantConfig:
     board_profile: BoardProfile = field(default_factory=BoardProfile.flat)
     posture: tuple[float, ...] | None = None
     use_sampled_output_ports: bool = True
+    settle_time: float = 2.0
 
     def __post_init__(self):
         if self.variant not in m.VARIANTS:
@@ -180,6 +187,8 @@ def build_robot_on_board(
     else:
         posture = m.upright_stance_posture(float(alpha0[0]), float(alpha0[1]))
     set_default_stance(plant, robot, posture, alpha0)
+    if config.settle_time > 0.0:
+        plant.SetDefaultPositions(robot, settled_robot_positions(config))
 
     source = builder.AddNamedSystem("board_profile", BoardProfileSource(config.board_profile))
     builder.Connect(source.get_output_port(), plant.get_desired_state_input_port(board))
@@ -194,6 +203,41 @@ def build_robot_on_board(
         config=config,
         springs=springs,
     )
+
+
+SETTLE_SPRING_DAMPING = 30.0  # [N m s/rad], spring damping while settling
+
+
+@functools.lru_cache(maxsize=32)
+def _settled(config: PlantConfig) -> tuple[float, ...]:
+    from pydrake.systems.analysis import Simulator
+    from pydrake.systems.framework import DiagramBuilder
+
+    alpha0 = evaluate_profile(config.board_profile, 0.0)[:2]
+    static = dataclasses.replace(
+        config, board_profile=BoardProfile.static(*alpha0), settle_time=0.0
+    )
+    builder = DiagramBuilder()
+    h = build_robot_on_board(builder, static)
+    add_posture_hold(builder, h)
+    diagram = builder.Build()
+    simulator = Simulator(diagram)
+    pc = h.plant.GetMyMutableContextFromRoot(simulator.get_mutable_context())
+    for name in m.SEA_JOINTS:
+        if h.plant.HasJointNamed(name + m.MOTOR_SUFFIX, h.robot):
+            h.plant.GetJointByName(name, h.robot).SetDamping(pc, SETTLE_SPRING_DAMPING)
+    simulator.AdvanceTo(config.settle_time)
+    return tuple(h.plant.GetPositions(pc, h.robot))
+
+
+def settled_robot_positions(config: PlantConfig) -> np.ndarray:
+    """Robot positions (instance ``q``) at rest under the posture hold on the initial board.
+
+    Simulates ``config.settle_time`` seconds of the robot holding ``config.posture`` on the
+    board held static at the profile's initial angles, with the spring damping raised to
+    :data:`SETTLE_SPRING_DAMPING` so the sway dies out; cached per configuration.
+    """
+    return np.array(_settled(dataclasses.replace(config, settle_time=float(config.settle_time))))
 
 
 def set_default_stance(plant, robot, posture, board_angles=(0.0, 0.0)) -> None:

@@ -1,0 +1,66 @@
+"""Joint encoders: link-side joint positions and velocities."""
+
+from __future__ import annotations
+
+from pydrake.systems.framework import BasicVector, LeafSystem
+
+from slopebal_drake.robot import model as m
+from slopebal_drake.sensors.noise import NoiseStream, SensorNoise
+
+
+class Encoders(LeafSystem):
+    """Link-side joint encoders of the 23 joints, :data:`~model.JOINT_NAMES` order.
+
+    For a series-elastic joint the link-side angle is the motor angle plus the spring
+    deflection (``q(J_motor) + q(J)``); for a rigid joint it is ``q(J)``.
+
+    .. pydrake_system::
+
+        name: Encoders
+        input_ports:
+        - robot_state
+        output_ports:
+        - q
+        - v
+
+    Input ``robot_state``: the plant's state port of the robot instance.
+
+    Outputs ``q`` (23) [rad] and ``v`` (23) [rad/s].
+
+    Args:
+        plant: finalized MultibodyPlant.
+        robot: robot model instance.
+        position_noise: optional noise/bias [rad].
+        velocity_noise: optional noise/bias [rad/s].
+    """
+
+    def __init__(
+        self,
+        plant,
+        robot,
+        position_noise: SensorNoise | None = None,
+        velocity_noise: SensorNoise | None = None,
+    ):
+        super().__init__()
+        self._map = m.LinkSideMap(plant, robot)
+        self._nq = plant.num_positions(robot)
+        n = self._nq + plant.num_velocities(robot)
+        self._n_q = NoiseStream(position_noise, m.NUM_JOINTS, stream=0)
+        self._n_v = NoiseStream(velocity_noise, m.NUM_JOINTS, stream=1)
+        self._x = self.DeclareVectorInputPort("robot_state", n)
+        self.DeclareVectorOutputPort("q", BasicVector(m.NUM_JOINTS), self._q)
+        self.DeclareVectorOutputPort("v", BasicVector(m.NUM_JOINTS), self._v)
+
+    def get_robot_state_input_port(self):
+        """Connect to ``plant.get_state_output_port(robot)``."""
+        return self._x
+
+    def _q(self, context, output):
+        x = self._x.Eval(context)
+        q = self._map.joint_positions(x[: self._nq])
+        output.SetFromVector(q + self._n_q.sample(context.get_time()))
+
+    def _v(self, context, output):
+        x = self._x.Eval(context)
+        v = self._map.joint_velocities(x[self._nq :])
+        output.SetFromVector(v + self._n_v.sample(context.get_time()))

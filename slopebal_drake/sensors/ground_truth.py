@@ -1,0 +1,271 @@
+"""Ground truth for evaluation only: board angles, base frame, COM, contact COP, pelvis pose.
+
+The controller never reads these ports.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.math import RigidTransform
+from pydrake.multibody.plant import ContactResults
+from pydrake.systems.framework import BasicVector, LeafSystem
+
+from slopebal_drake.robot import model as m
+from slopebal_drake.robot.board import BOARD_BODY, BOARD_JOINTS
+
+# Layout of the ``summary`` output port (all [m], [rad] or [N]).
+SUMMARY_FIELDS: tuple[str, ...] = (
+    "board_roll",
+    "board_pitch",
+    "alpha_x",
+    "alpha_y",
+    "com_W_x",
+    "com_W_y",
+    "com_W_z",
+    "com_B_x",
+    "com_B_y",
+    "com_B_z",
+    "cop_B_x",
+    "cop_B_y",
+    "contact_fz_B",
+    "pelvis_x",
+    "pelvis_y",
+    "pelvis_z",
+    "pelvis_tilt",
+    "l_foot_board_x",
+    "l_foot_board_y",
+    "l_foot_board_z",
+    "r_foot_board_x",
+    "r_foot_board_y",
+    "r_foot_board_z",
+)
+"""Names of the ``summary`` vector's entries, in order."""
+SUMMARY_INDEX = {name: i for i, name in enumerate(SUMMARY_FIELDS)}
+
+
+def inclination_from_base(R_WB) -> np.ndarray:
+    """Terrain inclination ``[alpha_x, alpha_y]`` [rad] of ``B`` (eq. 19, errata applied).
+
+    ``alpha_x = atan2(-k_b(y), k_b(z))``, ``alpha_y = atan2(k_b(x), k_b(z))`` with ``k_b`` the
+    z axis of ``B`` in ``W``.
+    """
+    k = np.asarray(R_WB.matrix() if hasattr(R_WB, "matrix") else R_WB)[:, 2]
+    return np.array([math.atan2(-k[1], k[2]), math.atan2(k[0], k[2])])
+
+
+def cop_from_wrench_about_base(tau_B, f_B) -> np.ndarray:
+    """COP ``[x, y]`` [m] in ``B`` from a moment about B's origin and a force, both in ``B``.
+
+    ``x_cop = -tau_y / f_z``, ``y_cop = tau_x / f_z`` (docs/design.md).
+    """
+    return np.array([-tau_B[1] / f_B[2], tau_B[0] / f_B[2]])
+
+
+class GroundTruth(LeafSystem):
+    """Evaluation-only truth about the robot on the board.
+
+    .. pydrake_system::
+
+        name: GroundTruth
+        input_ports:
+        - plant_state
+        - contact_results
+        output_ports:
+        - board_angles
+        - alpha
+        - X_WB
+        - com_W
+        - com_B
+        - cop_B
+        - contact_force_B
+        - pelvis_pose
+        - pelvis_height
+        - pelvis_tilt
+        - foot_positions_board
+        - summary
+
+    Inputs:
+        ``plant_state``: the plant's full state port ``[q; v]``.
+        ``contact_results``: the plant's ContactResults port.
+
+    Outputs:
+        ``board_angles`` (2): board joint angles ``[roll, pitch]`` [rad].
+        ``alpha`` (2): true inclination of ``B`` (eq. 19) [rad].
+        ``X_WB`` (RigidTransform): true base frame from the actual foot poses
+        (:func:`~model.base_frame_from_feet`).
+        ``com_W`` (3), ``com_B`` (3): robot COM in ``W`` and in ``B`` [m].
+        ``cop_B`` (2): COP of the board-on-feet contact forces in ``B`` [m]; NaN without
+        contact.
+        ``contact_force_B`` (3): total contact force on the feet, in ``B`` [N].
+        ``pelvis_pose`` (RigidTransform): ``X_WPelvis``.
+        ``pelvis_height`` (1): pelvis origin height in ``W`` [m].
+        ``pelvis_tilt`` (1): angle between the pelvis z axis and ``W``'s z axis [rad].
+        ``foot_positions_board`` (6): left, right foot-frame origins in the board frame [m].
+        ``summary`` (23): all vector quantities above, see :data:`SUMMARY_FIELDS`.
+
+    Args:
+        plant: finalized MultibodyPlant.
+        scene_graph: its SceneGraph (to map contact geometries to bodies).
+        robot: robot model instance.
+        board: board model instance.
+    """
+
+    def __init__(self, plant, scene_graph, robot, board):
+        super().__init__()
+        self._plant = plant
+        self._robot = robot
+        self._ctx = plant.CreateDefaultContext()
+        self._feet = [plant.GetBodyByName(n, robot) for n in m.FOOT_BODIES]
+        self._foot_indices = {int(b.index()) for b in self._feet}
+        self._pelvis = plant.GetBodyByName(m.PELVIS_BODY, robot)
+        self._board_body = plant.GetBodyByName(BOARD_BODY, board)
+        self._board_joints = [plant.GetJointByName(n, board) for n in BOARD_JOINTS]
+        inspector = scene_graph.model_inspector()
+        self._geometry_is_foot = {}
+        for body in self._feet:
+            for gid in plant.GetCollisionGeometriesForBody(body):
+                self._geometry_is_foot[gid] = True
+        self._inspector = inspector
+        nx = plant.num_multibody_states()
+        self._x = self.DeclareVectorInputPort("plant_state", nx)
+        self._cr = self.DeclareAbstractInputPort(
+            "contact_results", AbstractValue.Make(ContactResults())
+        )
+        vec = self.DeclareVectorOutputPort
+        vec("board_angles", BasicVector(2), lambda c, o: o.SetFromVector(self._board_angles(c)))
+        vec("alpha", BasicVector(2), lambda c, o: o.SetFromVector(self._alpha(c)))
+        self.DeclareAbstractOutputPort(
+            "X_WB",
+            lambda: AbstractValue.Make(RigidTransform()),
+            lambda c, o: o.set_value(self._X_WB(c)),
+        )
+        vec("com_W", BasicVector(3), lambda c, o: o.SetFromVector(self._com_W(c)))
+        vec("com_B", BasicVector(3), lambda c, o: o.SetFromVector(self._com_B(c)))
+        vec("cop_B", BasicVector(2), lambda c, o: o.SetFromVector(self._cop(c)[0]))
+        vec("contact_force_B", BasicVector(3), lambda c, o: o.SetFromVector(self._cop(c)[1]))
+        self.DeclareAbstractOutputPort(
+            "pelvis_pose",
+            lambda: AbstractValue.Make(RigidTransform()),
+            lambda c, o: o.set_value(self._pose(c, self._pelvis)),
+        )
+        vec(
+            "pelvis_height",
+            BasicVector(1),
+            lambda c, o: o.SetFromVector([self._pose(c, self._pelvis).translation()[2]]),
+        )
+        vec("pelvis_tilt", BasicVector(1), lambda c, o: o.SetFromVector([self._tilt(c)]))
+        vec(
+            "foot_positions_board",
+            BasicVector(6),
+            lambda c, o: o.SetFromVector(self._feet_in_board(c)),
+        )
+        vec("summary", BasicVector(len(SUMMARY_FIELDS)), self._summary)
+
+    # -- kinematics on the private context --------------------------------------------------
+    def _sync(self, context):
+        self._plant.SetPositionsAndVelocities(self._ctx, self._x.Eval(context))
+
+    def _pose(self, context, body) -> RigidTransform:
+        self._sync(context)
+        return self._plant.EvalBodyPoseInWorld(self._ctx, body)
+
+    def _board_angles(self, context) -> np.ndarray:
+        self._sync(context)
+        return np.array([j.get_angle(self._ctx) for j in self._board_joints])
+
+    def _X_WB(self, context) -> RigidTransform:
+        self._sync(context)
+        X = [self._plant.EvalBodyPoseInWorld(self._ctx, b) for b in self._feet]
+        return m.base_frame_from_feet(*X)
+
+    def _alpha(self, context) -> np.ndarray:
+        return inclination_from_base(self._X_WB(context).rotation())
+
+    def _com_W(self, context) -> np.ndarray:
+        self._sync(context)
+        return self._plant.CalcCenterOfMassPositionInWorld(self._ctx, [self._robot])
+
+    def _com_B(self, context) -> np.ndarray:
+        return self._X_WB(context).inverse().multiply(self._com_W(context))
+
+    def _tilt(self, context) -> float:
+        z = self._pose(context, self._pelvis).rotation().matrix()[:, 2]
+        return float(math.acos(min(1.0, max(-1.0, z[2]))))
+
+    def _feet_in_board(self, context) -> np.ndarray:
+        self._sync(context)
+        X_WBoard = self._plant.EvalBodyPoseInWorld(self._ctx, self._board_body)
+        out = []
+        for b in self._feet:
+            out.append(
+                X_WBoard.InvertAndCompose(
+                    self._plant.EvalBodyPoseInWorld(self._ctx, b)
+                ).translation()
+            )
+        return np.concatenate(out)
+
+    def contact_wrench_W(self, context):
+        """Total contact force on the feet and its moment about ``W``'s origin, in ``W``.
+
+        Returns:
+            (f_W (3) [N], tau_W (3) [N m]).
+        """
+        results = self._cr.Eval(context)
+        f = np.zeros(3)
+        tau = np.zeros(3)
+        for i in range(results.num_point_pair_contacts()):
+            info = results.point_pair_contact_info(i)
+            a = int(info.bodyA_index()) in self._foot_indices
+            b = int(info.bodyB_index()) in self._foot_indices
+            if a == b:
+                continue
+            fi = info.contact_force() if b else -info.contact_force()  # force on the foot
+            f += fi
+            tau += np.cross(info.contact_point(), fi)
+        for i in range(results.num_hydroelastic_contacts()):
+            info = results.hydroelastic_contact_info(i)
+            surface = info.contact_surface()
+            a = surface.id_M() in self._geometry_is_foot
+            b = surface.id_N() in self._geometry_is_foot
+            if a == b:
+                continue
+            F = info.F_Ac_W()  # on the body of geometry M, at the centroid
+            sign = 1.0 if a else -1.0
+            fi, mi = sign * F.translational(), sign * F.rotational()
+            f += fi
+            tau += mi + np.cross(surface.centroid(), fi)
+        return f, tau
+
+    def _cop(self, context):
+        f_W, tau_W = self.contact_wrench_W(context)
+        X_WB = self._X_WB(context)
+        p = X_WB.translation()
+        R_BW = X_WB.rotation().inverse()
+        tau_B = R_BW.multiply(tau_W - np.cross(p, f_W))
+        f_B = R_BW.multiply(f_W)
+        if f_B[2] <= 1e-6:
+            return np.full(2, np.nan), f_B
+        return cop_from_wrench_about_base(tau_B, f_B), f_B
+
+    def _summary(self, context, output):
+        X_WB = self._X_WB(context)
+        com_W = self._com_W(context)
+        cop, f_B = self._cop(context)
+        X_WP = self._pose(context, self._pelvis)
+        out = np.concatenate(
+            [
+                self._board_angles(context),
+                inclination_from_base(X_WB.rotation()),
+                com_W,
+                X_WB.inverse().multiply(com_W),
+                cop,
+                [f_B[2]],
+                X_WP.translation(),
+                [self._tilt(context)],
+                self._feet_in_board(context),
+            ]
+        )
+        output.SetFromVector(out)
