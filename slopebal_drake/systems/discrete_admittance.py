@@ -27,10 +27,12 @@ K_S_IDENTIFIED: dict[str, tuple[float, float]] = {
     "rigid": (4000.0, 4000.0),
 }
 
-# COM-level pendulum of the whole robot about B's origin: placeholders from
-# shared/notes/coman_datasheet.md Sec. 9 (about 31.5 kg, COM 0.535 m above the sole).
-ROBOT_MASS_DEFAULT = 31.5  # [kg]
-COM_HEIGHT_DEFAULT = 0.535  # [m]
+# COM-level pendulum of the whole robot about B's origin, from the rigid model
+# (slopebal_drake.robot.model.make_controller_plant) at the nominal stance: total mass
+# 31.46 kg, COM 0.529 m above the soles and 0.040 m ahead of B's origin (|p_BCom| = 0.530 m).
+# The data sheet (Sec. 9) gives about 31.5 kg and 0.535 m.
+ROBOT_MASS_DEFAULT = 31.46  # [kg]
+COM_HEIGHT_DEFAULT = 0.53  # [m]
 
 _OWNER = "AdmittanceParams"
 
