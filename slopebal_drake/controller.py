@@ -1,0 +1,138 @@
+"""The paper's controller (Fig. 2) as one Drake sub-diagram of its blocks.
+
+.. pydrake_system::
+
+    name: BalanceController
+    input_ports:
+    - wrench_left
+    - wrench_right
+    - imu_orientation
+    - q
+    output_ports:
+    - desired_state
+    - <block>.<port> (monitoring)
+
+The controller reads sensors only: the two foot F/T wrenches (6 each, sensor frame), the IMU's
+orientation (4, quaternion wxyz, pelvis in W) and the encoders' link-side joint angles (23,
+``JOINT_NAMES`` order).  Its output is the desired state ``[q_d; v_d]`` of the plant's
+position-controlled motor sides, in the plant's actuator order.
+
+Signal flow (each arrow is one connection in the sub-diagram)::
+
+    wrench_l, wrench_r -> FootForceTorqueResultant -> tau ----------------> DiscreteAdmittance
+                                                   \\-> p_cop -> LogicTerrainEstimator
+    imu_orientation, q ------------------------------------------/      |
+      alpha_est -> InclinationFilter -> alpha_filter(_dot) -> AttitudeCompensator -> q0, q0_dot
+                                     \\-> alpha (gravity torque, eq. 14) -> DiscreteAdmittance
+    DiscreteAdmittance -> p_BCom_d -> ComInverseKinematics <- R_body <- AttitudeCompensator
+    ComInverseKinematics -> desired_state
+
+Estimator modes (``params.estimator.mode``): ``"logic"`` (the paper), ``"always_update"`` (the
+paper's "without logic" comparison: the gate always open) and ``"none"`` (flat-ground
+assumption: the estimate never leaves its initial value 0, so ``q0 = 0`` and ``R_body = I``;
+``alpha_foot`` is still computed, for monitoring).
+
+Every block's outputs are exported as ``<block>.<port>`` (e.g. ``estimator.alpha_est``) for
+logging; callers connect only to exported ports.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from pydrake.systems.framework import Diagram, DiagramBuilder
+
+from slopebal_drake.systems.attitude_compensator import AttitudeCompensator
+from slopebal_drake.systems.com_inverse_kinematics import ComInverseKinematics, IkParams
+from slopebal_drake.systems.discrete_admittance import AdmittanceParams, DiscreteAdmittance
+from slopebal_drake.systems.foot_force_torque_resultant import (
+    FootForceTorqueParams,
+    FootForceTorqueResultant,
+)
+from slopebal_drake.systems.inclination_filter import FilterParams, InclinationFilter
+from slopebal_drake.systems.logic_terrain_estimator import EstimatorParams, LogicTerrainEstimator
+
+
+@dataclass(frozen=True)
+class ControllerParams:
+    """All the controller's parameters (each block's dataclass, defaults = the paper's)."""
+
+    resultant: FootForceTorqueParams = field(default_factory=FootForceTorqueParams)
+    estimator: EstimatorParams = field(default_factory=EstimatorParams)
+    filter: FilterParams = field(default_factory=FilterParams)
+    admittance: AdmittanceParams = field(default_factory=AdmittanceParams)
+    ik: IkParams = field(default_factory=IkParams)
+
+
+@dataclass
+class Controller:
+    """The built controller sub-diagram and handles to its blocks."""
+
+    diagram: Diagram
+    resultant: FootForceTorqueResultant
+    estimator: LogicTerrainEstimator
+    filter: InclinationFilter
+    compensator: AttitudeCompensator
+    admittance: DiscreteAdmittance
+    ik: ComInverseKinematics
+    params: ControllerParams
+
+
+SENSOR_INPUTS = ("wrench_left", "wrench_right", "imu_orientation", "q")
+
+
+def build_controller(params: ControllerParams, actuated_joint_names: list[str],
+                     kinematic_plant=None) -> Controller:
+    """Build the controller sub-diagram.
+
+    Args:
+        params: the blocks' parameters (the estimator mode is ``params.estimator.mode``).
+        actuated_joint_names: link-side joint names in the simulation plant's actuator order
+            (``slopebal_drake.robot.model.actuated_joint_names``); sets the layout of
+            ``desired_state``.
+        kinematic_plant: the controller's kinematic model (rigid URDF, ``MultibodyPlant(0.0)``)
+            for the estimator's forward kinematics; built when None.
+
+    Returns:
+        A :class:`Controller` whose diagram exports the sensor inputs ``wrench_left``,
+        ``wrench_right``, ``imu_orientation``, ``q``, the output ``desired_state`` and every
+        block output as ``<block>.<port>``.
+    """
+    builder = DiagramBuilder()
+    resultant = builder.AddNamedSystem("resultant", FootForceTorqueResultant(params.resultant))
+    estimator = builder.AddNamedSystem(
+        "estimator", LogicTerrainEstimator(kinematic_plant, params.estimator)
+    )
+    lowpass = builder.AddNamedSystem("filter", InclinationFilter(params.filter))
+    compensator = builder.AddNamedSystem("compensator", AttitudeCompensator())
+    admittance = builder.AddNamedSystem("admittance", DiscreteAdmittance(params.admittance))
+    ik = builder.AddNamedSystem("ik", ComInverseKinematics(params.ik, actuated_joint_names))
+
+    builder.ExportInput(resultant.GetInputPort("wrench_left"), "wrench_left")
+    builder.ExportInput(resultant.GetInputPort("wrench_right"), "wrench_right")
+    builder.ExportInput(estimator.GetInputPort("imu_orientation"), "imu_orientation")
+    builder.ExportInput(estimator.GetInputPort("q"), "q")
+
+    builder.Connect(resultant.GetOutputPort("p_cop"), estimator.GetInputPort("p_cop"))
+    builder.Connect(estimator.GetOutputPort("alpha_est"), lowpass.GetInputPort("alpha_est"))
+    builder.Connect(lowpass.GetOutputPort("alpha_filter"),
+                    compensator.GetInputPort("alpha_filter"))
+    builder.Connect(lowpass.GetOutputPort("alpha_filter_dot"),
+                    compensator.GetInputPort("alpha_filter_dot"))
+    builder.Connect(lowpass.GetOutputPort("alpha_filter"), admittance.GetInputPort("alpha"))
+    builder.Connect(resultant.GetOutputPort("tau"), admittance.GetInputPort("tau"))
+    builder.Connect(compensator.GetOutputPort("q0"), admittance.GetInputPort("q0"))
+    builder.Connect(compensator.GetOutputPort("q0_dot"), admittance.GetInputPort("q0_dot"))
+    builder.Connect(admittance.GetOutputPort("p_BCom_d"), ik.GetInputPort("p_BCom_d"))
+    builder.Connect(compensator.GetOutputPort("R_body"), ik.GetInputPort("R_body"))
+
+    builder.ExportOutput(ik.GetOutputPort("desired_state"), "desired_state")
+    for name, system in (("resultant", resultant), ("estimator", estimator),
+                         ("filter", lowpass), ("compensator", compensator),
+                         ("admittance", admittance), ("ik", ik)):
+        for k in range(system.num_output_ports()):
+            port = system.get_output_port(k)
+            builder.ExportOutput(port, f"{name}.{port.get_name()}")
+    diagram = builder.Build()
+    diagram.set_name("controller")
+    return Controller(diagram, resultant, estimator, lowpass, compensator, admittance, ik, params)

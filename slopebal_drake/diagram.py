@@ -1,0 +1,367 @@
+"""The whole experiment as one Drake diagram: plant, sensors, controller, extra bodies, loggers.
+
+:func:`build_diagram` wires, in one ``DiagramBuilder``:
+
+- the ``MultibodyPlant`` with the robot, the tilting board and the experiment's extra bodies
+  (the impact pendulum of Experiment I, the tray and bottle of Experiment III), and the board's
+  profile source (:func:`slopebal_drake.robot.plant.build_robot_on_board`);
+- the sensors (F/T, IMU, encoders) and the evaluation-only ground truth
+  (:func:`slopebal_drake.sensors.add_sensors`) plus an :class:`EvaluationMonitor`;
+- the controller sub-diagram (:func:`slopebal_drake.controller.build_controller`), whose only
+  inputs are the sensors' outputs and whose output drives the robot's motor-side PDs;
+- vector loggers of the controller's signals and of the ground truth, at ``log_period``.
+
+The whole diagram is simulated as one system (:mod:`slopebal_drake.run`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from pydrake.geometry import Box, ProximityProperties
+from pydrake.math import RigidTransform, RollPitchYaw
+from pydrake.multibody.plant import CoulombFriction
+from pydrake.systems.framework import BasicVector, Diagram, DiagramBuilder, LeafSystem
+from pydrake.systems.primitives import LogVectorOutput
+
+from slopebal_drake import props
+from slopebal_drake.controller import Controller, ControllerParams, build_controller
+from slopebal_drake.robot import model as m
+from slopebal_drake.robot.board import (
+    BOARD_BODY,
+    AxisProfile,
+    BoardProfile,
+    Sinusoid,
+)
+from slopebal_drake.robot.plant import PlantConfig, RobotOnBoard, build_robot_on_board
+from slopebal_drake.scenario import Scenario
+from slopebal_drake.sensors import SensorConfig, Sensors, add_sensors
+from slopebal_drake.sensors.ground_truth import SUMMARY_FIELDS
+from slopebal_drake.sensors.noise import SensorNoise
+from slopebal_drake.systems.discrete_admittance import AdmittanceParams
+from slopebal_drake.systems.inclination_filter import FilterParams
+from slopebal_drake.systems.logic_terrain_estimator import EstimatorParams
+
+TORSO_BODY = "torso"
+# Collision box of the torso shell, in the torso frame [m] (only added for the impact).
+TORSO_BOX_SIZE = (0.14, 0.22, 0.30)
+TORSO_BOX_CENTER = (0.0, 0.0, -0.06)
+# The tray on the waist, in the pelvis frame: behind the torso, 0.11 m above the pelvis origin.
+X_PELVIS_TRAY = RigidTransform([-0.15, 0.0, 0.11])
+
+EVALUATION_FIELDS = (
+    "pelvis_roll", "pelvis_pitch", "pelvis_yaw", "pelvis_height",
+    "foot_tilt_left", "foot_tilt_right", "bottle_tilt", "bottle_offset",
+)
+
+
+def board_profile_from_scenario(s: Scenario) -> BoardProfile:
+    """The board's commanded motion from the scenario's (degree-valued) board section."""
+
+    def axis(a) -> AxisProfile:
+        return AxisProfile(
+            offset=math.radians(a.offset_deg),
+            sinusoids=tuple(
+                Sinusoid(math.radians(x.amplitude_deg), x.period_s, math.radians(x.phase_deg))
+                for x in a.sinusoids
+            ),
+            ramp_to=0.0 if a.ramp_to_deg is None else math.radians(a.ramp_to_deg),
+            ramp_rate=math.radians(a.ramp_rate_deg_s),
+        )
+
+    b = s.board
+    return BoardProfile(axis(b.roll), axis(b.pitch), start=b.start_s, ramp_in=b.ramp_in_s)
+
+
+def sensor_config_from_scenario(s: Scenario) -> SensorConfig:
+    """Seeded sensor noise and biases from the scenario (ideal sensors when all are zero)."""
+    n = s.sensors
+    ft = None
+    if n.ft_force_std_n or n.ft_torque_std_nm or any(n.ft_force_bias_n):
+        ft = SensorNoise(std=(n.ft_torque_std_nm,) * 3 + (n.ft_force_std_n,) * 3,
+                         bias=(0.0, 0.0, 0.0, *n.ft_force_bias_n), seed=s.seed)
+    imu = None
+    if n.imu_angle_std_rad or any(n.imu_bias_rad):
+        imu = SensorNoise(std=n.imu_angle_std_rad, bias=tuple(n.imu_bias_rad), seed=s.seed + 1)
+    enc = None
+    if n.encoder_std_rad:
+        enc = SensorNoise(std=n.encoder_std_rad, seed=s.seed + 2)
+    return SensorConfig(ft=ft, imu_orientation=imu, encoder_position=enc)
+
+
+def controller_params_from_scenario(s: Scenario, nominal_com_B: np.ndarray,
+                                    mass_above_sensors: float,
+                                    estimator_mode: str | None = None) -> ControllerParams:
+    """Controller parameters from the scenario and the robot's nominal COM.
+
+    The admittance's pendulum length ``l`` is the distance from B's origin to the nominal COM,
+    ``m`` the mass the F/T sensors carry; its initial state is the nominal COM's lean, so that
+    the first COM reference equals the nominal COM and the first IK solution is the nominal
+    posture.
+    """
+    c = s.controller
+    l = float(np.linalg.norm(nominal_com_B))
+    theta0 = (math.atan2(-nominal_com_B[1], nominal_com_B[2]),
+              math.atan2(nominal_com_B[0], nominal_com_B[2]))
+    g = 9.81
+    tau0 = tuple(-mass_above_sensors * g * l * math.sin(th) for th in theta0)
+    base = AdmittanceParams.for_variant(s.robot_variant)
+    admittance = AdmittanceParams(
+        K_d=tuple(c.K_d), B_d=tuple(c.B_d),
+        K_s=base.K_s if c.K_s is None else tuple(c.K_s),
+        m=mass_above_sensors, l=l, T=c.period_s, compliant=c.compliant,
+        theta_d_init=theta0, tau_init=tau0,
+    )
+    xm, xp, ym, yp = c.cop_region
+    estimator = EstimatorParams(
+        mode=estimator_mode or c.estimator_mode, x_cop_minus=xm, x_cop_plus=xp,
+        y_cop_minus=ym, y_cop_plus=yp, T=c.period_s,
+    )
+    lowpass = FilterParams(cutoff_hz=c.filter_cutoff_hz, T=c.period_s)
+    return ControllerParams(estimator=estimator, filter=lowpass, admittance=admittance)
+
+
+class EvaluationMonitor(LeafSystem):
+    """Evaluation-only quantities the paper's figures show, from the plant's true state.
+
+    .. pydrake_system::
+
+        name: EvaluationMonitor
+        input_ports:
+        - plant_state
+        output_ports:
+        - evaluation
+
+    Output ``evaluation`` (8), see :data:`EVALUATION_FIELDS`: waist (pelvis) roll, pitch, yaw in
+    W [rad]; pelvis height [m]; tilt of each sole relative to the board (angle between their
+    normals) [rad]; the bottle's tilt from the vertical [rad] and the horizontal distance of its
+    centre from the tray centre [m] (zeros without a bottle).  The controller never reads it.
+    """
+
+    def __init__(self, plant, robot, bottle: props.BottleGeometry | None):
+        super().__init__()
+        self._plant = plant
+        self._ctx = plant.CreateDefaultContext()
+        self._pelvis = plant.GetBodyByName(m.PELVIS_BODY, robot)
+        self._feet = [plant.GetBodyByName(n, robot) for n in m.FOOT_BODIES]
+        self._board = plant.GetBodyByName(BOARD_BODY)
+        self._bottle = bottle
+        if bottle is not None:
+            self._bottle_body = plant.GetBodyByName(bottle.bottle_body)
+            self._tray_body = plant.GetBodyByName(bottle.tray_body)
+        self._x = self.DeclareVectorInputPort("plant_state", plant.num_multibody_states())
+        self.DeclareVectorOutputPort("evaluation", BasicVector(len(EVALUATION_FIELDS)),
+                                     self._calc)
+
+    def _calc(self, context, output):
+        plant, ctx = self._plant, self._ctx
+        plant.SetPositionsAndVelocities(ctx, self._x.Eval(context))
+        X_WP = plant.EvalBodyPoseInWorld(ctx, self._pelvis)
+        rpy = RollPitchYaw(X_WP.rotation()).vector()
+        z_board = plant.EvalBodyPoseInWorld(ctx, self._board).rotation().matrix()[:, 2]
+        tilts = []
+        for foot in self._feet:
+            z = plant.EvalBodyPoseInWorld(ctx, foot).rotation().matrix()[:, 2]
+            tilts.append(math.acos(float(np.clip(z @ z_board, -1.0, 1.0))))
+        bottle_tilt = bottle_offset = 0.0
+        if self._bottle is not None:
+            X_WBottle = plant.EvalBodyPoseInWorld(ctx, self._bottle_body)
+            X_WTray = plant.EvalBodyPoseInWorld(ctx, self._tray_body)
+            bottle_tilt = math.radians(props.bottle_tilt_deg(X_WBottle.rotation()))
+            p = X_WTray.inverse().multiply(X_WBottle.translation())
+            bottle_offset = float(np.hypot(p[0], p[1]))
+        output.SetFromVector([*rpy, X_WP.translation()[2], *tilts, bottle_tilt, bottle_offset])
+
+
+@dataclass
+class ClosedLoop:
+    """The built diagram and named handles into it."""
+
+    diagram: Diagram
+    scenario: Scenario
+    robot_on_board: RobotOnBoard
+    sensors: Sensors
+    controller: Controller
+    evaluation: EvaluationMonitor
+    loggers: dict = field(default_factory=dict)
+    pendulum: props.PendulumGeometry | None = None
+    bottle: props.BottleGeometry | None = None
+    estimator_mode: str = "logic"
+
+    @property
+    def plant(self):
+        """The MultibodyPlant."""
+        return self.robot_on_board.plant
+
+
+# Logged channels: name -> (system handle attribute path, output port name).
+CONTROLLER_CHANNELS = {
+    "tau": "resultant.tau",
+    "f_z": "resultant.f_z",
+    "p_cop": "resultant.p_cop",
+    "alpha_est": "estimator.alpha_est",
+    "alpha_foot": "estimator.alpha_foot",
+    "gate": "estimator.gate",
+    "alpha_filter": "filter.alpha_filter",
+    "alpha_filter_dot": "filter.alpha_filter_dot",
+    "q0": "compensator.q0",
+    "R_body": "compensator.R_body",
+    "theta_d": "admittance.theta_d",
+    "p_BCom_d": "admittance.p_BCom_d",
+    "ik_failures": "ik.ik_failures",
+}
+
+
+def _add_torso_collision(plant, robot) -> None:
+    torso = plant.GetBodyByName(TORSO_BODY, robot)
+    proximity = ProximityProperties()
+    proximity.AddProperty("material", "coulomb_friction", CoulombFriction(0.3, 0.3))
+    proximity.AddProperty("material", "hunt_crossley_dissipation", 5.0)
+    proximity.AddProperty("material", "relaxation_time", 0.01)
+    plant.RegisterCollisionGeometry(torso, RigidTransform(TORSO_BOX_CENTER), Box(*TORSO_BOX_SIZE),
+                                    "torso_shell", proximity)
+
+
+def torso_strike_point(plant, robot, context, height: float, direction: str) -> np.ndarray:
+    """Point of the torso shell's front (or back) face at ``height`` above W's origin [m]."""
+    X_WT = plant.EvalBodyPoseInWorld(context, plant.GetBodyByName(TORSO_BODY, robot))
+    sign = 1.0 if direction == "front" else -1.0
+    face = X_WT.multiply(np.array(TORSO_BOX_CENTER) + [sign * TORSO_BOX_SIZE[0] / 2, 0, 0])
+    return np.array([face[0], face[1], height])
+
+
+def build_diagram(scenario: Scenario, *, estimator_mode: str | None = None,
+                  log_period: float = 5e-3) -> ClosedLoop:
+    """Build the experiment's diagram.
+
+    Args:
+        scenario: a validated :class:`~slopebal_drake.scenario.Scenario`.
+        estimator_mode: overrides ``scenario.controller.estimator_mode`` (Experiment I runs
+            the same scenario once per mode).
+        log_period: period of the vector loggers [s].
+
+    Returns:
+        :class:`ClosedLoop` handles; ``loggers`` maps channel names (see
+        :mod:`slopebal_drake.metrics`) to ``VectorLogSink`` systems.
+    """
+    mode = estimator_mode or scenario.controller.estimator_mode
+    builder = DiagramBuilder()
+    extras: dict = {}
+
+    def prefinalize(plant, robot):
+        if scenario.impact.enabled:
+            _add_torso_collision(plant, robot)
+            extras["impact_pending"] = True
+        if scenario.bottle.enabled:
+            b = scenario.bottle
+            extras["bottle"] = props.add_bottle(
+                plant, m.PELVIS_BODY, mass=b.mass_kg, height=b.height_m, radius=b.radius_m,
+                X_PelvisTray=X_PELVIS_TRAY,
+            )
+
+    # The pendulum's pivot depends on where the torso is, so the plant is built twice when
+    # there is an impact: once to measure the torso, once with the pendulum at the right place.
+    config = PlantConfig(
+        variant=scenario.robot_variant, contact=scenario.contact,
+        time_step=scenario.time_step_s, board_profile=board_profile_from_scenario(scenario),
+    )
+    pendulum = None
+    if scenario.impact.enabled:
+        im = scenario.impact
+        probe = build_robot_on_board(DiagramBuilder(), config)
+        ctx = probe.plant.CreateDefaultContext()
+        target = torso_strike_point(probe.plant, probe.robot, ctx, im.target_height_m,
+                                    im.direction)
+
+        def prefinalize_with_pendulum(plant, robot):
+            prefinalize(plant, robot)
+            extras["pendulum"] = props.add_impact_pendulum(
+                plant, mass=im.mass_kg, length=im.length_m, impact_angle_deg=im.impact_angle_deg,
+                target_point_W=target, direction=im.direction,
+            )
+
+        handles = build_robot_on_board(builder, config,
+                                       prefinalize_callback=prefinalize_with_pendulum)
+        pendulum = extras["pendulum"]
+    else:
+        handles = build_robot_on_board(builder, config, prefinalize_callback=prefinalize)
+    plant, robot = handles.plant, handles.robot
+    bottle = extras.get("bottle")
+
+    if pendulum is not None:
+        im = scenario.impact
+        joint = plant.GetJointByName("impact_pendulum_joint")
+        joint.set_default_angle(math.radians(im.release_angle_deg))
+        hold = builder.AddNamedSystem(
+            "pendulum_hold",
+            props.PendulumHold(im.mass_kg, im.length_m, im.release_angle_deg, im.release_time_s),
+        )
+        instance = plant.GetModelInstanceByName("impact_pendulum")
+        builder.Connect(plant.get_state_output_port(instance), hold.get_input_port())
+        builder.Connect(hold.get_output_port(), plant.get_actuation_input_port(instance))
+
+    sensors = add_sensors(builder, handles, sensor_config_from_scenario(scenario))
+
+    # Nominal COM in B, and the mass the F/T sensors carry, from the default pose.
+    ctx = plant.CreateDefaultContext()
+    com_W = plant.CalcCenterOfMassPositionInWorld(ctx, [robot])
+    X_WB = m.base_frame_from_feet(
+        *[plant.EvalBodyPoseInWorld(ctx, plant.GetBodyByName(n, robot)) for n in m.FOOT_BODIES]
+    )
+    com_B = X_WB.inverse().multiply(com_W)
+    mass_total = plant.CalcTotalMass(ctx, [robot])
+    mass_feet = sum(plant.GetBodyByName(n, robot).default_mass() for n in m.FOOT_BODIES)
+    params = controller_params_from_scenario(scenario, com_B, mass_total - mass_feet, mode)
+    controller = build_controller(params, m.actuated_joint_names(plant, robot))
+    builder.AddNamedSystem("controller", controller.diagram)
+    ctrl = controller.diagram
+    builder.Connect(sensors.ft.GetOutputPort("wrench_left"), ctrl.GetInputPort("wrench_left"))
+    builder.Connect(sensors.ft.GetOutputPort("wrench_right"), ctrl.GetInputPort("wrench_right"))
+    builder.Connect(sensors.imu.GetOutputPort("orientation"), ctrl.GetInputPort("imu_orientation"))
+    builder.Connect(sensors.encoders.GetOutputPort("q"), ctrl.GetInputPort("q"))
+    builder.Connect(ctrl.GetOutputPort("desired_state"), plant.get_desired_state_input_port(robot))
+
+    evaluation = builder.AddNamedSystem("evaluation", EvaluationMonitor(plant, robot, bottle))
+    builder.Connect(plant.get_state_output_port(), evaluation.get_input_port())
+
+    loggers = {}
+    for channel, port_name in CONTROLLER_CHANNELS.items():
+        loggers[channel] = LogVectorOutput(ctrl.GetOutputPort(port_name), builder, log_period)
+    loggers["ground_truth"] = LogVectorOutput(
+        sensors.ground_truth.GetOutputPort("summary"), builder, log_period)
+    loggers["evaluation"] = LogVectorOutput(evaluation.get_output_port(), builder, log_period)
+    for name, logger in loggers.items():
+        logger.set_name(f"log_{name}")
+
+    diagram = builder.Build()
+    diagram.set_name(f"slopebal_{scenario.name}_{mode}")
+    return ClosedLoop(diagram=diagram, scenario=scenario, robot_on_board=handles,
+                      sensors=sensors, controller=controller, evaluation=evaluation,
+                      loggers=loggers, pendulum=pendulum, bottle=bottle, estimator_mode=mode)
+
+
+def collect_logs(loop: ClosedLoop, root_context) -> dict:
+    """The run's logs as the channel mapping of :mod:`slopebal_drake.metrics`."""
+    logs = {}
+    t = None
+    for channel in CONTROLLER_CHANNELS:
+        log = loop.loggers[channel].FindLog(root_context)
+        t = log.sample_times()
+        logs[channel] = log.data()
+    gt = loop.loggers["ground_truth"].FindLog(root_context).data()
+    ev = loop.loggers["evaluation"].FindLog(root_context).data()
+    idx = {n: i for i, n in enumerate(SUMMARY_FIELDS)}
+    logs["t"] = t
+    logs["board_angles"] = gt[[idx["board_roll"], idx["board_pitch"]]]
+    logs["alpha_true"] = gt[[idx["alpha_x"], idx["alpha_y"]]]
+    logs["p_cop_true"] = gt[[idx["cop_B_x"], idx["cop_B_y"]]]
+    logs["com_B"] = gt[[idx["com_B_x"], idx["com_B_y"], idx["com_B_z"]]]
+    e = {n: i for i, n in enumerate(EVALUATION_FIELDS)}
+    logs["pelvis_rpy"] = ev[[e["pelvis_roll"], e["pelvis_pitch"], e["pelvis_yaw"]]]
+    logs["pelvis_height"] = ev[[e["pelvis_height"]]]
+    logs["foot_tilt"] = ev[[e["foot_tilt_left"], e["foot_tilt_right"]]]
+    logs["bottle_tilt"] = ev[[e["bottle_tilt"]]]
+    logs["bottle_offset"] = ev[[e["bottle_offset"]]]
+    return logs

@@ -1,0 +1,279 @@
+"""The paper's experiments end to end: build, simulate, measure, plot, compare with the paper.
+
+:func:`run_scenario` runs one scenario (once per estimator mode listed in
+``compare_estimator_modes``) and writes into ``out_dir``:
+
+- ``metrics.json``: always ``fell``, ``fall_time_s``, ``duration_s``, ``realtime_factor``,
+  ``scenario`` (the full resolved scenario), plus the experiment's own numbers (see
+  :func:`experiment_kind`), the paper's numbers under ``paper``, and run metadata;
+- ``logs_<mode>.npz``: every recorded channel;
+- PNG figures redrawing the paper's (Fig. 8, 10, 11, and the surfboard).
+
+Files are written atomically (temporary file, then rename).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import platform
+import subprocess
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from slopebal_drake import metrics as mt
+from slopebal_drake import plotting
+from slopebal_drake.diagram import build_diagram
+from slopebal_drake.run import RunResult, simulate
+from slopebal_drake.scenario import Scenario, validate
+
+# The board motion ramps in over [start, start + ramp_in]; metrics use what follows.
+EXPERIMENT_KINDS = ("impact", "slope", "surfboard", "stand")
+
+
+def experiment_kind(s: Scenario) -> str:
+    """``impact`` (Exp. I), ``surfboard`` (Exp. III, with the bottle), ``slope`` (Exp. II-like:
+    the board moves), or ``stand``."""
+    if s.impact.enabled:
+        return "impact"
+    if s.bottle.enabled:
+        return "surfboard"
+    moves = any(
+        a.offset_deg or a.sinusoids or a.ramp_to_deg is not None
+        for a in (s.board.roll, s.board.pitch)
+    )
+    return "slope" if moves else "stand"
+
+
+def metrics_window_start(s: Scenario) -> float:
+    """First time [s] the experiment's metrics look at: after the board's ramp-in."""
+    return s.board.start_s + s.board.ramp_in_s
+
+
+def _write_atomic(path: Path, write) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=path.suffix)
+    os.close(fd)
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+
+
+def write_json(path: Path, data: dict) -> None:
+    """Write ``data`` as indented JSON, atomically."""
+    def write(tmp):
+        with open(tmp, "w") as f:
+            json.dump(data, f, indent=2, default=_jsonable)
+            f.write("\n")
+    _write_atomic(path, write)
+
+
+def write_npz(path: Path, logs: dict) -> None:
+    """Write the logs as a compressed ``.npz``, atomically."""
+    def write(tmp):
+        with open(tmp, "wb") as f:
+            np.savez_compressed(f, **logs)
+    _write_atomic(path, write)
+
+
+def _jsonable(x):
+    if isinstance(x, np.generic):
+        return x.item()
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    raise TypeError(f"not JSON serialisable: {type(x)}")
+
+
+def run_metadata(s: Scenario) -> dict:
+    """Versions, seed and git commit (when available), for reproducibility."""
+    from importlib.metadata import version
+
+    commit = None
+    try:
+        commit = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
+                                cwd=Path(__file__).parent, timeout=5).stdout.strip() or None
+    except (OSError, subprocess.SubprocessError):
+        pass
+    return {
+        "slopebal_drake": version("slopebal_drake"),
+        "drake": version("drake"),
+        "numpy": np.__version__,
+        "python": platform.python_version(),
+        "git_commit": commit,
+        "seed": s.seed,
+    }
+
+
+def _mode_metrics(kind: str, s: Scenario, result: RunResult, loop) -> dict:
+    logs = result.logs
+    t0 = metrics_window_start(s)
+    out = {}
+    if not logs["t"].size:
+        return out
+    if kind == "impact":
+        t_impact = _impact_time(logs, s)
+        out = mt.impact_metrics(logs, t_impact, result.fell)
+        out["impact_time_s"] = t_impact
+    elif kind == "slope" and logs["t"][-1] > t0:
+        out = mt.slope_metrics(logs, t0)
+    elif kind == "surfboard" and logs["t"][-1] > t0:
+        out = mt.surfboard_metrics(logs, t0, tray_half_size=loop.bottle.tray_half_size)
+    out["ik_failures"] = int(logs["ik_failures"][0][-1])
+    return out
+
+
+def _impact_time(logs: dict, s: Scenario) -> float:
+    """First time after the release when the F/T-measured torque jumps (the strike)."""
+    import math
+
+    from slopebal_drake.props import GRAVITY
+
+    im = s.impact
+    # Time for the bob to swing from the release angle to the impact angle (numerically).
+    phi, w, t, dt = math.radians(im.release_angle_deg), 0.0, 0.0, 1e-4
+    while phi > math.radians(im.impact_angle_deg) and t < 5.0:
+        w += -GRAVITY / im.length_m * math.sin(phi) * dt
+        phi += w * dt
+        t += dt
+    return im.release_time_s + t
+
+
+def summarise(kind: str, per_mode: dict, s: Scenario, results: dict) -> dict:
+    """Combine the per-mode metrics into the ``metrics.json`` layout."""
+    first = next(iter(results.values()))
+    data = {
+        "scenario": dataclasses.asdict(s),
+        "kind": kind,
+        "fell": any(r.fell for r in results.values()),
+        "fall_time_s": min((r.fall_time_s for r in results.values() if r.fall_time_s is not None),
+                           default=None),
+        "duration_s": s.duration_s,
+        "simulated_s": {m: r.sim_time_s for m, r in results.items()},
+        "realtime_factor": float(np.median([r.realtime_factor for r in results.values()])),
+        "errors": {m: r.error for m, r in results.items() if r.error},
+        "metadata": run_metadata(s),
+        "paper": {},
+    }
+    paper_key = {"impact": "experiment_I", "slope": "experiment_II",
+                 "surfboard": "experiment_III"}.get(kind)
+    if paper_key:
+        data["paper"] = mt.PAPER[paper_key]
+    if kind == "impact":
+        data["variants"] = {m: {**per_mode[m], "fall_time_s": results[m].fall_time_s}
+                            for m in per_mode}
+    else:
+        data.update(per_mode[next(iter(per_mode))])
+        data["estimator_mode"] = next(iter(per_mode))
+    del first
+    return data
+
+
+def comparison_rows(data: dict) -> list[tuple[str, str, str]]:
+    """Rows ``(quantity, this run, paper)`` for the printed table and the README."""
+    def rng(x, unit, fmt=".3f"):
+        return f"({x[0]:{fmt}}, {x[1]:{fmt}}) {unit}" if x is not None else "-"
+
+    kind = data["kind"]
+    rows = []
+    if kind == "impact":
+        for mode, v in data["variants"].items():
+            rec = v.get("recovery_time_s")
+            outcome = "falls" if v.get("fell") else (
+                f"recovers in {rec:.2f} s" if rec is not None else "stands, not recovered")
+            rows.append((f"{mode}: outcome", outcome, data["paper"].get(mode, "-")))
+            err = f"{v['max_alpha_est_error_deg']:.2f} deg"
+            rows.append((f"{mode}: max |alpha_est| error", err, "-"))
+            rows.append((f"{mode}: max foot tilt", f"{v['max_foot_tilt_deg']:.2f} deg", "-"))
+    elif kind == "slope":
+        p = data["paper"]
+        rows += [
+            ("fell", str(data["fell"]), "False"),
+            ("mean |d alpha_y^filter/dt|", f"{data['mean_abs_alpha_rate_deg_s']:.2f} deg/s",
+             f"{p['mean_abs_alpha_rate_deg_s']} deg/s"),
+            ("true mean |d board pitch/dt|", f"{data['true_mean_abs_board_rate_deg_s']:.2f} deg/s",
+             "10 deg/s (14 deg p-p, 2.8 s)"),
+            ("x_cop range (F/T)", rng(data["cop_x_range_m"], "m"), rng(p["cop_x_range_m"], "m",
+                                                                       ".2f")),
+            ("waist pitch range", rng(data["waist_pitch_range_deg"], "deg", ".2f"),
+             rng(p["waist_pitch_range_deg"], "deg", ".0f")),
+            ("alpha_y rms error", f"{data['alpha_rms_error_deg']:.2f} deg", "-"),
+        ]
+    elif kind == "surfboard":
+        rows += [
+            ("fell", str(data["fell"]), "False"),
+            ("bottle upright", str(data["bottle_upright"]), "True"),
+            ("bottle max tilt", f"{data['bottle_max_tilt_deg']:.2f} deg", "-"),
+            ("waist roll range", rng(data["waist_roll_range_deg"], "deg", ".2f"), "level"),
+            ("waist pitch range", rng(data["waist_pitch_range_deg"], "deg", ".2f"), "level"),
+        ]
+    else:
+        rows.append(("fell", str(data["fell"]), "-"))
+    rows.append(("real-time factor", f"{data['realtime_factor']:.2f}", "-"))
+    return rows
+
+
+def format_table(rows) -> str:
+    """A plain-text table of ``comparison_rows``."""
+    header = ("quantity", "this run", "paper")
+    widths = [max(len(str(r[i])) for r in [header, *rows]) for i in range(3)]
+    line = "  ".join("-" * w for w in widths)
+    out = ["  ".join(str(h).ljust(w) for h, w in zip(header, widths, strict=True)), line]
+    out += ["  ".join(str(c).ljust(w) for c, w in zip(r, widths, strict=True)) for r in rows]
+    return "\n".join(out)
+
+
+def run_scenario(s: Scenario, out_dir: Path | str, *, progress: bool = True,
+                 plots: bool = True) -> dict:
+    """Run the scenario (once per compared estimator mode) and write its results.
+
+    Returns:
+        The ``metrics.json`` content.
+    """
+    validate(s)
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    kind = experiment_kind(s)
+    modes = s.compare_estimator_modes or [s.controller.estimator_mode]
+    results, per_mode, loops = {}, {}, {}
+    for mode in modes:
+        loop = build_diagram(s, estimator_mode=mode)
+        result = simulate(loop, s.duration_s, progress=progress, label=f"{s.name} [{mode}]")
+        results[mode], loops[mode] = result, loop
+        per_mode[mode] = _mode_metrics(kind, s, result, loop)
+        write_npz(out_dir / f"logs_{mode}.npz", result.logs)
+    data = summarise(kind, per_mode, s, results)
+    write_json(out_dir / "metrics.json", data)
+    if plots:
+        make_plots(kind, {m: r.logs for m, r in results.items()}, s, out_dir, per_mode)
+    return data
+
+
+def make_plots(kind: str, logs_by_mode: dict, s: Scenario, out_dir: Path, per_mode: dict) -> list:
+    """Write the experiment's figures; returns their paths."""
+    paths = []
+    first = next(iter(logs_by_mode.values()))
+    if not first["t"].size:
+        return paths
+    if kind == "impact":
+        t_imp = next(iter(per_mode.values())).get("impact_time_s")
+        fig = plotting.fig8_impact(logs_by_mode, t_impact=t_imp)
+        paths.append(out_dir / "fig8_impact.png")
+        plotting.save(fig, paths[-1])
+    if kind in ("slope", "surfboard", "stand"):
+        fig = plotting.fig10_inclination(first, t_start=metrics_window_start(s))
+        paths.append(out_dir / "fig10_inclination.png")
+        plotting.save(fig, paths[-1])
+        fig = plotting.fig11_cop_attitude(first)
+        paths.append(out_dir / "fig11_cop_attitude.png")
+        plotting.save(fig, paths[-1])
+    if kind == "surfboard":
+        fig = plotting.fig_surfboard(first)
+        paths.append(out_dir / "fig12_surfboard.png")
+        plotting.save(fig, paths[-1])
+    return paths

@@ -1,0 +1,108 @@
+"""Scenario files: the shipped experiments load, and every bad input is a one-line error."""
+
+import pytest
+
+from slopebal_drake.scenario import (
+    Scenario,
+    ScenarioError,
+    builtin_scenarios,
+    load_scenario,
+    scenario_from_yaml_text,
+)
+
+
+def test_shipped_experiments_load():
+    """The three experiments ship with the package and load as typed scenarios."""
+    names = builtin_scenarios()
+    for name in ("experiment_I", "experiment_II", "experiment_III"):
+        assert name in names
+        assert isinstance(load_scenario(name), Scenario)
+
+
+def test_experiment_II_is_the_papers_profile():
+    """Exp. II: pitch from 0 to -14 deg and back, period 2.8 s, >= 4 periods after ramp-in."""
+    s = load_scenario("experiment_II")
+    (sin,) = s.board.pitch.sinusoids
+    start = s.board.pitch.offset_deg + sin.amplitude_deg * 1.0  # phase 90 deg: sin = 1 at t=0
+    lowest = s.board.pitch.offset_deg - sin.amplitude_deg
+    assert sin.phase_deg == 90.0 and start == pytest.approx(0.0) and lowest == pytest.approx(-14)
+    assert sin.period_s == 2.8
+    assert (s.duration_s - s.board.start_s - s.board.ramp_in_s) / sin.period_s >= 4
+
+
+def test_experiment_I_impact_speed_is_the_papers():
+    """Exp. I: 5 kg, 0.75 m, 25 deg release, 5 deg at impact: about 1.15 m/s."""
+    import math
+
+    im = load_scenario("experiment_I").impact
+    g = 9.81
+    v = math.sqrt(2 * g * im.length_m * (math.cos(math.radians(im.impact_angle_deg))
+                                         - math.cos(math.radians(im.release_angle_deg))))
+    assert im.mass_kg == 5.0 and v == pytest.approx(1.15, abs=0.01)
+
+
+BAD_CASES = [
+    ("foo: 1", "foo"),
+    ("duration_s: -1", "duration_s"),
+    ("duration_s: 0", "duration_s"),
+    ("duration_s: .nan", "duration_s"),
+    ("duration_s: .inf", "duration_s"),
+    ("seed: 1.5", "seed"),
+    ("robot_variant: soft", "robot_variant"),
+    ("contact: mesh", "contact"),
+    ("time_step_s: 0.01", "time_step_s"),
+    ("controller: {K_d: hello}", "controller.K_d"),
+    ("controller: {K_d: [225, 0]}", "controller.K_d[1]"),
+    ("controller: {B_d: [-1, 50]}", "controller.B_d[0]"),
+    ("controller: {K_s: [100, 600]}", "controller.K_d[0]"),
+    ("controller: {K_s: [2000, -5]}", "controller.K_s[1]"),
+    ("controller: {filter_cutoff_hz: 500}", "controller.filter_cutoff_hz"),
+    ("controller: {filter_cutoff_hz: 0}", "controller.filter_cutoff_hz"),
+    ("controller: {period_s: 0}", "controller.period_s"),
+    ("controller: {estimator_mode: magic}", "controller.estimator_mode"),
+    ("controller: {cop_region: [-0.07, 0.10, -0.09, 0.09]}", "controller.cop_region"),
+    ("controller: {cop_region: [-0.03, 0.14, -0.09, 0.09]}", "controller.cop_region"),
+    ("controller: {cop_region: [-0.03, 0.10, -0.13, 0.09]}", "controller.cop_region"),
+    ("board: {pitch: {offset_deg: 40}}", "board.pitch"),
+    ("board: {roll: {sinusoids: [{amplitude_deg: 20}, {amplitude_deg: 15}]}}", "board.roll"),
+    ("board: {pitch: {sinusoids: [{period_s: 0}]}}", "board.pitch.sinusoids[0].period_s"),
+    ("board: {pitch: {sinusoids: [{amplitude_deg: x}]}}",
+     "board.pitch.sinusoids[0].amplitude_deg"),
+    ("impact: 3", "impact"),
+    ("impact: {mass_kg: 0}", "impact.mass_kg"),
+    ("impact: {direction: up}", "impact.direction"),
+    ("impact: {release_angle_deg: 4}", "impact.release_angle_deg"),
+    ("impact: {enabled: 3}", "impact.enabled"),
+    ("bottle: {height_m: -0.2}", "bottle.height_m"),
+    ("compare_estimator_modes: [logic, magic]", "compare_estimator_modes[1]"),
+]
+
+
+@pytest.mark.parametrize("text, field", BAD_CASES, ids=[c[1] for c in BAD_CASES])
+def test_bad_scenario_is_one_line_error_naming_field(text, field):
+    """Each bad value is a ScenarioError whose single-line message names the field."""
+    with pytest.raises(ScenarioError) as info:
+        scenario_from_yaml_text(text)
+    message = str(info.value)
+    assert "\n" not in message
+    assert field in message
+
+
+def test_unknown_scenario_name_lists_the_choices():
+    """An unknown experiment name names the shipped ones."""
+    with pytest.raises(ScenarioError, match="experiment_II"):
+        load_scenario("experiment_IV")
+
+
+def test_missing_file_is_reported(tmp_path):
+    """A missing YAML path is a ScenarioError, not an OSError."""
+    with pytest.raises(ScenarioError, match="not found"):
+        load_scenario(tmp_path / "nope.yaml")
+
+
+def test_file_errors_name_the_file(tmp_path):
+    """Errors from a file carry its name."""
+    path = tmp_path / "mine.yaml"
+    path.write_text("controller: {K_d: [1, 2, 3]}\n")
+    with pytest.raises(ScenarioError, match="mine.yaml: controller.K_d"):
+        load_scenario(path)
