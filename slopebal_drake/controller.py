@@ -43,7 +43,7 @@ from dataclasses import dataclass, field
 from pydrake.systems.framework import Diagram, DiagramBuilder
 
 from slopebal_drake.systems.attitude_compensator import AttitudeCompensator
-from slopebal_drake.systems.com_inverse_kinematics import ComInverseKinematics, IkParams
+from slopebal_drake.systems.com_inverse_kinematics import ComIkParams, ComInverseKinematics
 from slopebal_drake.systems.discrete_admittance import AdmittanceParams, DiscreteAdmittance
 from slopebal_drake.systems.foot_force_torque_resultant import (
     FootForceTorqueParams,
@@ -61,7 +61,7 @@ class ControllerParams:
     estimator: EstimatorParams = field(default_factory=EstimatorParams)
     filter: FilterParams = field(default_factory=FilterParams)
     admittance: AdmittanceParams = field(default_factory=AdmittanceParams)
-    ik: IkParams = field(default_factory=IkParams)
+    ik: ComIkParams = field(default_factory=ComIkParams)
 
 
 @dataclass
@@ -82,7 +82,7 @@ SENSOR_INPUTS = ("wrench_left", "wrench_right", "imu_orientation", "q")
 
 
 def build_controller(params: ControllerParams, actuated_joint_names: list[str],
-                     kinematic_plant=None) -> Controller:
+                     kinematic_plant=None, posture=None) -> Controller:
     """Build the controller sub-diagram.
 
     Args:
@@ -92,6 +92,8 @@ def build_controller(params: ControllerParams, actuated_joint_names: list[str],
             ``desired_state``.
         kinematic_plant: the controller's kinematic model (rigid URDF, ``MultibodyPlant(0.0)``)
             for the estimator's forward kinematics; built when None.
+        posture: link-side posture (23) [rad] at which the IK locks the upper body and starts;
+            the nominal posture when None.
 
     Returns:
         A :class:`Controller` whose diagram exports the sensor inputs ``wrench_left``,
@@ -106,7 +108,9 @@ def build_controller(params: ControllerParams, actuated_joint_names: list[str],
     lowpass = builder.AddNamedSystem("filter", InclinationFilter(params.filter))
     compensator = builder.AddNamedSystem("compensator", AttitudeCompensator())
     admittance = builder.AddNamedSystem("admittance", DiscreteAdmittance(params.admittance))
-    ik = builder.AddNamedSystem("ik", ComInverseKinematics(params.ik, actuated_joint_names))
+    ik = builder.AddNamedSystem(
+        "ik", ComInverseKinematics(actuated_joint_names, params.ik, posture)
+    )
 
     builder.ExportInput(resultant.GetInputPort("wrench_left"), "wrench_left")
     builder.ExportInput(resultant.GetInputPort("wrench_right"), "wrench_right")

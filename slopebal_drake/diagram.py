@@ -92,12 +92,13 @@ def sensor_config_from_scenario(s: Scenario) -> SensorConfig:
 
 
 def controller_params_from_scenario(s: Scenario, nominal_com_B: np.ndarray,
-                                    mass_above_sensors: float,
+                                    mass: float,
                                     estimator_mode: str | None = None) -> ControllerParams:
     """Controller parameters from the scenario and the robot's nominal COM.
 
     The admittance's pendulum length ``l`` is the distance from B's origin to the nominal COM,
-    ``m`` the mass the F/T sensors carry; its initial state is the nominal COM's lean, so that
+    ``m`` the robot's whole mass (the IK places the whole robot's COM); its initial state
+    is the nominal COM's lean, so that
     the first COM reference equals the nominal COM and the first IK solution is the nominal
     posture.
     """
@@ -106,12 +107,12 @@ def controller_params_from_scenario(s: Scenario, nominal_com_B: np.ndarray,
     theta0 = (math.atan2(-nominal_com_B[1], nominal_com_B[2]),
               math.atan2(nominal_com_B[0], nominal_com_B[2]))
     g = 9.81
-    tau0 = tuple(-mass_above_sensors * g * l * math.sin(th) for th in theta0)
+    tau0 = tuple(-mass * g * l * math.sin(th) for th in theta0)
     base = AdmittanceParams.for_variant(s.robot_variant)
     admittance = AdmittanceParams(
         K_d=tuple(c.K_d), B_d=tuple(c.B_d),
         K_s=base.K_s if c.K_s is None else tuple(c.K_s),
-        m=mass_above_sensors, l=l, T=c.period_s, compliant=c.compliant,
+        m=mass, l=l, T=c.period_s, compliant=c.compliant,
         theta_d_init=theta0, tau_init=tau0,
     )
     xm, xp, ym, yp = c.cop_region
@@ -304,7 +305,7 @@ def build_diagram(scenario: Scenario, *, estimator_mode: str | None = None,
 
     sensors = add_sensors(builder, handles, sensor_config_from_scenario(scenario))
 
-    # Nominal COM in B, and the mass the F/T sensors carry, from the default pose.
+    # Nominal COM in B and the robot's mass, from the default pose.
     ctx = plant.CreateDefaultContext()
     com_W = plant.CalcCenterOfMassPositionInWorld(ctx, [robot])
     X_WB = m.base_frame_from_feet(
@@ -312,9 +313,9 @@ def build_diagram(scenario: Scenario, *, estimator_mode: str | None = None,
     )
     com_B = X_WB.inverse().multiply(com_W)
     mass_total = plant.CalcTotalMass(ctx, [robot])
-    mass_feet = sum(plant.GetBodyByName(n, robot).default_mass() for n in m.FOOT_BODIES)
-    params = controller_params_from_scenario(scenario, com_B, mass_total - mass_feet, mode)
-    controller = build_controller(params, m.actuated_joint_names(plant, robot))
+    params = controller_params_from_scenario(scenario, com_B, mass_total, mode)
+    controller = build_controller(params, m.actuated_joint_names(plant, robot),
+                                  posture=handles.posture)
     builder.AddNamedSystem("controller", controller.diagram)
     ctrl = controller.diagram
     builder.Connect(sensors.ft.GetOutputPort("wrench_left"), ctrl.GetInputPort("wrench_left"))
