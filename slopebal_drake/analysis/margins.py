@@ -1,0 +1,476 @@
+"""Stability margins, closed-loop eigenvalues, plots and stability maps of a discrete loop.
+
+Everything here takes a discrete linear open loop: a Drake ``LinearSystem`` (e.g. from
+:func:`slopebal_drake.analysis.linearization.discrete_linearization`), a python-control
+``StateSpace``, or a tuple ``(A, B, C, D, dt)``; the margins themselves come from
+python-control (``control.stability_margins``), not from code written here.
+
+Loop convention.  The open loop ``G`` is the system obtained by breaking the loop at one input
+(for the balance controller: the admittance's torque input, i.e. the F/T feedback): input
+``u`` = the signal the controller receives, output ``y`` = what the loop would feed it.  The
+physical loop closes with ``u = feedback_sign * y`` (``+1``: a plain wire).  python-control's
+margins assume negative feedback, so the loop transfer is ``L = -feedback_sign * G`` and the
+closed loop is ``feedback(L, 1)`` (poles of ``A - B (I + D)^-1 C`` for ``L``).
+
+Units: frequencies in rad/s (python-control scales discrete systems by ``dt``), gain margin
+in dB, phase margin in degrees, delay margin in ms.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import control
+import matplotlib
+import numpy as np
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+LoopLike = object  # LinearSystem | control.StateSpace | tuple (A, B, C, D, dt)
+
+
+def as_state_space(system: LoopLike) -> control.StateSpace:
+    """A discrete python-control ``StateSpace`` from a Drake LinearSystem, StateSpace or tuple.
+
+    Raises:
+        ValueError: if the system is continuous (``dt`` is 0 or None).
+    """
+    if isinstance(system, control.StateSpace):
+        ss = system
+    elif isinstance(system, tuple | list):
+        A, B, C, D, dt = system
+        ss = control.ss(np.atleast_2d(A), np.atleast_2d(B), np.atleast_2d(C), np.atleast_2d(D), dt)
+    else:  # pydrake LinearSystem (A(), B(), C(), D(), time_period())
+        ss = control.ss(system.A(), system.B(), system.C(), system.D(), system.time_period())
+    if not ss.dt:
+        raise ValueError("margins: the system must be discrete (dt > 0)")
+    return ss
+
+
+def loop_transfer(open_loop: LoopLike, *, feedback_sign: float = 1.0) -> control.StateSpace:
+    """The loop transfer ``L = -feedback_sign * G`` in python-control's negative-feedback form."""
+    G = as_state_space(open_loop)
+    return control.ss(G.A, G.B, -feedback_sign * G.C, -feedback_sign * G.D, G.dt)
+
+
+def with_delay(L: LoopLike, periods: int) -> control.StateSpace:
+    """``L`` in series with ``periods`` samples of pure delay ``z^-d`` on its input (SISO)."""
+    L = as_state_space(L)
+    d = int(periods)
+    if d <= 0:
+        return L
+    if L.ninputs != 1:
+        raise ValueError("with_delay: SISO loops only")
+    A = np.eye(d, k=-1)
+    B = np.zeros((d, 1))
+    B[0, 0] = 1.0
+    C = np.zeros((1, d))
+    C[0, -1] = 1.0
+    delay = control.ss(A, B, C, np.zeros((1, 1)), L.dt)
+    return control.series(delay, L)
+
+
+def closed_loop_matrix(L: LoopLike) -> np.ndarray:
+    """State matrix of ``feedback(L, 1)``: ``A - B (I + D)^-1 C`` (numpy; for fast maps)."""
+    L = as_state_space(L)
+    m = L.D.shape[0]
+    return L.A - L.B @ np.linalg.solve(np.eye(m) + L.D, L.C)
+
+
+def closed_loop_eigenvalues(L: LoopLike) -> np.ndarray:
+    """Poles of the closed loop ``control.feedback(L, 1)`` (complex, in z)."""
+    return np.asarray(control.feedback(as_state_space(L), 1).poles())
+
+
+def max_abs_eig(L: LoopLike) -> float:
+    """Largest closed-loop ``|z|`` (< 1: asymptotically stable)."""
+    return float(np.abs(np.linalg.eigvals(closed_loop_matrix(L))).max())
+
+
+@dataclass(frozen=True)
+class Margins:
+    """Classical margins of a loop transfer ``L`` (negative feedback), from python-control.
+
+    Attributes:
+        gain_margin_db: python-control's gain margin (the phase crossover whose gain is
+            closest to 0 dB), ``20 log10(gm)`` [dB]; ``inf`` without phase crossover.
+        phase_margin_deg: python-control's phase margin [deg] (the gain crossover with the
+            smallest ``|pm|``).
+        delay_margin_ms: smallest added pure delay that destabilises a stable loop [ms]:
+            ``min_k (pm_k mod 360 deg) / w_k`` over all gain crossovers ``w_k``; 0 if the closed
+            loop is already unstable; ``inf`` without gain crossover.
+        max_abs_eig: largest closed-loop ``|z|``.
+        stable: ``max_abs_eig < 1``.
+        gain_crossover_rad_s: frequency of the reported phase margin [rad/s] (nan if none).
+        phase_crossover_rad_s: frequency of the reported gain margin [rad/s] (nan if none).
+        delay_crossover_rad_s: frequency of the crossover that sets the delay margin [rad/s].
+    """
+
+    gain_margin_db: float
+    phase_margin_deg: float
+    delay_margin_ms: float
+    max_abs_eig: float
+    stable: bool
+    gain_crossover_rad_s: float
+    phase_crossover_rad_s: float
+    delay_crossover_rad_s: float
+
+    def as_dict(self) -> dict:
+        """JSON-safe dict (non-finite numbers become None)."""
+        out = {}
+        for key, value in asdict(self).items():
+            if isinstance(value, bool):
+                out[key] = value
+            else:
+                value = float(value)
+                out[key] = value if math.isfinite(value) else None
+        return out
+
+
+def compute_margins(L: LoopLike) -> Margins:
+    """Gain, phase and delay margins and the closed-loop spectral radius of ``L``.
+
+    Args:
+        L: the loop transfer in negative-feedback form (see :func:`loop_transfer`).
+
+    Returns:
+        :class:`Margins`.
+    """
+    L = as_state_space(L)
+    gm, pm, _sm, wpc, wgc, _wms = control.stability_margins(L)
+    _gms, pms, _sms, _wpcs, wgcs, _wmss = control.stability_margins(L, returnall=True)
+    rho = max_abs_eig(L)
+    stable = rho < 1.0
+    gm = float(gm)
+    gain_margin_db = 20.0 * math.log10(gm) if gm > 0 and math.isfinite(gm) else math.inf
+    delay_margin_s, w_delay = math.inf, math.nan
+    pms, wgcs = np.atleast_1d(pms), np.atleast_1d(wgcs)
+    for pm_k, w_k in zip(pms, wgcs, strict=True):
+        if not (w_k > 0 and math.isfinite(pm_k)):
+            continue
+        delay_k = math.radians(float(pm_k) % 360.0) / float(w_k)
+        if delay_k < delay_margin_s:
+            delay_margin_s, w_delay = delay_k, float(w_k)
+    if not stable:
+        delay_margin_s = 0.0
+    return Margins(
+        gain_margin_db=gain_margin_db,
+        phase_margin_deg=float(pm) if math.isfinite(float(pm)) else math.inf,
+        delay_margin_ms=1e3 * delay_margin_s,
+        max_abs_eig=rho,
+        stable=bool(stable),
+        gain_crossover_rad_s=float(wgc) if np.isfinite(wgc) else math.nan,
+        phase_crossover_rad_s=float(wpc) if np.isfinite(wpc) else math.nan,
+        delay_crossover_rad_s=w_delay,
+    )
+
+
+# ---- figures -----------------------------------------------------------------------------------
+
+
+def _omega_grid(L: control.StateSpace, n: int = 2000) -> np.ndarray:
+    return np.logspace(-1.0, math.log10(0.999 * math.pi / L.dt), n)
+
+
+def bode_figure(L: LoopLike, *, omega: np.ndarray | None = None, title: str = "") -> plt.Figure:
+    """Bode plot of ``L`` (magnitude [dB], phase [deg] vs frequency [rad/s], up to Nyquist)."""
+    L = as_state_space(L)
+    omega = _omega_grid(L) if omega is None else np.asarray(omega)
+    resp = L.frequency_response(omega)
+    mag = np.abs(np.asarray(resp.complex).reshape(-1))
+    phase = np.degrees(np.unwrap(np.angle(np.asarray(resp.complex).reshape(-1))))
+    m = compute_margins(L)
+    fig, axes = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
+    axes[0].semilogx(omega, 20 * np.log10(mag))
+    axes[0].axhline(0.0, color="k", lw=0.8)
+    axes[0].set_ylabel("|L| [dB]")
+    axes[1].semilogx(omega, phase)
+    lo, hi = float(phase.min()), float(phase.max())
+    for k in range(math.floor((lo + 180.0) / 360.0), math.ceil((hi + 180.0) / 360.0) + 1):
+        axes[1].axhline(-180.0 + 360.0 * k, color="k", lw=0.6, ls=":")
+    axes[1].set_ylim(lo - 20.0, hi + 20.0)
+    axes[1].set_ylabel("phase L [deg]")
+    axes[1].set_xlabel("frequency [rad/s]")
+    for ax in axes:
+        if math.isfinite(m.gain_crossover_rad_s):
+            ax.axvline(m.gain_crossover_rad_s, color="C1", lw=0.8, ls="--",
+                       label="gain crossover (PM)" if ax is axes[0] else None)
+        if math.isfinite(m.phase_crossover_rad_s):
+            ax.axvline(m.phase_crossover_rad_s, color="C2", lw=0.8, ls="--",
+                       label="phase crossover (GM)" if ax is axes[0] else None)
+    axes[0].legend(loc="upper left", fontsize=8)
+    axes[0].set_title(
+        f"{title}\nGM {m.gain_margin_db:.3g} dB, PM {m.phase_margin_deg:.3g} deg, "
+        f"DM {m.delay_margin_ms:.3g} ms, max|z| {m.max_abs_eig:.6f}",
+        fontsize=10,
+    )
+    fig.tight_layout()
+    return fig
+
+
+def nyquist_figure(L: LoopLike, *, title: str = "", radius: float = 3.0) -> plt.Figure:
+    """Nyquist plot of ``L(e^{j w T})``, ``w`` from 0 to Nyquist and mirrored, with -1 marked.
+
+    The view is clipped to ``|s| <= radius`` (open-loop poles on the unit circle, e.g. an
+    undamped compliant plant, send the curve to infinity).
+    """
+    L = as_state_space(L)
+    omega = np.concatenate([[1e-3], _omega_grid(L, 6000)])
+    z = np.exp(1j * omega * L.dt)
+    values = np.array([complex(np.asarray(L(zk)).reshape(-1)[0]) for zk in z])
+    fig, ax = plt.subplots(figsize=(6, 6))
+    ax.plot(values.real, values.imag, "C0", label="L, w > 0")
+    ax.plot(values.real, -values.imag, "C0--", lw=0.8, label="L, w < 0")
+    ax.plot([-1.0], [0.0], "r+", ms=12, mew=2, label="-1")
+    t = np.linspace(0, 2 * np.pi, 200)
+    ax.plot(np.cos(t), np.sin(t), color="0.7", lw=0.6)
+    ax.set_xlim(-radius, radius)
+    ax.set_ylim(-radius, radius)
+    ax.set_aspect("equal")
+    ax.set_xlabel("Re L")
+    ax.set_ylabel("Im L")
+    ax.legend(loc="upper right", fontsize=8)
+    ax.set_title(title)
+    fig.tight_layout()
+    return fig
+
+
+def eigenvalue_figure(L: LoopLike, *, title: str = "", zoom: float | None = 0.25) -> plt.Figure:
+    """Closed-loop eigenvalues (and open-loop poles) with the unit circle; right: a zoom at 1."""
+    L = as_state_space(L)
+    cl = np.linalg.eigvals(closed_loop_matrix(L))
+    ol = np.linalg.eigvals(L.A)
+    ncols = 2 if zoom else 1
+    fig, axes = plt.subplots(1, ncols, figsize=(6 * ncols, 5.5), squeeze=False)
+    t = np.linspace(0, 2 * np.pi, 400)
+    for j, ax in enumerate(axes[0]):
+        ax.plot(np.cos(t), np.sin(t), "k", lw=0.8)
+        ax.plot(ol.real, ol.imag, "x", color="0.5", label="open-loop poles")
+        ax.plot(cl.real, cl.imag, "o", mfc="none", color="C3", label="closed-loop eigenvalues")
+        ax.set_aspect("equal")
+        ax.set_xlabel("Re z")
+        ax.set_ylabel("Im z")
+        if j == 1:
+            ax.set_xlim(1 - zoom, 1 + 0.2 * zoom)
+            ax.set_ylim(-0.6 * zoom, 0.6 * zoom)
+            ax.set_title("zoom near z = 1")
+    axes[0][0].legend(loc="lower left", fontsize=8)
+    axes[0][0].set_title(f"{title}  max|z| = {np.abs(cl).max():.6f}")
+    fig.tight_layout()
+    return fig
+
+
+# ---- stability maps ----------------------------------------------------------------------------
+
+
+def stability_map(
+    loop_factory: Callable[[float, float], LoopLike],
+    x_values: Sequence[float],
+    y_values: Sequence[float],
+) -> np.ndarray:
+    """Closed-loop ``max |z|`` over a grid.
+
+    Args:
+        loop_factory: ``(x, y) -> L`` (the loop transfer, negative-feedback form), e.g.
+            ``(K_d, B_d)`` or ``(B_d, delay_periods)``.
+        x_values: first parameter values (columns).
+        y_values: second parameter values (rows).
+
+    Returns:
+        array (len(y_values), len(x_values)) of ``max |z|``.
+    """
+    rho = np.empty((len(y_values), len(x_values)))
+    for i, y in enumerate(y_values):
+        for j, x in enumerate(x_values):
+            rho[i, j] = max_abs_eig(loop_factory(x, y))
+    return rho
+
+
+def stability_map_figure(
+    x_values: Sequence[float],
+    y_values: Sequence[float],
+    rho: np.ndarray,
+    *,
+    xlabel: str,
+    ylabel: str,
+    title: str = "",
+    vlines: Sequence[tuple[float, str]] = (),
+    curves: Sequence[tuple[np.ndarray, np.ndarray, str]] = (),
+    points: Sequence[tuple[float, float, str]] = (),
+) -> plt.Figure:
+    """``log10(max |z|)`` as an image with the stability boundary ``max |z| = 1`` in black.
+
+    Args:
+        x_values, y_values, rho: as from :func:`stability_map`.
+        xlabel, ylabel, title: labels.
+        vlines: ``(x, label)`` vertical lines (e.g. ``K_d = K_s``).
+        curves: ``(x, y, label)`` lines (e.g. a damping-ratio curve).
+        points: ``(x, y, label)`` markers (e.g. the paper's gains).
+    """
+    x, y = np.asarray(x_values, float), np.asarray(y_values, float)
+    fig, ax = plt.subplots(figsize=(7.5, 5.5))
+    data = np.log10(np.clip(rho, 1e-6, None))
+    lim = max(1e-4, float(np.nanmax(np.abs(np.clip(data, -0.01, 0.01)))))
+    mesh = ax.pcolormesh(x, y, data, shading="nearest", cmap="RdBu_r", vmin=-lim, vmax=lim)
+    fig.colorbar(mesh, ax=ax, label="log10 max|z|  (> 0: unstable)")
+    if np.nanmin(rho) < 1.0 < np.nanmax(rho):
+        ax.contour(x, y, rho, levels=[1.0], colors="k", linewidths=1.5)
+    for xv, label in vlines:
+        ax.axvline(xv, color="k", ls="--", lw=1.0)
+        ax.annotate(label, (xv, y[-1]), xytext=(3, -12), textcoords="offset points", fontsize=8)
+    for cx, cy, label in curves:
+        ax.plot(cx, cy, "g-.", lw=1.2, label=label)
+    for px, py, label in points:
+        ax.plot([px], [py], "k*", ms=12, label=label)
+    ax.set_xlim(x[0], x[-1])
+    ax.set_ylim(y[0], y[-1])
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title + "  (black: max|z| = 1)")
+    if curves or points:
+        ax.legend(loc="upper left", fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+# ---- the reduced model (Fig. 3), per axis ------------------------------------------------------
+
+
+def reduced_loop_transfer(params, *, sensing_delay_periods: int = 0, method: str = "autodiff"):
+    """Loop transfer of the reduced model, from the Drake diagram broken at ``tau_in``.
+
+    ``method="closed_form"`` uses :func:`~slopebal_drake.analysis.reduced_model.
+    closed_form_state_space` (any gains, e.g. ``K_d >= K_s``); the others are those of
+    :func:`~slopebal_drake.analysis.reduced_model.linearize_reduced`.
+    """
+    from slopebal_drake.analysis import reduced_model as rm
+
+    if method == "closed_form":
+        G = rm.closed_form_state_space(
+            params, sensing_delay_periods=sensing_delay_periods, open_loop=True
+        )
+    else:
+        G = rm.linearize_reduced(
+            params, sensing_delay_periods=sensing_delay_periods, open_loop=True, method=method
+        )
+    return loop_transfer(G, feedback_sign=+1.0)
+
+
+def run_reduced_margins(out_dir: str | Path, *, grid: int = 61) -> dict:
+    """Margins of the reduced model per axis, and its plots, written to ``out_dir``.
+
+    Sagittal: the paper's 110 N m/rad, 50 N m s/rad; lateral: 225, 135 (with that axis'
+    ``K_s``, see :class:`~slopebal_drake.analysis.reduced_model.ReducedModelParams`).  The loop is
+    linearised from the Drake diagram (AutoDiffXd of the one-period map) and broken at the
+    admittance's torque input.
+
+    Files: ``reduced_<axis>_{bode,nyquist,eigenvalues}.png``,
+    ``reduced_<axis>_map_Kd_Bd.png`` (K_d up to 1.5 K_s, closed form: the Drake block rejects
+    K_d >= K_s) and ``reduced_<axis>_map_delay.png`` (B_d x added sensing delay 0..10 samples).
+
+    Args:
+        out_dir: folder for the PNGs (created).
+        grid: points per axis of the K_d x B_d map.
+
+    Returns:
+        ``{"sagittal": {...}, "lateral": {...}}``, each with ``gain_margin_db``,
+        ``phase_margin_deg``, ``delay_margin_ms``, ``max_abs_eig`` (the ``reduced`` entry of
+        ``margins.json``) plus ``stable``, crossover frequencies, the gains and ``K_s``.
+    """
+    from slopebal_drake.analysis import reduced_model as rm
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    result = {}
+    for axis in ("y", "x"):
+        name = rm.AXIS_NAMES[axis]
+        p = rm.ReducedModelParams.paper(axis)
+        L = reduced_loop_transfer(p)
+        m = compute_margins(L)
+        entry = m.as_dict()
+        entry.update(K_d=p.K_d, B_d=p.B_d, K_s=p.K_s, I=p.I, damping_ratio=p.damping_ratio)
+        result[name] = entry
+        label = f"reduced {name} (K_d {p.K_d:g}, B_d {p.B_d:g}, K_s {p.K_s:g})"
+        for kind, fig in (
+            ("bode", bode_figure(L, title=label)),
+            ("nyquist", nyquist_figure(L, title=label)),
+            ("eigenvalues", eigenvalue_figure(L, title=label)),
+        ):
+            fig.savefig(out / f"reduced_{name}_{kind}.png", dpi=110)
+            plt.close(fig)
+        fig = reduced_gain_map_figure(p, grid=grid)
+        fig.savefig(out / f"reduced_{name}_map_Kd_Bd.png", dpi=110)
+        plt.close(fig)
+        fig = reduced_delay_map_figure(p, grid=grid)
+        fig.savefig(out / f"reduced_{name}_map_delay.png", dpi=110)
+        plt.close(fig)
+    return result
+
+
+def reduced_gain_map(params, K_d_values, B_d_values, *, sensing_delay_periods: int = 0):
+    """``max |z|`` of the reduced loop over ``K_d x B_d`` (closed form), rows = B_d."""
+
+    def factory(K_d, B_d):
+        return reduced_loop_transfer(
+            params.replace(K_d=K_d, B_d=B_d),
+            sensing_delay_periods=sensing_delay_periods,
+            method="closed_form",
+        )
+
+    return stability_map(factory, K_d_values, B_d_values)
+
+
+def reduced_gain_map_figure(params, *, grid: int = 61) -> plt.Figure:
+    """The K_d x B_d stability map of the reduced model, K_d in (0, 1.5 K_s]."""
+    K_d = np.linspace(1.5 * params.K_s / grid, 1.5 * params.K_s, grid)
+    B_d = np.linspace(0.0, 3.0 * max(params.B_d, math.sqrt(params.K_d * params.I)), grid)[1:]
+    rho = reduced_gain_map(params, K_d, B_d)
+    zeta_half = np.sqrt(K_d * params.I)  # B_d at damping ratio 0.5
+    return stability_map_figure(
+        K_d,
+        B_d,
+        rho,
+        xlabel="K_d [N m/rad]",
+        ylabel="B_d [N m s/rad]",
+        title=f"reduced {params.axis}-axis, K_s {params.K_s:g}, I {params.I:.3g}",
+        vlines=[(params.K_s, "K_d = K_s")],
+        curves=[(K_d, zeta_half, "damping ratio 0.5")],
+        points=[(params.K_d, params.B_d, "paper gains")],
+    )
+
+
+def reduced_delay_map_figure(params, *, grid: int = 61, max_delay: int = 10) -> plt.Figure:
+    """``max |z|`` over B_d x added sensing delay (0..max_delay samples), K_d fixed."""
+    B_d = np.linspace(0.0, 3.0 * max(params.B_d, math.sqrt(params.K_d * params.I)), grid)[1:]
+    delays = np.arange(0, max_delay + 1)
+
+    def factory(b, d):
+        return reduced_loop_transfer(
+            params.replace(B_d=b), sensing_delay_periods=int(d), method="closed_form"
+        )
+
+    rho = stability_map(factory, B_d, delays)
+    return stability_map_figure(
+        B_d,
+        delays,
+        rho,
+        xlabel="B_d [N m s/rad]",
+        ylabel="added sensing delay [samples of T]",
+        title=f"reduced {params.axis}-axis, K_d {params.K_d:g}",
+        points=[(params.B_d, 0.0, "paper gains")],
+    )
+
+
+def write_margins_json(out_dir: str | Path, **sections: dict) -> Path:
+    """Merge ``sections`` (e.g. ``reduced=...``, ``full=...``) into ``out_dir/margins.json``."""
+    path = Path(out_dir) / "margins.json"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    data = json.loads(path.read_text()) if path.exists() else {}
+    data.update(sections)
+    path.write_text(json.dumps(data, indent=2, sort_keys=True) + "\n")
+    return path
