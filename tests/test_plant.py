@@ -1,0 +1,161 @@
+"""The robot on the actuated board: profiles, standing stability, board tracking."""
+
+import math
+import xml.etree.ElementTree as ET
+
+import numpy as np
+import pytest
+
+from slopebal_drake.paths import models_dir
+from slopebal_drake.robot.board import AxisProfile, BoardProfile, Sinusoid, evaluate_profile
+from slopebal_drake.stand import StandConfig, simulate_stand
+
+G = 9.81
+RNG_SEED = 20240613
+
+
+def _weight_above_sensors(urdf_name: str) -> float:
+    """m g of every URDF link except the two sole plates below the F/T sensors [N]."""
+    root = ET.parse(models_dir() / urdf_name).getroot()
+    masses = {
+        link.get("name"): float(link.find("inertial/mass").get("value"))
+        for link in root.findall("link")
+    }
+    return G * (sum(masses.values()) - masses["l_foot"] - masses["r_foot"])
+
+
+# ---------------------------------------------------------------------------------------------
+# Board profiles (pure functions).
+# ---------------------------------------------------------------------------------------------
+def test_flat_profile_is_zero():
+    for t in (0.0, 0.3, 5.0, 100.0):
+        np.testing.assert_array_equal(evaluate_profile(BoardProfile.flat(), t), np.zeros(4))
+
+
+def test_paper_profile_after_ramp_in_is_14_deg_peak_to_peak_at_2_8_s():
+    p = BoardProfile.paper_experiment_ii(ramp_in=1.0)
+    t = np.linspace(1.0, 1.0 + 2.8, 2801)
+    pitch = np.array([evaluate_profile(p, ti)[1] for ti in t])
+    expected = math.radians(-7.0) + math.radians(7.0) * np.cos(2 * math.pi * t / 2.8)
+    np.testing.assert_allclose(pitch, expected, atol=1e-12)
+    assert math.degrees(pitch.max() - pitch.min()) == pytest.approx(14.0, abs=1e-3)
+    assert pitch.max() <= 1e-12  # leans the robot back: alpha_y from 0 to -14 deg
+    assert evaluate_profile(p, 0.0)[1] == 0.0 and evaluate_profile(p, 0.0)[3] == 0.0
+
+
+def test_profile_rate_is_derivative_of_angle():
+    rng = np.random.default_rng(RNG_SEED)
+    p = BoardProfile(
+        roll=AxisProfile(offset=0.05, sinusoids=(Sinusoid(0.1, 2.0, 0.3), Sinusoid(0.02, 0.7))),
+        pitch=AxisProfile(ramp_to=-0.2, ramp_rate=0.1),
+        start=0.5,
+        ramp_in=1.2,
+    )
+    h = 1e-6
+    for t in rng.uniform(0.0, 6.0, 50):
+        numeric = (evaluate_profile(p, t + h)[:2] - evaluate_profile(p, t - h)[:2]) / (2 * h)
+        np.testing.assert_allclose(evaluate_profile(p, t)[2:], numeric, atol=1e-6)
+
+
+def test_ramp_reaches_angle_at_rate_and_holds():
+    angle, rate = math.radians(10.0), math.radians(5.0)
+    p = BoardProfile.ramp("roll", angle, rate, ramp_in=0.5)
+    t = np.linspace(0.0, 4.0, 4001)
+    x = np.array([evaluate_profile(p, ti) for ti in t])
+    assert np.max(np.abs(x[:, 2])) == pytest.approx(rate, rel=1e-9)
+    assert x[-1, 0] == pytest.approx(angle, abs=1e-12) and x[-1, 2] == 0.0
+    # Duration = angle / rate + the ramp-in of the corners; then constant.
+    done = t[np.argmax(np.isclose(x[:, 0], angle, rtol=0.0, atol=1e-12))]
+    assert done == pytest.approx(angle / rate + 0.5, abs=2e-3)
+    assert np.all(np.diff(x[:, 0]) >= 0.0)
+    np.testing.assert_array_equal(x[:, 1], 0.0)
+
+
+def test_ramp_in_is_smooth_from_rest():
+    p = BoardProfile.sinusoid("pitch", math.radians(5.0), 1.0, ramp_in=1.0)
+    x = np.array([evaluate_profile(p, t) for t in np.linspace(0.0, 2.0, 20001)])
+    assert np.max(np.abs(np.diff(x[:, 3]))) < 1e-3  # no jump in the commanded rate
+    np.testing.assert_array_equal(evaluate_profile(p, 0.0), 0.0)
+
+
+# ---------------------------------------------------------------------------------------------
+# Standing on the level board, 5 s, joint controllers alone.
+# ---------------------------------------------------------------------------------------------
+@pytest.fixture(scope="module", params=["point", "hydroelastic"])
+def stand5(request):
+    return simulate_stand(StandConfig(duration=5.0, contact=request.param))
+
+
+def test_stand_does_not_fall(stand5):
+    z = stand5.signal("pelvis_z")
+    assert stand5.t[-1] == pytest.approx(5.0, abs=0.011)
+    assert np.all(np.isfinite(z))
+    assert z.min() > 0.45  # the pelvis starts 0.506 m above the board
+    assert np.degrees(stand5.signal("pelvis_tilt").max()) < 5.0
+    assert not stand5.metrics["fell"]
+
+
+def test_stand_pelvis_height_drift_below_5_mm(stand5):
+    z = stand5.signal("pelvis_z")
+    assert np.max(np.abs(z - z[0])) < 5e-3
+
+
+def test_stand_foot_slip_below_1_mm(stand5):
+    for s in "lr":
+        xy = np.vstack([stand5.signal(f"{s}_foot_board_x"), stand5.signal(f"{s}_foot_board_y")])
+        assert np.max(np.linalg.norm(xy - xy[:, :1], axis=0)) < 1e-3
+
+
+def test_stand_ft_vertical_forces_sum_to_weight_above_sensors(stand5):
+    weight = _weight_above_sensors("coman_like.urdf")
+    after_first_steps = stand5.t >= 0.05
+    fz = stand5.wrench_left[5] + stand5.wrench_right[5]
+    assert np.max(np.abs(fz[after_first_steps] - weight)) / weight < 0.01
+    # Both feet carry load (f_z > 0: the foot pushes up on the leg).
+    assert np.all(stand5.wrench_left[5, after_first_steps] > 0.3 * weight / 2)
+    assert np.all(stand5.wrench_right[5, after_first_steps] > 0.3 * weight / 2)
+
+
+@pytest.mark.parametrize("contact", ["point", "hydroelastic"])
+def test_rigid_variant_stands(contact):
+    r = simulate_stand(StandConfig(duration=1.0, contact=contact, variant="rigid"))
+    z = r.signal("pelvis_z")
+    assert np.max(np.abs(z - z[0])) < 5e-3
+    assert np.degrees(r.signal("pelvis_tilt").max()) < 5.0
+
+
+# ---------------------------------------------------------------------------------------------
+# Board tracking with the robot standing on it.
+# ---------------------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def tracking():
+    """Experiment II profile, 1 s ramp-in + one 2.8 s period, legs following the board pitch."""
+    config = StandConfig(
+        duration=3.9,
+        board_profile=BoardProfile.paper_experiment_ii(ramp_in=1.0),
+        follow_board_pitch=True,
+        log_period=2e-3,
+    )
+    return simulate_stand(config)
+
+
+def test_board_tracking_error_below_0_2_deg_on_14_deg_2_8_s_profile(tracking):
+    t = tracking.t
+    expected = np.where(
+        t >= 1.0,
+        math.radians(-7.0) + math.radians(7.0) * np.cos(2 * math.pi * t / 2.8),
+        np.nan,
+    )
+    pitch = tracking.signal("board_pitch")
+    roll = tracking.signal("board_roll")
+    late = t >= 1.0
+    assert np.degrees(pitch[late].max() - pitch[late].min()) > 13.9
+    assert np.degrees(np.max(np.abs(pitch[late] - expected[late]))) < 0.2
+    # During the ramp-in too, against the commanded profile, and roll stays level.
+    assert np.degrees(np.max(np.abs(pitch - tracking.board_desired[1]))) < 0.2
+    assert np.degrees(np.max(np.abs(roll))) < 0.2
+
+
+def test_robot_stays_up_while_board_moves(tracking):
+    assert not tracking.metrics["fell"]
+    assert tracking.signal("pelvis_z").min() > 0.45
