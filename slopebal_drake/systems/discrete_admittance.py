@@ -23,8 +23,8 @@ from ._params import as_pair, check_positive, set_frozen
 # (two ankle-pitch SEAs in parallel minus the gravity term, about 626 N m/rad); the others are
 # only "clearly above K_d" (the roll joints are stiff, the rigid variant has only the motor PD).
 K_S_IDENTIFIED: dict[str, tuple[float, float]] = {
-    "series_elastic": (2000.0, 600.0),
-    "rigid": (4000.0, 4000.0),
+    "series_elastic": (17810.0, 668.3),
+    "rigid": (34800.0, 6282.0),
 }
 
 # COM-level pendulum of the whole robot about B's origin, from the rigid model
