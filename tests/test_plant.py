@@ -159,3 +159,55 @@ def test_board_tracking_error_below_0_2_deg_on_14_deg_2_8_s_profile(tracking):
 def test_robot_stays_up_while_board_moves(tracking):
     assert not tracking.metrics["fell"]
     assert tracking.signal("pelvis_z").min() > 0.45
+
+
+# ---------------------------------------------------------------------------------------------
+# Series-elastic joint under a known static load.
+# ---------------------------------------------------------------------------------------------
+@pytest.mark.parametrize(
+    ("joint", "link", "torque", "stiffness"),
+    [("l_knee", "l_shank", 8.0, 395.46), ("r_elbow", "r_elbow_link", -3.0, 120.0)],
+)
+def test_sea_joint_deflects_by_load_over_stiffness(joint, link, torque, stiffness):
+    """Pelvis welded, no gravity, a pure moment about the joint axis (y) on the link."""
+    from pydrake.common.value import AbstractValue
+    from pydrake.multibody.math import SpatialForce
+    from pydrake.multibody.plant import (
+        AddMultibodyPlant,
+        ExternallyAppliedSpatialForce,
+        MultibodyPlantConfig,
+    )
+    from pydrake.systems.analysis import Simulator
+    from pydrake.systems.framework import DiagramBuilder
+    from pydrake.systems.primitives import ConstantValueSource, ConstantVectorSource
+
+    from slopebal_drake.robot import model
+
+    builder = DiagramBuilder()
+    plant, _ = AddMultibodyPlant(
+        MultibodyPlantConfig(time_step=1e-3, discrete_contact_approximation="sap"), builder
+    )
+    robot = model.add_robot(plant, "series_elastic")
+    plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("pelvis"))
+    plant.mutable_gravity_field().set_gravity_vector([0.0, 0.0, 0.0])
+    plant.Finalize()
+    zero = ConstantVectorSource(np.zeros(2 * plant.num_actuators()))
+    builder.Connect(
+        builder.AddSystem(zero).get_output_port(), plant.get_desired_state_input_port(robot)
+    )
+    load = ExternallyAppliedSpatialForce()
+    load.body_index = plant.GetBodyByName(link).index()
+    load.p_BoBq_B = np.zeros(3)
+    load.F_Bq_W = SpatialForce(np.array([0.0, torque, 0.0]), np.zeros(3))
+    src = builder.AddSystem(ConstantValueSource(AbstractValue.Make([load])))
+    builder.Connect(src.get_output_port(), plant.get_applied_spatial_force_input_port())
+    diagram = builder.Build()
+    sim = Simulator(diagram)
+    pc = plant.GetMyContextFromRoot(sim.get_context())
+    spring = plant.GetJointByName(joint)
+    samples = []
+    for t in np.arange(2.0, 3.0, 0.01):  # mean over the last second (lightly damped ringing)
+        sim.AdvanceTo(t)
+        samples.append(spring.get_angle(pc))
+    expected = torque / stiffness
+    assert np.mean(samples) == pytest.approx(expected, rel=0.05)
