@@ -57,7 +57,6 @@ from slopebal_drake.robot.plant import (
 )
 
 AXES = ("x", "y")  # two-axis values are [x (lateral), y (sagittal)]
-GRAVITY = 9.81  # [m/s^2], the plant's default gravity magnitude
 
 
 @dataclass(frozen=True)
@@ -294,7 +293,7 @@ def identify_K_s(
         raise ValueError(f"variant must be one of {m.VARIANTS} (got {variant!r})")
     start = time.perf_counter()
     rig = _Rig(variant, config)
-    g = GRAVITY
+    g = float(np.linalg.norm(rig.plant.gravity_field().gravity_vector()))
     zero = rig.run(np.zeros(3))
     l = float(np.linalg.norm(zero[1]))
     mgl = rig.mass * g * l
@@ -354,7 +353,8 @@ def summary(result: KsIdentification) -> str:
     lines = [
         f"{result.variant}: K_s = [x {result.K_s[0]:.1f}, y {result.K_s[1]:.1f}] N m/rad "
         f"(m = {result.m:.3f} kg, l = {result.l:.4f} m, "
-        f"m g l = {result.m * result.g * result.l:.1f} N m, push at {result.push_height:.3f} m, {result.wall_time:.1f} s wall)"
+        f"m g l = {result.m * result.g * result.l:.1f} N m, push at {result.push_height:.3f} m, "
+        f"{result.wall_time:.1f} s wall)"
     ]
     for axis in AXES:
         f = result.fits[axis]
