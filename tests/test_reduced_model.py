@@ -1,0 +1,367 @@
+"""The reduced model of Fig. 3: the pendulum (3) closed by DiscreteAdmittance, against eq. (5).
+
+Expectations are computed here, not taken from the package: the plant step is written out from
+(3) with semi-implicit Euler, the ideal response of (4) is simulated by a separate continuous
+system, and the discrete state space of (3) with (11), (12), (14) is derived below
+(:func:`hand_state_space`) by composing the update equations as linear functionals.
+
+Measured (see the xfail reasons): the paper's gains do NOT give a stable loop in this model.
+The discrete law (11)-(12) leaves a lightly damped mode near ``sqrt(K_s / (B_d T))`` rad/s which
+is unstable whenever the virtual damping ratio ``B_d / (2 sqrt(K_d I))`` exceeds 0.5; the
+paper's gains have 0.76 (sagittal) and 1.43 (lateral) with I = 9.84 kg m^2.  The claim of eq. (5)
+is therefore tested on a grid inside the stable region, and the paper's gains are xfail.
+"""
+
+import math
+
+import numpy as np
+import pytest
+from pydrake.systems.analysis import Simulator
+from scipy.optimize import linear_sum_assignment
+
+from slopebal_drake.analysis.linearization import discrete_linearization
+from slopebal_drake.analysis.reduced_model import (
+    CompliantPendulum,
+    ReducedModelParams,
+    SensingDelay,
+    TorquePulse,
+    VirtualSpringDamper,
+    closed_form_state_space,
+    linearize_reduced,
+    make_reduced_loop,
+    simulate_reduced,
+    simulate_virtual_spring_damper,
+)
+
+RNG_SEED = 20240917
+RMS_TOLERANCE = 0.05  # eq. (5) claim: within 5 % RMS of the ideal response
+LINEAR_RTOL = 1e-6
+
+
+# ---- the hand derivation -----------------------------------------------------------------------
+
+
+def hand_state_space(p: ReducedModelParams, *, delay: int = 0, input_name: str = "tau_in"):
+    """Discrete state space of the loop about upright, composed from the update equations.
+
+    Every quantity is a row vector acting on ``z = [q, q_dot, theta_d(i-1), tau(i-1),
+    s_1..s_d, u]`` (``s_j``: measured torque j samples ago; ``u``: the input).
+
+    Args:
+        p: the model.
+        delay: extra samples of delay on the measured torque.
+        input_name: ``"tau_in"``: loop broken at the admittance's torque input (u goes to the
+            admittance, output = the measured torque it would see); ``"tau_ext"``: loop
+            closed, u = external torque on the pendulum, output = ``[q, q_dot]``.
+
+    Returns:
+        ``(A, B, C)``.
+    """
+    n = 4 + delay
+    e = np.eye(n + 1)
+    q, q_dot, theta_prev, tau_prev, u = e[0], e[1], e[2], e[3], e[n]
+    I = p.m * p.l**2 + p.I_c
+    mgl = p.m * p.g * p.l
+    K_s, K_d, B_d, T = p.K_s, p.K_d, p.B_d, p.T
+    # eq. (7): the spring torque on the pendulum, with theta_d held = admittance state.
+    tau_plant = -K_s * (q - theta_prev)
+    tau_ext = u if input_name == "tau_ext" else 0 * u
+    # eq. (3), sin(q) ~ q, semi-implicit Euler.
+    q_ddot = (tau_ext + mgl * q + tau_plant) / I
+    q_dot_next = q_dot + T * q_ddot
+    q_next = q + T * q_dot_next
+    tau_seen = tau_plant if delay == 0 else e[4 + delay - 1]
+    tau_in = u if input_name == "tau_in" else tau_seen
+    # eq. (14) linearised (q0 = q0_dot = alpha = 0), backward difference of tau, (12), (11).
+    tau_g = mgl * (theta_prev - tau_in / K_s)
+    tau_dot = (tau_in - tau_prev) / T
+    A_i = (K_d - K_s) / K_s * tau_in + B_d / K_s * tau_dot - tau_g
+    theta_next = T / (K_d * T + B_d) * A_i + B_d / (K_d * T + B_d) * theta_prev
+    rows = [q_next, q_dot_next, theta_next, tau_in]
+    if delay:
+        rows.append(tau_plant)
+        rows += [e[4 + j - 1] for j in range(1, delay)]
+    M = np.array(rows)
+    if input_name == "tau_in":
+        C = tau_seen[None, :n]
+    else:
+        C = np.array([q[:n], q_dot[:n]])
+    return M[:, :n], M[:, n:], C
+
+
+def _assert_eigenvalues_close(a, b, rtol):
+    cost = np.abs(a[:, None] - b[None, :])
+    rows, cols = linear_sum_assignment(cost)
+    err = np.abs(a[rows] - b[cols]) / np.maximum(np.abs(b[cols]), 1e-12)
+    assert err.max() < rtol, f"eigenvalues differ by {err.max():.3g} relative"
+
+
+def _stable_params(**changes):
+    """Sagittal defaults at damping ratio 0.3 (B_d = 0.6 sqrt(K_d I)): in the stable region."""
+    p = ReducedModelParams()
+    return p.replace(**{"B_d": 0.6 * math.sqrt(p.K_d * p.I), **changes})
+
+
+# ---- blocks ------------------------------------------------------------------------------------
+
+
+def test_blocks_convert_to_autodiff():
+    """All three new blocks, and the closed-loop diagram, are scalar-convertible."""
+    p = ReducedModelParams()
+    for system in (CompliantPendulum(p), SensingDelay(p.T, 3, 1), VirtualSpringDamper(p)):
+        assert system.ToAutoDiffXdMaybe() is not None
+    assert make_reduced_loop(p, sensing_delay_periods=2).diagram.ToAutoDiffXdMaybe() is not None
+
+
+def test_pendulum_ports_and_feedthrough():
+    """The plant's ports have the documented sizes; only theta_d -> tau is feedthrough."""
+    plant = CompliantPendulum(ReducedModelParams())
+    sizes = {plant.get_input_port(i).get_name(): plant.get_input_port(i).size()
+             for i in range(plant.num_input_ports())}
+    assert sizes == {"theta_d": 1, "tau_ext": 1, "alpha": 1}
+    assert plant.get_state_output_port().size() == 2
+    assert plant.get_tau_output_port().size() == 1
+    tau_out = plant.get_tau_output_port().get_index()
+    assert plant.HasDirectFeedthrough(plant.get_theta_d_input_port().get_index(), tau_out)
+    assert not plant.HasDirectFeedthrough(plant.get_tau_ext_input_port().get_index(), tau_out)
+    assert not plant.HasDirectFeedthrough(
+        plant.get_theta_d_input_port().get_index(), plant.get_state_output_port().get_index()
+    )
+
+
+def test_pendulum_step_is_semi_implicit_euler_of_eq3():
+    """One update = semi-implicit Euler of I q'' = tau_ext + m g l sin(q+alpha) + K_s(theta_d-q)."""
+    rng = np.random.default_rng(RNG_SEED)
+    p = ReducedModelParams(
+        m=rng.uniform(20, 40), l=rng.uniform(0.4, 0.7), K_s=rng.uniform(300, 3000)
+    )
+    plant = CompliantPendulum(p)
+    context = plant.CreateDefaultContext()
+    for _ in range(5):
+        q, q_dot, theta_d, tau_ext, alpha = rng.uniform(-0.3, 0.3, size=5) * [1, 5, 1, 50, 1]
+        plant.set_state(context, q, q_dot)
+        plant.get_theta_d_input_port().FixValue(context, [theta_d])
+        plant.get_tau_ext_input_port().FixValue(context, [tau_ext])
+        plant.get_alpha_input_port().FixValue(context, [alpha])
+        I = p.m * p.l**2 + p.I_c
+        q_ddot = (tau_ext + p.m * p.g * p.l * math.sin(q + alpha) + p.K_s * (theta_d - q)) / I
+        q_dot_next = q_dot + p.T * q_ddot
+        expected = [q + p.T * q_dot_next, q_dot_next]
+        got = plant.EvalUniquePeriodicDiscreteUpdate(context).get_vector(0).CopyToVector()
+        np.testing.assert_allclose(got, expected, rtol=1e-13, atol=1e-15)
+
+
+def test_measured_torque_is_the_base_torque_on_the_pendulum():
+    """tau = -K_s (q - theta_d): COM ahead of the reference (q > theta_d) gives tau < 0 (eq. 7)."""
+    p = ReducedModelParams()
+    plant = CompliantPendulum(p)
+    context = plant.CreateDefaultContext()
+    plant.set_state(context, 0.02, 0.0)
+    plant.get_theta_d_input_port().FixValue(context, [0.005])
+    tau = plant.get_tau_output_port().Eval(context)[0]
+    assert tau == pytest.approx(-p.K_s * (0.02 - 0.005), rel=1e-14)
+    assert tau < 0
+
+
+def test_sensing_delay_adds_exactly_d_samples():
+    """SensingDelay(T, 3) read by a discrete block at tick k gives its input at tick k - 3."""
+    p = ReducedModelParams()
+    delay = SensingDelay(p.T, 3, 1)
+    context = delay.CreateDefaultContext()
+    outputs = []
+    for k in range(8):
+        outputs.append(delay.get_output_port().Eval(context)[0])
+        delay.get_input_port().FixValue(context, [float(k + 1)])
+        context.SetDiscreteState(delay.EvalUniquePeriodicDiscreteUpdate(context).get_vector(0)
+                                 .CopyToVector())
+    assert outputs == [0.0, 0.0, 0.0, 1.0, 2.0, 3.0, 4.0, 5.0]
+
+
+# ---- eq. (5): the closed loop replicates the virtual system ------------------------------------
+
+
+def _rms_errors(p, t_final=3.0):
+    """Relative RMS error of q vs the ideal (4), for an impulse and for a pulse."""
+    H = 1.0  # [N m s]
+    pulse = [TorquePulse(t_start=0.1, duration=0.1, torque=20.0)]
+    errors = {}
+    for name, kw in (("impulse", dict(impulse=H)), ("pulse", dict(pulses=pulse))):
+        real = simulate_reduced(p, t_final, **kw)
+        ideal = simulate_virtual_spring_damper(p, t_final, **kw)
+        assert np.array_equal(real["t"], ideal["t"])
+        e, ref = real["q"] - ideal["q"], ideal["q"]
+        errors[name] = float(np.sqrt(np.mean(e**2)) / np.sqrt(np.mean(ref**2)))
+    return errors
+
+
+GRID_K_D = (50.0, 225.0, 550.0)  # < K_s = 600 N m/rad (sagittal default)
+GRID_ZETA = (0.2, 0.45)  # virtual damping ratios inside the stable region (< 0.5)
+
+
+@pytest.mark.parametrize("K_d", GRID_K_D)
+@pytest.mark.parametrize("zeta", GRID_ZETA)
+def test_closed_loop_replicates_virtual_spring_damper_on_grid(K_d, zeta):
+    """eq. (5): q of pendulum + admittance within 5 % RMS of the ideal (4), pulse and impulse."""
+    p = ReducedModelParams()
+    p = p.replace(K_d=K_d, B_d=zeta * 2 * math.sqrt(K_d * p.I))
+    errors = _rms_errors(p)
+    assert max(errors.values()) < RMS_TOLERANCE, errors
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason=(
+        "measured: the paper's gains give an unstable loop in this model, max|z| = 1.00145 "
+        "(sagittal, zeta 0.76) and 1.00601 (lateral, zeta 1.43); relative RMS error of q vs (4) "
+        "over 3 s: sagittal 0.128 (impulse) / 0.009 (pulse), lateral 3.4e4 / 4.5e2 (diverged)"
+    ),
+)
+@pytest.mark.parametrize("axis", ["y", "x"])
+def test_paper_gains_replicate_virtual_spring_damper(axis):
+    """eq. (5) at the paper's gains (110/50 sagittal, 225/135 lateral): within 5 % RMS."""
+    errors = _rms_errors(ReducedModelParams.paper(axis))
+    assert max(errors.values()) < RMS_TOLERANCE, errors
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason=(
+        "measured at zeta 0.3 (stable): after an impulse the virtual energy rises by 1.1e-5 E0 "
+        "in the first period (the admittance acts one period late), by up to 4.1e-4 E0 in one "
+        "step and 2.8e-3 E0 above its running minimum later (the lightly damped ~170 rad/s mode "
+        "of the discrete law); (4) integrated by the same semi-implicit Euler never increases"
+    ),
+)
+def test_virtual_energy_never_increases_after_disturbance():
+    """Passivity: with no input after an impulse, 0.5 I q_dot^2 + 0.5 K_d q^2 never increases."""
+    p = _stable_params()
+    log = simulate_reduced(p, 3.0, impulse=1.0)
+    I = p.m * p.l**2 + p.I_c
+    E = 0.5 * I * log["q_dot"] ** 2 + 0.5 * p.K_d * log["q"] ** 2
+    assert np.diff(E).max() <= 1e-9 * E[0]
+
+
+def test_virtual_energy_is_dissipated_where_stable():
+    """After an impulse (stable gains) the virtual energy falls below 1 % of its start in 3 s.
+
+    The weaker, dissipative half of the passivity claim (the strict one is xfail above).
+    """
+    p = _stable_params()
+    log = simulate_reduced(p, 3.0, impulse=1.0)
+    I = p.m * p.l**2 + p.I_c
+    E = 0.5 * I * log["q_dot"] ** 2 + 0.5 * p.K_d * log["q"] ** 2
+    assert E[-1] < 0.01 * E[0]
+    assert E.max() < 1.01 * E[0]
+
+
+def test_gravity_compensated_on_a_slope():
+    """On a 5 deg slope with q0 = -alpha, the upright pose (q = -alpha, tau = 0) stays put."""
+    alpha = math.radians(5.0)
+    log = simulate_reduced(_stable_params(), 1.0, q_init=-alpha, alpha=alpha)
+    np.testing.assert_allclose(log["q"], -alpha, atol=1e-12)
+    np.testing.assert_allclose(log["tau"], 0.0, atol=1e-9)
+
+
+def test_gravity_compensated_after_push_on_a_slope():
+    """On a 5 deg slope, after a pulse the pendulum returns to the upright q = -alpha."""
+    alpha = math.radians(5.0)
+    p = _stable_params()
+    log = simulate_reduced(p, 4.0, q_init=-alpha, alpha=alpha,
+                           pulses=[TorquePulse(0.1, 0.1, 20.0)])
+    deviation = np.abs(log["q"] + alpha)
+    assert deviation.max() > 0.01
+    assert deviation[-1] < 0.01 * deviation.max()
+
+
+# ---- linearisation -----------------------------------------------------------------------------
+
+
+def test_closed_loop_diagram_is_not_a_difference_equation_system():
+    """Two stateful blocks: Drake's Linearize is refused with ValueError (never SystemExit)."""
+    loop = make_reduced_loop(ReducedModelParams())
+    assert loop.diagram.IsDifferenceEquationSystem()[0] is False
+    context = loop.diagram.CreateDefaultContext()
+    for name in ("tau_ext", "q0", "q0_dot", "alpha"):
+        loop.diagram.GetInputPort(name).FixValue(context, [0.0])
+    with pytest.raises(ValueError, match="difference-equation"):
+        discrete_linearization(loop.diagram, context, method="drake")
+
+
+@pytest.mark.parametrize("method", ["autodiff", "simulator_fd", "blockwise"])
+@pytest.mark.parametrize("delay", [0, 2])
+@pytest.mark.parametrize("input_name", ["tau_in", "tau_ext"])
+def test_drake_linearisation_matches_hand_derivation(method, delay, input_name):
+    """A, B, C of the Drake diagram equal the hand-derived state space within 1e-6 relative."""
+    p = ReducedModelParams()
+    lin = linearize_reduced(p, sensing_delay_periods=delay, open_loop=input_name == "tau_in",
+                            method=method)
+    A, B, C = hand_state_space(p, delay=delay, input_name=input_name)
+    assert lin.time_period() == p.T
+    for got, expected in ((lin.A(), A), (lin.B(), B), (lin.C(), C)):
+        assert got.shape == expected.shape
+        scale = max(np.abs(expected).max(), 1e-300)
+        assert np.abs(got - expected).max() <= LINEAR_RTOL * scale
+
+
+@pytest.mark.parametrize("axis", ["y", "x"])
+def test_closed_loop_eigenvalues_match_hand_derivation(axis):
+    """Closed-loop eigenvalues (Drake, paper gains per axis) equal the hand ones within 1e-6."""
+    p = ReducedModelParams.paper(axis)
+    lin = linearize_reduced(p, open_loop=False)
+    A, _, _ = hand_state_space(p, input_name="tau_ext")
+    _assert_eigenvalues_close(np.linalg.eigvals(lin.A()), np.linalg.eigvals(A), LINEAR_RTOL)
+
+
+def test_package_closed_form_matches_hand_derivation():
+    """closed_form_state_space (used by the stability maps) equals the hand one, incl. K_d > K_s."""
+    rng = np.random.default_rng(RNG_SEED)
+    for _ in range(5):
+        p = ReducedModelParams(K_d=rng.uniform(10, 1200), B_d=rng.uniform(-20, 200),
+                               K_s=rng.uniform(300, 3000), I_c=rng.uniform(0, 3))
+        d = int(rng.integers(0, 4))
+        A, B, C, _, T = closed_form_state_space(p, sensing_delay_periods=d, open_loop=True)
+        Ah, Bh, Ch = hand_state_space(p, delay=d)
+        np.testing.assert_allclose(A, Ah, rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(B, Bh, rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(C, Ch, rtol=1e-12, atol=1e-15)
+
+
+def test_simulation_follows_the_linear_map():
+    """A small impulse: the Simulator's q equals the hand-derived linear recursion (event order)."""
+    p = _stable_params()
+    H = 0.05  # [N m s]
+    log = simulate_reduced(p, 1.0, impulse=H)
+    A, _, _ = hand_state_space(p, input_name="tau_ext")
+    I = p.m * p.l**2 + p.I_c
+    x = np.array([0.0, H / I, 0.0, 0.0])
+    q = []
+    for _ in log["t"]:
+        q.append(x[0])
+        x = A @ x
+    np.testing.assert_allclose(log["q"], q, rtol=0, atol=1e-6 * np.abs(q).max())
+
+
+def test_reduced_loop_exports_documented_ports():
+    """Closed and open builds export the documented ports; the open one adds tau_in."""
+    for open_loop, extra in ((False, set()), (True, {"tau_in"})):
+        d = make_reduced_loop(ReducedModelParams(), open_loop=open_loop).diagram
+        inputs = {d.get_input_port(i).get_name() for i in range(d.num_input_ports())}
+        outputs = {d.get_output_port(i).get_name() for i in range(d.num_output_ports())}
+        assert inputs == {"tau_ext", "q0", "q0_dot", "alpha"} | extra
+        assert outputs == {"state", "theta_d", "tau"}
+
+
+def test_unused_axis_stays_at_rest():
+    """The admittance channel without a pendulum keeps theta_d = tau(i-1) = 0 during a push."""
+    p = _stable_params()
+    loop = make_reduced_loop(p)
+    simulator = Simulator(loop.diagram)
+    context = simulator.get_mutable_context()
+    loop.diagram.GetInputPort("tau_ext").FixValue(context, [20.0])
+    for name in ("q0", "q0_dot", "alpha"):
+        loop.diagram.GetInputPort(name).FixValue(context, [0.0])
+    simulator.AdvanceTo(0.2)
+    x = loop.admittance.GetMyContextFromRoot(context).get_discrete_state(0).CopyToVector()
+    used, unused = p.axis_index, 1 - p.axis_index
+    assert abs(x[used]) > 1e-3  # theta_d of the used channel moved
+    assert x[unused] == 0.0 and x[2 + unused] == 0.0
