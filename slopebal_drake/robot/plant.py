@@ -74,6 +74,8 @@ class PlantConfig:
     settle_time: float = 2.0
 
     def __post_init__(self):
+        if self.posture is not None:  # hashable, so settled states can be cached per config
+            object.__setattr__(self, "posture", tuple(float(x) for x in self.posture))
         if self.variant not in m.VARIANTS:
             raise ValueError(f"variant must be one of {m.VARIANTS}, got {self.variant!r}")
         if self.contact not in CONTACT_MODELS:
