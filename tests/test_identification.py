@@ -3,12 +3,9 @@
 The admittance's per-variant defaults (``AdmittanceParams.for_variant``) are the values this
 identification produced; re-running it must give them back within 10 %.  One identification per
 variant (both axes, 9 settled pushes) takes about 6-10 s on the 2-core machine.  Notebook 01 (the
-blocks' responses and the identification plot) is executed here in its short mode.
+blocks' responses and the identification plot) is executed by tests/test_notebooks.py.
 """
 
-from pathlib import Path
-
-import nbformat
 import numpy as np
 import pytest
 
@@ -41,28 +38,3 @@ def test_pushes_deflect_the_com_in_the_torque_direction(identified):
         assert np.all(np.sign(np.diff(fit.tau_ext[1:])) > 0)  # forces are sorted ascending
         order = np.argsort(fit.tau_ext)
         assert np.all(np.diff(fit.q[order]) > 0)
-
-
-NOTEBOOK = Path(__file__).resolve().parent.parent / "notebooks" / "01_blocks_and_Ks.ipynb"
-
-
-def test_notebook_01_is_committed_without_outputs():
-    nb = nbformat.read(NOTEBOOK, as_version=4)
-    for cell in nb.cells:
-        if cell.cell_type == "code":
-            assert cell.outputs == [] and cell.execution_count is None
-
-
-@pytest.mark.notebook
-def test_notebook_01_runs_in_test_mode(monkeypatch):
-    from nbclient import NotebookClient
-
-    monkeypatch.setenv("SLOPEBAL_TEST_MODE", "1")
-    nb = nbformat.read(NOTEBOOK, as_version=4)
-    client = NotebookClient(
-        nb,
-        timeout=300,
-        kernel_name="python3",
-        resources={"metadata": {"path": str(NOTEBOOK.parent)}},
-    )
-    client.execute()
