@@ -283,7 +283,7 @@ def base_frame_from_feet(X_WL, X_WR):
     x = RL[:, 0] + RR[:, 0]
     x -= z * (x @ z)
     x /= np.linalg.norm(x)
-    y = np.cross(z, x)
+    y = np.array([z[1] * x[2] - z[2] * x[1], z[2] * x[0] - z[0] * x[2], z[0] * x[1] - z[1] * x[0]])
     p = 0.5 * (X_WL.multiply(P_FOOT_SOLE) + X_WR.multiply(P_FOOT_SOLE))
     return RigidTransform(RotationMatrix(np.column_stack([x, y, z])), p)
 

@@ -59,8 +59,9 @@ class PlantConfig:
         use_sampled_output_ports: MultibodyPlantConfig option (see drake notes §2, §6).
         settle_time: [s] if > 0, the default robot state is the static equilibrium found by
             simulating the posture hold for this long on the static initial board with extra
-            spring damping (:func:`settled_robot_positions`); the series-elastic robot then
-            starts with its springs already deflected instead of swaying. 0 disables it.
+            spring damping (:func:`settled_robot_positions`; series-elastic variant only, with
+            point contact); the robot then starts with its springs already deflected instead
+            of swaying. 0 disables it.
     """
 
     variant: str = "series_elastic"
@@ -189,7 +190,7 @@ def build_robot_on_board(
     else:
         posture = m.upright_stance_posture(float(alpha0[0]), float(alpha0[1]))
     set_default_stance(plant, robot, posture, alpha0)
-    if config.settle_time > 0.0:
+    if config.settle_time > 0.0 and config.variant == "series_elastic":
         plant.SetDefaultPositions(robot, settled_robot_positions(config))
 
     source = builder.AddNamedSystem("board_profile", BoardProfileSource(config.board_profile))
@@ -216,8 +217,9 @@ def _settled(config: PlantConfig) -> tuple[float, ...]:
     from pydrake.systems.framework import DiagramBuilder
 
     alpha0 = evaluate_profile(config.board_profile, 0.0)[:2]
+    # Point contact settles 3-4x faster; the springs' equilibrium is the same to ~1e-5 rad.
     static = dataclasses.replace(
-        config, board_profile=BoardProfile.static(*alpha0), settle_time=0.0
+        config, board_profile=BoardProfile.static(*alpha0), settle_time=0.0, contact="point"
     )
     builder = DiagramBuilder()
     h = build_robot_on_board(builder, static)
@@ -239,7 +241,8 @@ def settled_robot_positions(config: PlantConfig) -> np.ndarray:
     board held static at the profile's initial angles, with the spring damping raised to
     :data:`SETTLE_SPRING_DAMPING` so the sway dies out; cached per configuration.
     """
-    return np.array(_settled(dataclasses.replace(config, settle_time=float(config.settle_time))))
+    key = dataclasses.replace(config, settle_time=float(config.settle_time), contact="point")
+    return np.array(_settled(key))
 
 
 def set_default_stance(plant, robot, posture, board_angles=(0.0, 0.0)) -> None:

@@ -46,6 +46,13 @@ SUMMARY_FIELDS: tuple[str, ...] = (
 SUMMARY_INDEX = {name: i for i, name in enumerate(SUMMARY_FIELDS)}
 
 
+def _cross(a, b) -> np.ndarray:
+    """3-vector cross product (numpy's np.cross costs ~50 us per call)."""
+    return np.array(
+        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+    )
+
+
 def inclination_from_base(R_WB) -> np.ndarray:
     """Terrain inclination ``[alpha_x, alpha_y]`` [rad] of ``B`` (eq. 19, errata applied).
 
@@ -118,6 +125,7 @@ class GroundTruth(LeafSystem):
         self._plant = plant
         self._robot = robot
         self._ctx = plant.CreateDefaultContext()
+        self._last_x = None
         self._feet = [plant.GetBodyByName(n, robot) for n in m.FOOT_BODIES]
         self._foot_indices = {int(b.index()) for b in self._feet}
         self._pelvis = plant.GetBodyByName(m.PELVIS_BODY, robot)
@@ -166,7 +174,11 @@ class GroundTruth(LeafSystem):
 
     # -- kinematics on the private context --------------------------------------------------
     def _sync(self, context):
-        self._plant.SetPositionsAndVelocities(self._ctx, self._x.Eval(context))
+        x = self._x.Eval(context)
+        if self._last_x is not None and np.array_equal(x, self._last_x):
+            return  # keep the private context's kinematics cache
+        self._plant.SetPositionsAndVelocities(self._ctx, x)
+        self._last_x = np.array(x)
 
     def _pose(self, context, body) -> RigidTransform:
         self._sync(context)
@@ -224,7 +236,7 @@ class GroundTruth(LeafSystem):
                 continue
             fi = info.contact_force() if b else -info.contact_force()  # force on the foot
             f += fi
-            tau += np.cross(info.contact_point(), fi)
+            tau += _cross(info.contact_point(), fi)
         for i in range(results.num_hydroelastic_contacts()):
             info = results.hydroelastic_contact_info(i)
             surface = info.contact_surface()
@@ -236,15 +248,15 @@ class GroundTruth(LeafSystem):
             sign = 1.0 if a else -1.0
             fi, mi = sign * F.translational(), sign * F.rotational()
             f += fi
-            tau += mi + np.cross(surface.centroid(), fi)
+            tau += mi + _cross(surface.centroid(), fi)
         return f, tau
 
-    def _cop(self, context):
+    def _cop(self, context, X_WB=None):
         f_W, tau_W = self.contact_wrench_W(context)
-        X_WB = self._X_WB(context)
+        X_WB = self._X_WB(context) if X_WB is None else X_WB
         p = X_WB.translation()
         R_BW = X_WB.rotation().inverse()
-        tau_B = R_BW.multiply(tau_W - np.cross(p, f_W))
+        tau_B = R_BW.multiply(tau_W - _cross(p, f_W))
         f_B = R_BW.multiply(f_W)
         if f_B[2] <= 1e-6:
             return np.full(2, np.nan), f_B
@@ -253,7 +265,7 @@ class GroundTruth(LeafSystem):
     def _summary(self, context, output):
         X_WB = self._X_WB(context)
         com_W = self._com_W(context)
-        cop, f_B = self._cop(context)
+        cop, f_B = self._cop(context, X_WB)
         X_WP = self._pose(context, self._pelvis)
         out = np.concatenate(
             [
