@@ -168,10 +168,12 @@ def test_negative_damping_is_unstable():
     assert isinstance(_stable().admittance_params(), AdmittanceParams)
 
 
-@pytest.mark.parametrize("K_d", [50.0, 300.0, 600.0, 900.0])
-def test_stability_boundary_is_damping_ratio_one_half(K_d):
+@pytest.mark.parametrize("axis", ["y", "x"])
+@pytest.mark.parametrize("K_d_over_K_s", [0.075, 0.45, 1.0, 1.5])
+def test_stability_boundary_is_damping_ratio_one_half(K_d_over_K_s, axis):
     """Measured boundary: stable at zeta 0.45, unstable at 0.55, on both sides of K_d = K_s."""
-    p = ReducedModelParams()  # K_s = 600 N m/rad
+    p = ReducedModelParams.paper(axis)
+    K_d = K_d_over_K_s * p.K_s
 
     def rho(zeta):
         return max_abs_eig(_hand_loop(p.replace(K_d=K_d, B_d=2 * zeta * math.sqrt(K_d * p.I))))

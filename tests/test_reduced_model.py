@@ -194,15 +194,16 @@ def _rms_errors(p, t_final=3.0):
     return errors
 
 
-GRID_K_D = (50.0, 225.0, 550.0)  # < K_s = 600 N m/rad (sagittal default)
+GRID_K_D_OVER_K_S = (0.075, 0.34, 0.9)  # K_d / K_s < 1 (sagittal default K_s)
 GRID_ZETA = (0.2, 0.45)  # virtual damping ratios inside the stable region (< 0.5)
 
 
-@pytest.mark.parametrize("K_d", GRID_K_D)
+@pytest.mark.parametrize("K_d_over_K_s", GRID_K_D_OVER_K_S)
 @pytest.mark.parametrize("zeta", GRID_ZETA)
-def test_closed_loop_replicates_virtual_spring_damper_on_grid(K_d, zeta):
+def test_closed_loop_replicates_virtual_spring_damper_on_grid(K_d_over_K_s, zeta):
     """eq. (5): q of pendulum + admittance within 5 % RMS of the ideal (4), pulse and impulse."""
     p = ReducedModelParams()
+    K_d = K_d_over_K_s * p.K_s
     p = p.replace(K_d=K_d, B_d=zeta * 2 * math.sqrt(K_d * p.I))
     errors = _rms_errors(p)
     assert max(errors.values()) < RMS_TOLERANCE, errors
@@ -228,7 +229,7 @@ def test_paper_gains_replicate_virtual_spring_damper(axis):
     reason=(
         "measured at zeta 0.3 (stable): after an impulse the virtual energy rises by 1.1e-5 E0 "
         "in the first period (the admittance acts one period late), by up to 4.1e-4 E0 in one "
-        "step and 2.8e-3 E0 above its running minimum later (the lightly damped ~170 rad/s mode "
+        "step and 2.8e-3 E0 above its running minimum later (the lightly damped ~180 rad/s mode "
         "of the discrete law); (4) integrated by the same semi-implicit Euler never increases"
     ),
 )

@@ -370,8 +370,9 @@ def run_reduced_margins(out_dir: str | Path, *, grid: int = 61) -> dict:
     admittance's torque input.
 
     Files: ``reduced_<axis>_{bode,nyquist,eigenvalues}.png``,
-    ``reduced_<axis>_map_Kd_Bd.png`` (K_d up to 1.5 K_s, closed form: the Drake block rejects
-    K_d >= K_s) and ``reduced_<axis>_map_delay.png`` (B_d x added sensing delay 0..10 samples).
+    ``reduced_<axis>_map_Kd_Bd.png`` (log axes, K_d up to 1.5 K_s, closed form: the Drake block
+    rejects K_d >= K_s) and ``reduced_<axis>_map_delay.png`` (B_d x added sensing delay, 0 to
+    10 samples).
 
     Args:
         out_dir: folder for the PNGs (created).
@@ -426,12 +427,11 @@ def reduced_gain_map(params, K_d_values, B_d_values, *, sensing_delay_periods: i
 
 
 def reduced_gain_map_figure(params, *, grid: int = 61) -> plt.Figure:
-    """The K_d x B_d stability map of the reduced model, K_d in (0, 1.5 K_s]."""
-    K_d = np.linspace(1.5 * params.K_s / grid, 1.5 * params.K_s, grid)
-    B_d = np.linspace(0.0, 3.0 * max(params.B_d, math.sqrt(params.K_d * params.I)), grid)[1:]
+    """The K_d x B_d stability map of the reduced model (log axes), K_d up to 1.5 K_s."""
+    K_d = np.geomspace(min(params.K_d, params.K_s) / 5.0, 1.5 * params.K_s, grid)
+    B_d = np.geomspace(1.0, 3.0 * max(params.B_d, math.sqrt(K_d[-1] * params.I)), grid)
     rho = reduced_gain_map(params, K_d, B_d)
-    zeta_half = np.sqrt(K_d * params.I)  # B_d at damping ratio 0.5
-    return stability_map_figure(
+    fig = stability_map_figure(
         K_d,
         B_d,
         rho,
@@ -439,9 +439,13 @@ def reduced_gain_map_figure(params, *, grid: int = 61) -> plt.Figure:
         ylabel="B_d [N m s/rad]",
         title=f"reduced {params.axis}-axis, K_s {params.K_s:g}, I {params.I:.3g}",
         vlines=[(params.K_s, "K_d = K_s")],
-        curves=[(K_d, zeta_half, "damping ratio 0.5")],
+        curves=[(K_d, np.sqrt(K_d * params.I), "damping ratio 0.5")],
         points=[(params.K_d, params.B_d, "paper gains")],
     )
+    ax = fig.axes[0]
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    return fig
 
 
 def reduced_delay_map_figure(params, *, grid: int = 61, max_delay: int = 10) -> plt.Figure:

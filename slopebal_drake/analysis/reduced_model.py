@@ -82,13 +82,12 @@ class ReducedModelParams:
 
     Defaults: the paper's sagittal gains, and the robot-level pendulum the controller assumes:
     ``m``, ``l`` and ``K_s`` are the defaults of ``slopebal_drake.systems.discrete_admittance``
-    (``ROBOT_MASS_DEFAULT`` ~31.5 kg, ``COM_HEIGHT_DEFAULT`` ~0.53 m, ``K_S_IDENTIFIED
-    ["series_elastic"]`` = 600 N m/rad sagittal / 2000 N m/rad lateral, placeholders until
-    ``K_s`` is identified on the simulated robot), so this model follows them.  ``I = m l^2 +
-    I_c`` with a small ``I_c`` = 1 kg m^2 about the COM (Table I: ``I = I_c + m r^2``), about
-    9.8 kg m^2.  ``K_s > K_d`` (the paper's design condition) holds for both axes' defaults; it
-    is not enforced here, so that stability maps can cross it (the Drake diagram needs a valid
-    :class:`AdmittanceParams`, which enforces it).
+    (``ROBOT_MASS_DEFAULT`` ~31.5 kg, ``COM_HEIGHT_DEFAULT`` ~0.53 m, and the per-axis
+    ``K_S_IDENTIFIED["series_elastic"]`` identified on the simulated robot), so this model
+    follows them.  ``I = m l^2 + I_c`` with a small ``I_c`` = 1 kg m^2 about the COM (Table I:
+    ``I = I_c + m r^2``), about 9.8 kg m^2.  ``K_s > K_d`` (the paper's design condition) holds
+    for both axes' defaults; it is not enforced here, so that stability maps can cross it (the
+    Drake diagram needs a valid :class:`AdmittanceParams`, which enforces it).
 
     Attributes:
         axis: ``"y"`` (sagittal, about B_y) or ``"x"`` (lateral, about B_x): the admittance
@@ -109,7 +108,7 @@ class ReducedModelParams:
     m: float = ROBOT_MASS_DEFAULT  # [kg]
     l: float = COM_HEIGHT_DEFAULT  # [m]
     I_c: float = 1.0  # [kg m^2]
-    K_s: float = K_S_IDENTIFIED["series_elastic"][1]  # [N m/rad], sagittal default
+    K_s: float = K_S_IDENTIFIED["series_elastic"][1]  # [N m/rad], sagittal (identified)
     K_d: float = PAPER_GAINS["y"][0]  # [N m/rad], Sec. III
     B_d: float = PAPER_GAINS["y"][1]  # [N m s/rad], Sec. III
     T: float = 1e-3  # [s]
