@@ -182,6 +182,9 @@ def main(argv: list[str] | None = None) -> int:
     except UsageError as exc:
         print(f"slopebal: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
+    except BrokenPipeError:  # stdout closed early (e.g. piped into head): not an error
+        sys.stderr.close()
+        return 0
 
 
 if __name__ == "__main__":  # pragma: no cover
