@@ -14,7 +14,11 @@ any diagram whose discrete updates share one period:
   ports, would be missed: the trap of drake_notes Sec. 6).
 - ``"simulator_fd"``: central finite differences of one Simulator period from the given
   context.  Works with any structure (Python blocks, unrestricted updates); the map includes
-  exactly the event ordering the Simulator uses.
+  exactly the event ordering the Simulator uses.  Only the discrete state (and the selected
+  input) is perturbed: abstract state is reset to its value in ``context`` before each step and
+  is not part of the linear state, so if it carries state-dependent samples (a MultibodyPlant
+  with sampled output ports) make sure they are re-sampled (e.g. by the plant's initialization
+  event in ``Simulator.Initialize()``) or build the plant with ``use_sampled_output_ports=False``.
 
 The state is the concatenation of all discrete state groups in the diagram's order
 (:func:`state_offsets` gives each leaf's offset).
