@@ -16,6 +16,7 @@ The whole diagram is simulated as one system (:mod:`slopebal_drake.run`).
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -40,6 +41,7 @@ from slopebal_drake.scenario import Scenario
 from slopebal_drake.sensors import SensorConfig, Sensors, add_sensors
 from slopebal_drake.sensors.ground_truth import SUMMARY_FIELDS
 from slopebal_drake.sensors.noise import SensorNoise
+from slopebal_drake.systems.com_inverse_kinematics import ComIkProgram, solve_com_posture
 from slopebal_drake.systems.discrete_admittance import AdmittanceParams
 from slopebal_drake.systems.inclination_filter import FilterParams
 from slopebal_drake.systems.logic_terrain_estimator import EstimatorParams
@@ -55,6 +57,20 @@ EVALUATION_FIELDS = (
     "pelvis_roll", "pelvis_pitch", "pelvis_yaw", "pelvis_height",
     "foot_tilt_left", "foot_tilt_right", "bottle_tilt", "bottle_offset",
 )
+
+
+@functools.lru_cache(maxsize=4)
+def balanced_posture() -> tuple[float, ...]:
+    """Standing posture with the whole-body COM straight above B's origin (the ankles).
+
+    The admittance's equilibrium on flat ground is ``q0 = 0``, the COM above B's origin; the
+    robot starts there so that the first COM reference is where the COM already is.  Solved
+    once with :func:`~slopebal_drake.systems.com_inverse_kinematics.solve_com_posture` at the
+    nominal posture's COM height, pelvis upright, upper body nominal.
+    """
+    program = ComIkProgram()
+    z = float(program.p_BCom_nominal[2])
+    return tuple(float(v) for v in solve_com_posture([0.0, 0.0, z]))
 
 
 def board_profile_from_scenario(s: Scenario) -> BoardProfile:
@@ -267,6 +283,7 @@ def build_diagram(scenario: Scenario, *, estimator_mode: str | None = None,
     config = PlantConfig(
         variant=scenario.robot_variant, contact=scenario.contact,
         time_step=scenario.time_step_s, board_profile=board_profile_from_scenario(scenario),
+        posture=balanced_posture(),
     )
     pendulum = None
     if scenario.impact.enabled:

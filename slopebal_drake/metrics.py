@@ -140,8 +140,10 @@ def impact_metrics(log: dict, t_impact: float, fell: bool) -> dict:
     of its value just before the impact (``None`` if never, or if the robot fell).
     """
     t = log["t"]
-    before = _window(t, t_impact - 0.2, t_impact)
     pitch = log["pelvis_rpy"][1]
+    before = (t >= t_impact - 0.2) & (t <= t_impact)
+    if not before.any():  # the run ended (fell) before the impact: compare with the start
+        before = t <= t[0]
     reference = float(np.mean(pitch[before]))
     rec = None if fell else recovery_time(t, pitch, t_impact, reference, math.radians(1.0))
     error = log["alpha_est"] - log["board_angles"]
@@ -150,7 +152,9 @@ def impact_metrics(log: dict, t_impact: float, fell: bool) -> dict:
         "max_foot_tilt_deg": float(np.max(np.abs(log["foot_tilt"])) * DEG),
         "max_alpha_est_error_deg": float(np.max(np.abs(error)) * DEG),
         "recovery_time_s": rec,
-        "gate_closed_fraction_after_impact": float(
-            1.0 - np.mean(log["gate"][0][t >= t_impact])
+        "gate_closed_fraction_after_impact": (
+            float(1.0 - np.mean(log["gate"][0][t >= t_impact])) if (t >= t_impact).any()
+            else None
         ),
+        "reached_impact": bool(t[-1] >= t_impact),
     }
