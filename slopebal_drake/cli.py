@@ -2,8 +2,12 @@
 
 Commands (argparse subcommands):
 
-* ``slopebal run NAME --out DIR [options]``: run one experiment of :data:`EXPERIMENTS` by name
-  (for now ``stand``); each experiment declares its own options.
+* ``slopebal run NAME_OR_YAML --out DIR [options]``: run the joint-controller demo ``stand``, a
+  shipped scenario (``experiment_I``, ``experiment_II``, ``experiment_III``, ...) or a scenario
+  YAML file, writing ``metrics.json``, logs and plots into ``DIR``;
+* ``slopebal reproduce --out DIR``: the paper's three experiments, a table of this run's numbers
+  beside the paper's;
+* ``slopebal margins --out DIR``: stability margins of the reduced model (``margins.json``).
 
 Other commands (``reproduce``, ``margins``, ``bench``, ...) register with :func:`command`; new
 experiments with :func:`register_experiment`. A bad argument prints one line naming it and exits
@@ -78,17 +82,63 @@ def register_experiment(exp: Experiment) -> Experiment:
 
 
 def resolve_experiment(name: str) -> Experiment:
-    """The experiment named ``name`` (later: also a scenario YAML path).
+    """The experiment named ``name``: a registered one, a shipped scenario, or a YAML path.
 
     Raises:
-        UsageError: if there is no such experiment.
+        UsageError: if there is no such experiment, or the scenario file is invalid.
     """
     exp = EXPERIMENTS.get(name)
-    if exp is None:
-        raise UsageError(
-            f"argument NAME: unknown experiment {name!r} (choose from {', '.join(EXPERIMENTS)})"
-        )
-    return exp
+    if exp is not None:
+        return exp
+    from slopebal_drake.scenario import ScenarioError, builtin_scenarios, load_scenario
+
+    if name in builtin_scenarios() or name.endswith((".yaml", ".yml")):
+        try:
+            scenario = load_scenario(name)
+        except ScenarioError as e:
+            raise UsageError(f"argument NAME: {e}") from None
+        return Experiment(scenario.name, scenario.description or "a scenario",
+                          _scenario_arguments, lambda args: _run_scenario(scenario, args))
+    choices = ", ".join([*EXPERIMENTS, *builtin_scenarios()])
+    raise UsageError(
+        f"argument NAME: unknown experiment {name!r} (choose from {choices}, or give a "
+        "scenario .yaml path)"
+    )
+
+
+def _scenario_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--duration", type=positive_float, default=None,
+                        help="simulated seconds (default: the scenario's)")
+    parser.add_argument("--contact", choices=("point", "hydroelastic"), default=None,
+                        help="contact model (default: the scenario's)")
+    parser.add_argument("--html", action="store_true",
+                        help="also write DIR/replay.html: an offline Meshcat replay of the run")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def _apply_overrides(scenario, args):
+    from slopebal_drake.scenario import ScenarioError, validate
+
+    if args.duration is not None:
+        scenario.duration_s = args.duration
+    if args.contact is not None:
+        scenario.contact = args.contact
+    try:
+        validate(scenario)
+    except ScenarioError as e:
+        raise UsageError(str(e)) from None
+    return scenario
+
+
+def _run_scenario(scenario, args) -> dict:
+    from slopebal_drake.experiments import comparison_rows, format_table, run_scenario
+
+    scenario = _apply_overrides(scenario, args)
+    metrics = run_scenario(scenario, args.out, progress=not args.quiet, html=args.html)
+    print(f"{scenario.name}: {scenario.description}")
+    print(format_table(comparison_rows(metrics)))
+    print(f"wrote {Path(args.out) / 'metrics.json'}")
+    return metrics
 
 
 def _stand_arguments(parser: argparse.ArgumentParser) -> None:
@@ -141,7 +191,9 @@ def command(name: str, help: str, configure: Callable[[argparse.ArgumentParser],
 
 
 def _configure_run(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("name", metavar="NAME", help="experiment: " + ", ".join(EXPERIMENTS))
+    parser.add_argument("name", metavar="NAME_OR_YAML",
+                        help="stand, a shipped scenario (experiment_I, experiment_II, "
+                             "experiment_III, ...) or a scenario .yaml path")
 
 
 @command("run", "run one experiment by name and write its outputs into --out", _configure_run)
@@ -154,8 +206,95 @@ def _main_run(args: argparse.Namespace, rest: list[str]) -> int:
     out = Path(exp_args.out)
     if out.exists() and not out.is_dir():
         raise UsageError(f"argument --out: {str(out)!r} exists and is not a directory")
+    _check_writable(out)
     metrics = exp.run(exp_args)
-    print(json.dumps(metrics, indent=2))
+    if exp.name in EXPERIMENTS:  # the demos print their metrics; scenarios print a table
+        print(json.dumps(metrics, indent=2))
+    failed = bool(metrics.get("errors"))
+    return 1 if failed else 0
+
+
+def _check_writable(out: Path) -> None:
+    """Fail early, with one line, if ``out`` cannot be created or written."""
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / ".slopebal_write_test"
+        probe.write_text("")
+        probe.unlink()
+    except OSError as e:
+        raise UsageError(f"argument --out: cannot write to {str(out)!r} ({e.strerror})") from None
+
+
+REPRODUCE = ("experiment_I", "experiment_II", "experiment_III")
+
+
+def _configure_reproduce(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    parser.add_argument("--contact", choices=("point", "hydroelastic"), default=None,
+                        help="contact model (default: each scenario's)")
+    parser.add_argument("--duration-scale", type=positive_float, default=1.0,
+                        help="scale every scenario's duration (1.0)")
+    parser.add_argument("--html", action="store_true", help="also write a replay per experiment")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+@command("reproduce", "run the paper's three experiments into --out, with the paper's numbers",
+         _configure_reproduce)
+def _main_reproduce(args: argparse.Namespace, rest: list[str]) -> int:
+    from slopebal_drake.experiments import comparison_rows, format_table, run_scenario, write_json
+    from slopebal_drake.scenario import load_scenario
+
+    out = Path(args.out)
+    _check_writable(out)
+    summary, failed = {}, False
+    for name in REPRODUCE:
+        scenario = load_scenario(name)
+        scenario.duration_s *= args.duration_scale
+        ns = argparse.Namespace(duration=None, contact=args.contact)
+        scenario = _apply_overrides(scenario, ns)
+        metrics = run_scenario(scenario, out / name, progress=not args.quiet, html=args.html)
+        rows = comparison_rows(metrics)
+        summary[name] = {"rows": rows, "fell": metrics["fell"]}
+        failed |= bool(metrics.get("errors"))
+        print(f"\n{name}: {scenario.description}")
+        print(format_table(rows))
+    write_json(out / "summary.json", summary)
+    (out / "summary.md").write_text(_markdown_summary(summary))
+    print(f"\nwrote {out / 'summary.md'}")
+    return 1 if failed else 0
+
+
+def _markdown_summary(summary: dict) -> str:
+    lines = []
+    for name, entry in summary.items():
+        lines += [f"### {name}", "", "| quantity | this run | paper |", "|---|---|---|"]
+        lines += [f"| {a} | {b} | {c} |" for a, b, c in entry["rows"]]
+        lines.append("")
+    return "\n".join(lines)
+
+
+def _configure_margins(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    parser.add_argument("--grid", type=int, default=61, help="stability-map grid size (61)")
+
+
+@command("margins", "stability margins of the reduced model into --out/margins.json",
+         _configure_margins)
+def _main_margins(args: argparse.Namespace, rest: list[str]) -> int:
+    from slopebal_drake.analysis.margins import run_reduced_margins, write_margins_json
+
+    out = Path(args.out)
+    _check_writable(out)
+    if not 3 <= args.grid <= 401:
+        raise UsageError(f"argument --grid: must be in [3, 401] (got {args.grid})")
+    reduced = run_reduced_margins(out, grid=args.grid)
+    path = write_margins_json(out, reduced=reduced)
+    for axis, m in reduced.items():
+        if isinstance(m, dict) and "max_abs_eig" in m:
+            print(f"reduced {axis}: max|z| = {m['max_abs_eig']:.6f}, "
+                  f"GM = {m['gain_margin_db']} dB, PM = {m['phase_margin_deg']} deg, "
+                  f"delay margin = {m['delay_margin_ms']} ms")
+    print(f"wrote {path}")
     return 0
 
 

@@ -29,6 +29,7 @@ from pydrake.systems.primitives import LogVectorOutput
 
 from slopebal_drake import props
 from slopebal_drake.controller import Controller, ControllerParams, build_controller
+from slopebal_drake.replay import ReplayRecorder, add_replay_recorder
 from slopebal_drake.robot import model as m
 from slopebal_drake.robot.board import (
     BOARD_BODY,
@@ -206,6 +207,7 @@ class ClosedLoop:
     pendulum: props.PendulumGeometry | None = None
     bottle: props.BottleGeometry | None = None
     estimator_mode: str = "logic"
+    replay: ReplayRecorder | None = None
 
     @property
     def plant(self):
@@ -250,7 +252,7 @@ def torso_strike_point(plant, robot, context, height: float, direction: str) -> 
 
 
 def build_diagram(scenario: Scenario, *, estimator_mode: str | None = None,
-                  log_period: float = 5e-3) -> ClosedLoop:
+                  log_period: float = 5e-3, replay: bool = False) -> ClosedLoop:
     """Build the experiment's diagram.
 
     Args:
@@ -258,6 +260,8 @@ def build_diagram(scenario: Scenario, *, estimator_mode: str | None = None,
         estimator_mode: overrides ``scenario.controller.estimator_mode`` (Experiment I runs
             the same scenario once per mode).
         log_period: period of the vector loggers [s].
+        replay: add a Meshcat recorder (:mod:`slopebal_drake.replay`); off by default so that
+            runs without ``--html`` carry no visualiser.
 
     Returns:
         :class:`ClosedLoop` handles; ``loggers`` maps channel names (see
@@ -353,11 +357,13 @@ def build_diagram(scenario: Scenario, *, estimator_mode: str | None = None,
     for name, logger in loggers.items():
         logger.set_name(f"log_{name}")
 
+    recorder = add_replay_recorder(builder, handles.scene_graph) if replay else None
     diagram = builder.Build()
     diagram.set_name(f"slopebal_{scenario.name}_{mode}")
     return ClosedLoop(diagram=diagram, scenario=scenario, robot_on_board=handles,
                       sensors=sensors, controller=controller, evaluation=evaluation,
-                      loggers=loggers, pendulum=pendulum, bottle=bottle, estimator_mode=mode)
+                      loggers=loggers, pendulum=pendulum, bottle=bottle, estimator_mode=mode,
+                      replay=recorder)
 
 
 def collect_logs(loop: ClosedLoop, root_context) -> dict:

@@ -229,8 +229,11 @@ def format_table(rows) -> str:
 
 
 def run_scenario(s: Scenario, out_dir: Path | str, *, progress: bool = True,
-                 plots: bool = True) -> dict:
+                 plots: bool = True, html: bool = False) -> dict:
     """Run the scenario (once per compared estimator mode) and write its results.
+
+    With ``html``, also writes ``replay.html`` (``replay_<mode>.html`` for the second and later
+    estimator modes): an offline Meshcat replay of the run.
 
     Returns:
         The ``metrics.json`` content.
@@ -242,8 +245,11 @@ def run_scenario(s: Scenario, out_dir: Path | str, *, progress: bool = True,
     modes = s.compare_estimator_modes or [s.controller.estimator_mode]
     results, per_mode, loops = {}, {}, {}
     for mode in modes:
-        loop = build_diagram(s, estimator_mode=mode)
+        loop = build_diagram(s, estimator_mode=mode, replay=html)
         result = simulate(loop, s.duration_s, progress=progress, label=f"{s.name} [{mode}]")
+        if html:
+            name = "replay.html" if mode == modes[0] else f"replay_{mode}.html"
+            loop.replay.write_html(out_dir / name)
         results[mode], loops[mode] = result, loop
         per_mode[mode] = _mode_metrics(kind, s, result, loop)
         write_npz(out_dir / f"logs_{mode}.npz", result.logs)

@@ -61,6 +61,8 @@ def simulate(loop: ClosedLoop, duration: float, *, progress: bool = True,
              label: str | None = None) -> RunResult:
     """Run ``loop`` for ``duration`` seconds (or until a fall or a solver error)."""
     simulator = Simulator(loop.diagram)
+    if loop.replay is not None:
+        loop.replay.start(simulator)
     context = simulator.get_mutable_context()
     simulator.Initialize()
     plant = loop.plant
