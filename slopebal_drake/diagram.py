@@ -311,6 +311,13 @@ def build_diagram(scenario: Scenario, *, estimator_mode: str | None = None,
         handles = build_robot_on_board(builder, config, prefinalize_callback=prefinalize)
     plant, robot = handles.plant, handles.robot
     bottle = extras.get("bottle")
+    if bottle is not None:
+        # Stand the bottle upright on the tray's centre, 1 mm above it, in the default pose.
+        ctx = plant.CreateDefaultContext()
+        X_WTray = plant.EvalBodyPoseInWorld(ctx, plant.GetBodyByName(bottle.tray_body))
+        p_W = X_WTray.translation() + [0.0, 0.0, 0.5 * bottle.height + 1e-3]
+        plant.SetDefaultFloatingBaseBodyPose(plant.GetBodyByName(bottle.bottle_body),
+                                             RigidTransform(p_W))
 
     if pendulum is not None:
         im = scenario.impact

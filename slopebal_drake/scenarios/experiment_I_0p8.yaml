@@ -1,0 +1,29 @@
+# Experiment I with a slower impact: released at 18 deg, the bob arrives at 0.81 m/s.
+# At the paper's 1.15 m/s both variants fall on this robot (README); at 0.81 m/s the logic
+# variant recovers and always_update falls, the paper's contrast. Otherwise as experiment_I.yaml.
+# The same impact is run once per estimator mode.
+name: experiment_I_0p8
+description: "Experiment I at 0.81 m/s (release 18 deg): the speed at which the paper's contrast appears here"
+duration_s: 6.0
+seed: 1
+compare_estimator_modes: [logic, always_update]
+impact:
+  enabled: true
+  mass_kg: 5.0
+  length_m: 0.75
+  release_angle_deg: 18.0
+  impact_angle_deg: 5.0
+  target_height_m: 0.80
+  direction: front
+  release_time_s: 1.0
+# Controller: the paper's stiff-robot admittance (eq. 13) with a stiffer sagittal virtual spring
+# and damper (K_d^y = 400 N m/rad, B_d^y = 120 N m s/rad, damping ratio about 0.96 with
+# I = 9.8 kg m^2, the paper's being 0.76). With the paper's printed combination (eq. 12,
+# K_d^y = 110, B_d^y = 50, identified K_s) the loop is unstable on this robot and in the reduced
+# model; eq. (13) with K_d^y = 110 or 250 leaves the compliant robot too soft statically (see the
+# README, "Stability at the paper's gains"). experiment_II_paper_gains.yaml runs the paper's
+# combination.
+controller:
+  compliant: false
+  K_d: [225.0, 400.0]
+  B_d: [135.0, 120.0]
