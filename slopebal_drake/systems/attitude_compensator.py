@@ -9,9 +9,13 @@ import numpy as np
 import pydrake.math as dmath
 from pydrake.autodiffutils import AutoDiffXd
 from pydrake.common.eigen_geometry import AngleAxis_
+from pydrake.common.value import AbstractValue
 from pydrake.math import RotationMatrix_
 from pydrake.systems.framework import LeafSystem_
 from pydrake.systems.scalar_conversion import TemplateSystem
+
+from ._faults import all_finite, constants, scalar_value
+from ._params import check_positive, set_frozen
 
 _OWNER = "CompensatorParams"
 
@@ -29,6 +33,7 @@ class CompensatorParams:
     """Parameters of :class:`AttitudeCompensator`."""
 
     tilt_model: str = "paper"  # "paper" (eqs. 23-25) | "roll_pitch", see TILT_MODELS
+    T: float = 1e-3  # period of the fault monitor (last valid outputs, fault count) [s]
 
     def __post_init__(self):
         if self.tilt_model not in TILT_MODELS:
@@ -36,6 +41,7 @@ class CompensatorParams:
                 f"{_OWNER}.tilt_model must be one of {', '.join(TILT_MODELS)} "
                 f"(got {self.tilt_model!r})"
             )
+        set_frozen(self, "T", check_positive(_OWNER, "T", self.T))
 
 
 def _canonical_wxyz(q):
@@ -61,6 +67,8 @@ def AttitudeCompensator_(T):
             - q0
             - q0_dot
             - R_body
+            - fault
+            - fault_count
 
         Input ports (from :class:`InclinationFilter`): ``alpha_filter`` (2) [rad] and
         ``alpha_filter_dot`` (2) [rad/s], ``[x, y]``.
@@ -71,6 +79,9 @@ def AttitudeCompensator_(T):
         - ``q0_dot`` (2): ``-alpha_filter_dot`` [rad/s].
         - ``R_body`` (4): quaternion ``[w, x, y, z]`` (``w >= 0``) of the waist (pelvis) frame
           in B: the orientation that keeps the waist upright in W.
+        - ``fault`` (1): 1 while an input is not finite, else 0 (direct feedthrough).
+        - ``fault_count`` (1): number of monitor ticks (every ``params.T`` from t = 0) at which
+          an input was not finite [-].
 
         Equations (tilt model ``paper``, the default)::
 
@@ -106,6 +117,13 @@ def AttitudeCompensator_(T):
         ``pitch = atan(tan(alpha_y) cos(alpha_x))``, and outputs
         ``R_body = (Rx(roll) Ry(pitch))^T``, so that ``R_WB R_body = I`` exactly there.
 
+        Faults (issue 8): an output whose input is NaN or inf (``q0`` and ``R_body`` read
+        ``alpha_filter``, ``q0_dot`` reads ``alpha_filter_dot``) holds its value of the last
+        monitor tick at which that input was finite (``q0 = q0_dot = 0``, ``R_body = I`` before
+        the first one), and ``fault`` is 1.  The memory and ``fault_count`` are an abstract state
+        updated by a periodic unrestricted update every ``params.T``; the block has no
+        discrete state and stays a pure feedthrough for finite inputs.
+
         Args:
             params: :class:`CompensatorParams` (default: the paper's formula).
         """
@@ -117,14 +135,29 @@ def AttitudeCompensator_(T):
                 raise TypeError("params must be a CompensatorParams")
             self._alpha = self.DeclareVectorInputPort("alpha_filter", 2)
             self._alpha_dot = self.DeclareVectorInputPort("alpha_filter_dot", 2)
+            # Fault memory: [q0 (2), q0_dot (2), R_body (4)] of the last valid ticks, count.
+            self._memory_index = self.DeclareAbstractState(
+                AbstractValue.Make(constants(T, [0, 0, 0, 0, 1, 0, 0, 0, 0]))
+            )
+            self.DeclarePeriodicUnrestrictedUpdateEvent(
+                self.params.T, 0.0, self._update_memory
+            )
+            memory = self.abstract_state_ticket(self._memory_index)
+            alpha, alpha_dot = self._alpha.ticket(), self._alpha_dot.ticket()
             self._q0 = self.DeclareVectorOutputPort(
-                "q0", 2, self._calc_q0, prerequisites_of_calc={self._alpha.ticket()}
+                "q0", 2, self._calc_q0, prerequisites_of_calc={alpha, memory}
             )
             self._q0_dot = self.DeclareVectorOutputPort(
-                "q0_dot", 2, self._calc_q0_dot, prerequisites_of_calc={self._alpha_dot.ticket()}
+                "q0_dot", 2, self._calc_q0_dot, prerequisites_of_calc={alpha_dot, memory}
             )
             self._R_body = self.DeclareVectorOutputPort(
-                "R_body", 4, self._calc_R_body, prerequisites_of_calc={self._alpha.ticket()}
+                "R_body", 4, self._calc_R_body, prerequisites_of_calc={alpha, memory}
+            )
+            self._fault = self.DeclareVectorOutputPort(
+                "fault", 1, self._calc_fault, prerequisites_of_calc={alpha, alpha_dot}
+            )
+            self._fault_count = self.DeclareVectorOutputPort(
+                "fault_count", 1, self._calc_fault_count, prerequisites_of_calc={memory}
             )
 
         def _construct_copy(self, other, converter=None):
@@ -145,19 +178,63 @@ def AttitudeCompensator_(T):
         def get_R_body_output_port(self):
             return self._R_body
 
-        def _calc_q0(self, context, output):
-            output.SetFromVector(-self._alpha.Eval(context))  # (22)
+        def get_fault_output_port(self):
+            return self._fault
 
-        def _calc_q0_dot(self, context, output):
-            output.SetFromVector(-self._alpha_dot.Eval(context))
+        def get_fault_count_output_port(self):
+            return self._fault_count
 
-        def _calc_R_body(self, context, output):
+        def _memory(self, context):
+            return context.get_abstract_state(self._memory_index).get_value()
+
+        def _q0_value(self, context):
             alpha = self._alpha.Eval(context)
+            if not all_finite(alpha):
+                return self._memory(context)[0:2]
+            return -alpha  # (22)
+
+        def _q0_dot_value(self, context):
+            alpha_dot = self._alpha_dot.Eval(context)
+            if not all_finite(alpha_dot):
+                return self._memory(context)[2:4]
+            return -alpha_dot
+
+        def _R_body_value(self, context):
+            alpha = self._alpha.Eval(context)
+            if not all_finite(alpha):
+                return self._memory(context)[4:8]
             if self.params.tilt_model == "roll_pitch":
                 wxyz = self._roll_pitch_wxyz(alpha)
             else:
                 wxyz = self._paper_wxyz(-alpha)
-            output.SetFromVector(_canonical_wxyz(wxyz))
+            return _canonical_wxyz(wxyz)
+
+        def _faulty(self, context) -> bool:
+            return not all_finite(self._alpha.Eval(context), self._alpha_dot.Eval(context))
+
+        def _update_memory(self, context, state):
+            memory = self._memory(context)
+            count = scalar_value(memory[8]) + (1.0 if self._faulty(context) else 0.0)
+            new = np.concatenate([
+                self._q0_value(context), self._q0_dot_value(context),
+                self._R_body_value(context), constants(T, [count]),
+            ])
+            state.get_mutable_abstract_state(self._memory_index).set_value(new)
+
+        def _calc_q0(self, context, output):
+            output.SetFromVector(self._q0_value(context))
+
+        def _calc_q0_dot(self, context, output):
+            output.SetFromVector(self._q0_dot_value(context))
+
+        def _calc_R_body(self, context, output):
+            output.SetFromVector(self._R_body_value(context))
+
+        def _calc_fault(self, context, output):
+            output.SetFromVector(constants(T, [1.0 if self._faulty(context) else 0.0]))
+
+        def _calc_fault_count(self, context, output):
+            output.SetFromVector(self._memory(context)[8:9])
 
         @staticmethod
         def _paper_wxyz(q0):

@@ -14,6 +14,7 @@ import numpy as np
 from pydrake.systems.framework import BasicVector_, LeafSystem_
 from pydrake.systems.scalar_conversion import TemplateSystem
 
+from ._faults import all_finite, constants, scalar_value
 from ._params import as_pair, check_positive, set_frozen
 
 # COM-level stiffness K_s = [x (lateral), y (sagittal)] [N m/rad] per robot variant.
@@ -57,6 +58,8 @@ class AdmittanceParams:
     compliant: bool = True  # True: A from (12) (elastic robot); False: (13) (stiff robot)
     theta_d_init: tuple[float, float] = (0.0, 0.0)  # initial theta_d(i-1) [rad]
     tau_init: tuple[float, float] = (0.0, 0.0)  # initial tau(i-1) [N m]
+    # Add the fault monitor (a second discrete state group and the ports fault, fault_count).
+    fault_monitor: bool = False
 
     def __post_init__(self):
         for name in ("K_d", "B_d", "K_s", "theta_d_init", "tau_init"):
@@ -72,8 +75,10 @@ class AdmittanceParams:
                 )
         for name in ("m", "l", "T", "g"):
             set_frozen(self, name, check_positive(_OWNER, name, getattr(self, name)))
-        if not isinstance(self.compliant, bool):
-            raise ValueError(f"{_OWNER}.compliant must be true or false (got {self.compliant!r})")
+        for name in ("compliant", "fault_monitor"):
+            value = getattr(self, name)
+            if not isinstance(value, bool):
+                raise ValueError(f"{_OWNER}.{name} must be true or false (got {value!r})")
 
     @classmethod
     def for_variant(cls, variant: str, **overrides) -> AdmittanceParams:
@@ -103,6 +108,8 @@ def DiscreteAdmittance_(T):
             output_ports:
             - theta_d
             - p_BCom_d
+            - fault (with params.fault_monitor)
+            - fault_count (with params.fault_monitor)
 
         Input ports (two-axis vectors are ``[x (lateral, about B_x), y (sagittal, about B_y)]``):
 
@@ -117,6 +124,9 @@ def DiscreteAdmittance_(T):
         - ``theta_d`` (2): COM angular reference in B [rad]; ``theta_d^y > 0`` leans the COM
           forward (+x), ``theta_d^x > 0`` toward -y (right-handed about B's axes).
         - ``p_BCom_d`` (3): COM position reference ``[x_d, y_d, z_d]`` in B, eq. (15) [m].
+        - ``fault`` (1), only with ``params.fault_monitor``: 1 if the last step's inputs were
+          not all finite, else 0.
+        - ``fault_count`` (1), only with ``params.fault_monitor``: number of such steps [-].
 
         Equations, at step ``i`` with period ``T``, per axis::
 
@@ -148,6 +158,13 @@ def DiscreteAdmittance_(T):
           validated).
         - ``m`` and ``l`` describe the whole robot as one pendulum about B's origin (the sole
           plane), ``l`` being the COM height above the soles at the upright pose.
+        - Faults (issue 8): a step with a NaN or inf on any input leaves the state unchanged
+          (``theta_d`` and ``p_BCom_d`` hold their last valid values, and ``tau(i-1)`` stays the
+          last valid torque, so the first step after the fault differentiates across it).  With
+          ``params.fault_monitor`` a second discrete state group ``[fault, fault_count]``
+          records it; off by default, so that the block alone is a difference-equation system
+          (one state group of 4) for Drake's ``Linearize`` and the reduced model.  Symbolic
+          inputs count as finite.
 
         Args:
             params: :class:`AdmittanceParams` (defaults: the paper's gains).
@@ -166,6 +183,8 @@ def DiscreteAdmittance_(T):
             self._state_index = self.DeclareDiscreteState(
                 BasicVector_[T](np.concatenate([p.theta_d_init, p.tau_init]))
             )
+            if p.fault_monitor:
+                self._fault_index = self.DeclareDiscreteState(BasicVector_[T](np.zeros(2)))
             self.DeclarePeriodicDiscreteUpdateEvent(p.T, 0.0, self._update)
             self._theta_d = self.DeclareVectorOutputPort(
                 "theta_d", 2, self._calc_theta_d, prerequisites_of_calc={self.xd_ticket()}
@@ -173,6 +192,14 @@ def DiscreteAdmittance_(T):
             self._p_BCom_d = self.DeclareVectorOutputPort(
                 "p_BCom_d", 3, self._calc_p_BCom_d, prerequisites_of_calc={self.xd_ticket()}
             )
+            if p.fault_monitor:
+                self._fault = self.DeclareVectorOutputPort(
+                    "fault", 1, self._calc_fault, prerequisites_of_calc={self.xd_ticket()}
+                )
+                self._fault_count = self.DeclareVectorOutputPort(
+                    "fault_count", 1, self._calc_fault_count,
+                    prerequisites_of_calc={self.xd_ticket()},
+                )
             K_d, B_d = np.array(p.K_d), np.array(p.B_d)
             self._K_d, self._B_d, self._K_s = K_d, B_d, np.array(p.K_s)
             self._mgl = p.m * p.g * p.l
@@ -201,6 +228,14 @@ def DiscreteAdmittance_(T):
         def get_p_BCom_d_output_port(self):
             return self._p_BCom_d
 
+        def get_fault_output_port(self):
+            """The fault flag (only with ``params.fault_monitor``)."""
+            return self._fault
+
+        def get_fault_count_output_port(self):
+            """The fault count (only with ``params.fault_monitor``)."""
+            return self._fault_count
+
         # ---- state --------------------------------------------------------------------------
         def set_initial_state(self, context, theta_d=None, tau=None):
             """Set ``theta_d(i-1)`` [rad] and/or ``tau(i-1)`` [N m] (each 2, ``[x, y]``)."""
@@ -219,6 +254,15 @@ def DiscreteAdmittance_(T):
             q0 = self._q0.Eval(context)
             q0_dot = self._q0_dot.Eval(context)
             alpha = self._alpha.Eval(context)
+            faulty = not all_finite(tau, q0, q0_dot, alpha)
+            if p.fault_monitor:
+                count = scalar_value(context.get_discrete_state(self._fault_index)[1])
+                discrete_state.get_mutable_vector(self._fault_index).set_value(
+                    constants(T, [float(faulty), count + float(faulty)])
+                )
+            if faulty:  # hold the state: the last valid outputs
+                discrete_state.get_mutable_vector(self._state_index).set_value(x)
+                return
             tau_dot = (tau - tau_prev) / p.T
             K_d, B_d, K_s = self._K_d, self._B_d, self._K_s
             if p.compliant:
@@ -247,6 +291,12 @@ def DiscreteAdmittance_(T):
             tan_x, tan_y = np.tan(theta[0]), np.tan(theta[1])
             z_d = self.params.l / np.sqrt(1.0 + tan_x * tan_x + tan_y * tan_y)  # (15)
             output.SetFromVector(np.array([z_d * tan_y, z_d * (-tan_x), z_d]))
+
+        def _calc_fault(self, context, output):
+            output.SetFromVector(context.get_discrete_state(self._fault_index).CopyToVector()[0:1])
+
+        def _calc_fault_count(self, context, output):
+            output.SetFromVector(context.get_discrete_state(self._fault_index).CopyToVector()[1:2])
 
     return Impl
 

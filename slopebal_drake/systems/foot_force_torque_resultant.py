@@ -6,10 +6,12 @@ from dataclasses import dataclass
 
 import numpy as np
 import pydrake.math as dmath
+from pydrake.common.value import AbstractValue
 from pydrake.math import RollPitchYaw
 from pydrake.systems.framework import LeafSystem_
 from pydrake.systems.scalar_conversion import TemplateSystem
 
+from ._faults import all_finite, constants, scalar_value
 from ._params import as_vector, check_positive, set_frozen
 
 _OWNER = "FootForceTorqueParams"
@@ -28,11 +30,13 @@ class FootForceTorqueParams:
     rpy_BSl: tuple[float, float, float] = (0.0, 0.0, 0.0)  # R_BSl as roll-pitch-yaw [rad]
     rpy_BSr: tuple[float, float, float] = (0.0, 0.0, 0.0)  # R_BSr as roll-pitch-yaw [rad]
     f_z_min: float = 1.0  # COP denominator floor: p_cop uses max(f_z, f_z_min) [N]
+    T: float = 1e-3  # period of the fault monitor (last valid outputs, fault count) [s]
 
     def __post_init__(self):
         for name in ("p_BSl", "p_BSr", "rpy_BSl", "rpy_BSr"):
             set_frozen(self, name, as_vector(_OWNER, name, getattr(self, name), 3))
         set_frozen(self, "f_z_min", check_positive(_OWNER, "f_z_min", self.f_z_min))
+        set_frozen(self, "T", check_positive(_OWNER, "T", self.T))
 
 
 def _cross(a, b):
@@ -59,6 +63,8 @@ def FootForceTorqueResultant_(T):
             - tau
             - f_z
             - p_cop
+            - fault
+            - fault_count
 
         Input ports (each 6 = ``[torque (3) [N m]; force (3) [N]]``, at the sensor origin,
         expressed in the sensor frame S; the wrench the foot, below the sensor, exerts on the
@@ -71,6 +77,10 @@ def FootForceTorqueResultant_(T):
         - ``tau`` (2): ``[tau_x, tau_y]`` about B's origin, expressed in B [N m].
         - ``f_z`` (1): total force along B's z axis [N].
         - ``p_cop`` (2): ``[x_cop, y_cop]`` in B [m].
+        - ``fault`` (1): 1 while an input is not finite (the outputs above are then held), else
+          0 (direct feedthrough).
+        - ``fault_count`` (1): number of monitor ticks (every ``params.T`` from t = 0) at which
+          an input was not finite [-].
 
         Equations, with ``R_BS``, ``p_BS`` the sensor poses in B::
 
@@ -90,6 +100,14 @@ def FootForceTorqueResultant_(T):
         divided by ``f_z_min`` and shrinks toward B's origin as the moments vanish.  Consumers
         that must know about lost contact should read ``f_z``.
 
+        Faults (issue 8): if any component of either wrench is NaN or inf, ``tau``, ``f_z`` and
+        ``p_cop`` hold the values of the last monitor tick whose inputs were finite (zeros
+        before the first one) and ``fault`` is 1.  That memory and ``fault_count`` are the
+        block's only state, an abstract state updated by a periodic unrestricted update every
+        ``params.T``: the block has no discrete state and stays a pure feedthrough for finite
+        inputs (the equations above, unchanged).  A wrench that reads zero (a dropout) is
+        finite: it is not a fault here, and shows as ``f_z`` near 0.
+
         Args:
             params: :class:`FootForceTorqueParams` (defaults: design.md sensor poses).
         """
@@ -106,15 +124,28 @@ def FootForceTorqueResultant_(T):
             self._p_BSr = np.array(p.p_BSr)
             self._wl = self.DeclareVectorInputPort("wrench_left", 6)
             self._wr = self.DeclareVectorInputPort("wrench_right", 6)
-            inputs = {self.all_input_ports_ticket()}  # direct feedthrough, nothing else
+            # Fault memory: [tau (2), f_z (1), p_cop (2)] of the last valid tick, fault count.
+            self._memory_index = self.DeclareAbstractState(
+                AbstractValue.Make(constants(T, np.zeros(6)))
+            )
+            self.DeclarePeriodicUnrestrictedUpdateEvent(p.T, 0.0, self._update_memory)
+            memory = self.abstract_state_ticket(self._memory_index)
+            inputs = {self.all_input_ports_ticket()}
+            held = {self.all_input_ports_ticket(), memory}  # feedthrough; memory on a fault
             self._tau = self.DeclareVectorOutputPort(
-                "tau", 2, self._calc_tau, prerequisites_of_calc=inputs
+                "tau", 2, self._calc_tau, prerequisites_of_calc=held
             )
             self._f_z = self.DeclareVectorOutputPort(
-                "f_z", 1, self._calc_f_z, prerequisites_of_calc=inputs
+                "f_z", 1, self._calc_f_z, prerequisites_of_calc=held
             )
             self._p_cop = self.DeclareVectorOutputPort(
-                "p_cop", 2, self._calc_p_cop, prerequisites_of_calc=inputs
+                "p_cop", 2, self._calc_p_cop, prerequisites_of_calc=held
+            )
+            self._fault = self.DeclareVectorOutputPort(
+                "fault", 1, self._calc_fault, prerequisites_of_calc=inputs
+            )
+            self._fault_count = self.DeclareVectorOutputPort(
+                "fault_count", 1, self._calc_fault_count, prerequisites_of_calc={memory}
             )
 
         def _construct_copy(self, other, converter=None):
@@ -135,6 +166,12 @@ def FootForceTorqueResultant_(T):
         def get_p_cop_output_port(self):
             return self._p_cop
 
+        def get_fault_output_port(self):
+            return self._fault
+
+        def get_fault_count_output_port(self):
+            return self._fault_count
+
         def _resultant(self, context):
             """(tau_B about B's origin (3), f_B (3)), both expressed in B."""
             terms = []
@@ -149,18 +186,42 @@ def FootForceTorqueResultant_(T):
             tau_B, f_B = tau_l + tau_r, f_l + f_r
             return tau_B, f_B
 
-        def _calc_tau(self, context, output):
-            tau_B, _ = self._resultant(context)
-            output.SetFromVector(tau_B[0:2])
+        def _inputs_finite(self, context) -> bool:
+            return all_finite(self._wl.Eval(context), self._wr.Eval(context))
 
-        def _calc_f_z(self, context, output):
-            _, f_B = self._resultant(context)
-            output.SetFromVector(f_B[2:3])
-
-        def _calc_p_cop(self, context, output):
+        def _outputs(self, context):
+            """``[tau (2), f_z (1), p_cop (2)]`` from the inputs, or held on a fault."""
+            if not self._inputs_finite(context):
+                return context.get_abstract_state(self._memory_index).get_value()[0:5]
             tau_B, f_B = self._resultant(context)
             f_z = dmath.max(f_B[2], self.params.f_z_min)
-            output.SetFromVector(np.array([-tau_B[1] / f_z, tau_B[0] / f_z]))
+            p_cop = np.array([-tau_B[1] / f_z, tau_B[0] / f_z])
+            return np.concatenate([tau_B[0:2], f_B[2:3], p_cop])
+
+        def _update_memory(self, context, state):
+            memory = context.get_abstract_state(self._memory_index).get_value()
+            if self._inputs_finite(context):
+                new = np.concatenate([self._outputs(context), memory[5:6]])
+            else:
+                count = scalar_value(memory[5]) + 1.0
+                new = np.concatenate([memory[0:5], constants(T, [count])])
+            state.get_mutable_abstract_state(self._memory_index).set_value(new)
+
+        def _calc_tau(self, context, output):
+            output.SetFromVector(self._outputs(context)[0:2])
+
+        def _calc_f_z(self, context, output):
+            output.SetFromVector(self._outputs(context)[2:3])
+
+        def _calc_p_cop(self, context, output):
+            output.SetFromVector(self._outputs(context)[3:5])
+
+        def _calc_fault(self, context, output):
+            output.SetFromVector(constants(T, [0.0 if self._inputs_finite(context) else 1.0]))
+
+        def _calc_fault_count(self, context, output):
+            memory = context.get_abstract_state(self._memory_index).get_value()
+            output.SetFromVector(memory[5:6])
 
     return Impl
 

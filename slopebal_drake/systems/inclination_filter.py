@@ -9,6 +9,7 @@ import numpy as np
 from pydrake.systems.framework import BasicVector_, LeafSystem_
 from pydrake.systems.scalar_conversion import TemplateSystem
 
+from ._faults import all_finite, constants, scalar_value
 from ._params import as_pair, check_positive, set_frozen
 
 _OWNER = "FilterParams"
@@ -25,8 +26,14 @@ class FilterParams:
     cutoff_hz: float = 8.0  # -3 dB cutoff [Hz], paper Sec. III
     T: float = 1e-3  # sampling period [s]
     alpha_filter_init: tuple[float, float] = (0.0, 0.0)  # initial output [x, y] [rad]
+    # Add the fault monitor (a second discrete state group and the ports fault, fault_count).
+    fault_monitor: bool = False
 
     def __post_init__(self):
+        if not isinstance(self.fault_monitor, bool):
+            raise ValueError(
+                f"{_OWNER}.fault_monitor must be true or false (got {self.fault_monitor!r})"
+            )
         set_frozen(self, "T", check_positive(_OWNER, "T", self.T))
         fc = float(self.cutoff_hz)
         nyquist = 0.5 / self.T
@@ -61,6 +68,8 @@ def InclinationFilter_(T):
             output_ports:
             - alpha_filter
             - alpha_filter_dot
+            - fault (with params.fault_monitor)
+            - fault_count (with params.fault_monitor)
 
         Input port: ``alpha_est`` (2): ``[alpha_x, alpha_y]`` [rad] (from
         :class:`LogicTerrainEstimator`).
@@ -70,6 +79,9 @@ def InclinationFilter_(T):
         - ``alpha_filter`` (2): filtered inclination ``y`` [rad].
         - ``alpha_filter_dot`` (2): its rate [rad/s], the backward difference of the output
           sequence, ``(y(n) - y(n-1)) / T``: exactly the derivative the output shows.
+        - ``fault`` (1), only with ``params.fault_monitor``: 1 if the last step's input was not
+          finite, else 0.
+        - ``fault_count`` (1), only with ``params.fault_monitor``: number of such steps [-].
 
         Discretisation (the paper gives only the cutoff, 8 Hz): the zero-order-hold equivalent
         of ``w_c / (s + w_c)``, ``w_c = 2 pi f_c``, which is, per step of period ``T``::
@@ -81,7 +93,12 @@ def InclinationFilter_(T):
         T = 1 ms (the continuous filter's -3.010 dB), with unit DC gain; the one-sample delay
         is the "output = state" rule of the stateful blocks.  State (one group of 4):
         ``[y(n) (2), y(n-1) (2)]``, initially both ``params.alpha_filter_init`` (zero rate);
-        :meth:`set_initial_state` sets it per context.
+:meth:`set_initial_state` sets it per context.
+
+        Faults (issue 8): a step whose input is NaN or inf leaves the state unchanged, so both
+        outputs hold their last valid values.  With ``params.fault_monitor`` a second discrete
+        state group ``[fault, fault_count]`` records it (off by default: the filter alone stays
+        a difference-equation system, one state group, for Drake's ``Linearize``).
 
         Args:
             params: :class:`FilterParams` (default: 8 Hz at T = 1 ms).
@@ -97,6 +114,8 @@ def InclinationFilter_(T):
             self._u = self.DeclareVectorInputPort("alpha_est", 2)
             x0 = np.array([*p.alpha_filter_init, *p.alpha_filter_init])
             self._state_index = self.DeclareDiscreteState(BasicVector_[T](x0))
+            if p.fault_monitor:
+                self._fault_index = self.DeclareDiscreteState(BasicVector_[T](np.zeros(2)))
             self.DeclarePeriodicDiscreteUpdateEvent(p.T, 0.0, self._update)
             state = {self.xd_ticket()}
             self._y = self.DeclareVectorOutputPort(
@@ -105,6 +124,13 @@ def InclinationFilter_(T):
             self._y_dot = self.DeclareVectorOutputPort(
                 "alpha_filter_dot", 2, self._calc_y_dot, prerequisites_of_calc=state
             )
+            if p.fault_monitor:
+                self._fault = self.DeclareVectorOutputPort(
+                    "fault", 1, self._calc_fault, prerequisites_of_calc=state
+                )
+                self._fault_count = self.DeclareVectorOutputPort(
+                    "fault_count", 1, self._calc_fault_count, prerequisites_of_calc=state
+                )
 
         def _construct_copy(self, other, converter=None):
             Impl._construct(self, other.params, converter=converter)
@@ -118,6 +144,14 @@ def InclinationFilter_(T):
         def get_alpha_filter_dot_output_port(self):
             return self._y_dot
 
+        def get_fault_output_port(self):
+            """The fault flag (only with ``params.fault_monitor``)."""
+            return self._fault
+
+        def get_fault_count_output_port(self):
+            """The fault count (only with ``params.fault_monitor``)."""
+            return self._fault_count
+
         def set_initial_state(self, context, alpha_filter, alpha_filter_prev=None):
             """Set ``y(n)`` and ``y(n-1)`` (default: equal to ``y(n)``, zero rate) [rad]."""
             y = np.asarray(alpha_filter).reshape(2)
@@ -127,10 +161,19 @@ def InclinationFilter_(T):
         def _update(self, context, discrete_state):
             x = context.get_discrete_state(self._state_index).CopyToVector()
             u = self._u.Eval(context)
-            y = self._a * x[0:2] + (1.0 - self._a) * u
-            discrete_state.get_mutable_vector(self._state_index).set_value(
-                np.concatenate([y, x[0:2]])
-            )
+            faulty = not all_finite(u)
+            if not faulty:
+                y = self._a * x[0:2] + (1.0 - self._a) * u
+                discrete_state.get_mutable_vector(self._state_index).set_value(
+                    np.concatenate([y, x[0:2]])
+                )
+            else:  # hold both outputs
+                discrete_state.get_mutable_vector(self._state_index).set_value(x)
+            if self.params.fault_monitor:
+                count = scalar_value(context.get_discrete_state(self._fault_index)[1])
+                discrete_state.get_mutable_vector(self._fault_index).set_value(
+                    constants(T, [float(faulty), count + float(faulty)])
+                )
 
         def _calc_y(self, context, output):
             output.SetFromVector(context.get_discrete_state(self._state_index).CopyToVector()[0:2])
@@ -138,6 +181,12 @@ def InclinationFilter_(T):
         def _calc_y_dot(self, context, output):
             x = context.get_discrete_state(self._state_index).CopyToVector()
             output.SetFromVector((x[0:2] - x[2:4]) / self.params.T)
+
+        def _calc_fault(self, context, output):
+            output.SetFromVector(context.get_discrete_state(self._fault_index).CopyToVector()[0:1])
+
+        def _calc_fault_count(self, context, output):
+            output.SetFromVector(context.get_discrete_state(self._fault_index).CopyToVector()[1:2])
 
     return Impl
 

@@ -18,6 +18,7 @@ from pydrake.math import RotationMatrix_
 from pydrake.systems.framework import BasicVector_, LeafSystem_
 from pydrake.systems.scalar_conversion import TemplateSystem
 
+from ._faults import all_finite, constants, scalar_value
 from ._params import as_pair, check_positive, set_frozen
 
 _OWNER = "EstimatorParams"
@@ -50,8 +51,14 @@ class EstimatorParams:
     y_cop_max: float = 0.123  # support polygon, left edge [m]
     T: float = 1e-3  # update period [s]
     alpha_est_init: tuple[float, float] = (0.0, 0.0)  # initial alpha^est [x, y] [rad]
+    # Add the fault monitor (a second discrete state group and the ports fault, fault_count).
+    fault_monitor: bool = False
 
     def __post_init__(self):
+        if not isinstance(self.fault_monitor, bool):
+            raise ValueError(
+                f"{_OWNER}.fault_monitor must be true or false (got {self.fault_monitor!r})"
+            )
         if self.mode not in ESTIMATOR_MODES:
             raise ValueError(
                 f"{_OWNER}.mode must be one of {', '.join(ESTIMATOR_MODES)} (got {self.mode!r})"
@@ -115,6 +122,8 @@ def LogicTerrainEstimator_(T):
             - alpha_est
             - alpha_foot
             - gate
+            - fault (with params.fault_monitor)
+            - fault_count (with params.fault_monitor)
 
         Input ports:
 
@@ -130,6 +139,10 @@ def LogicTerrainEstimator_(T):
         - ``alpha_foot`` (2): inclination of the feet, eq. (19) [rad].
         - ``gate`` (1): 1 if ``alpha_est`` was updated to ``alpha_foot`` at the last step
           (in mode ``logic``: the COP was inside the firm region), else 0.
+        - ``fault`` (1), only with ``params.fault_monitor``: 1 if the last step's inputs were
+          invalid (see Faults), else 0.
+        - ``fault_count`` (1), only with ``params.fault_monitor``: number of steps so far with
+          invalid inputs [-].
 
         Equations, at step ``i``::
 
@@ -151,9 +164,12 @@ def LogicTerrainEstimator_(T):
           params.alpha_est_init`` and ``gate = 0``.  :meth:`set_initial_state` sets it per
           context.
         - The gate uses the COP and ``alpha_foot`` of the same step ``i``; bounds inclusive.
-        - An invalid IMU quaternion (zero norm or not finite, e.g. before a sensor's first
-          sample) leaves ``alpha_foot`` and ``alpha_est`` unchanged and closes the gate; a
-          non-finite COP closes the gate.
+        - Faults (issue 8): a step whose inputs are invalid (any NaN or inf in
+          ``imu_orientation``, ``q`` or ``p_cop``, or a zero-norm quaternion, e.g. before a
+          sensor's first sample) leaves ``alpha_est`` and ``alpha_foot`` unchanged (the last
+          valid outputs are held) and closes the gate.  With ``params.fault_monitor`` a second
+          discrete state group ``[fault, fault_count]`` records it (off by default, so that
+          the block alone keeps one state group).
         - The foot frames' z axes are taken as the sole normals (``l_foot`` / ``r_foot`` are
           parallel to the soles in the COMAN-like model).
 
@@ -212,6 +228,8 @@ def LogicTerrainEstimator_(T):
             self._p_cop = self.DeclareVectorInputPort("p_cop", 2)
             x0 = np.array([*p.alpha_est_init, *p.alpha_est_init, 0.0])
             self._state_index = self.DeclareDiscreteState(BasicVector_[T](x0))
+            if p.fault_monitor:
+                self._fault_index = self.DeclareDiscreteState(BasicVector_[T](np.zeros(2)))
             self.DeclarePeriodicDiscreteUpdateEvent(p.T, 0.0, self._update)
             state = {self.xd_ticket()}
             self._alpha_est = self.DeclareVectorOutputPort(
@@ -223,6 +241,13 @@ def LogicTerrainEstimator_(T):
             self._gate = self.DeclareVectorOutputPort(
                 "gate", 1, self._calc_gate, prerequisites_of_calc=state
             )
+            if p.fault_monitor:
+                self._fault = self.DeclareVectorOutputPort(
+                    "fault", 1, self._calc_fault, prerequisites_of_calc=state
+                )
+                self._fault_count = self.DeclareVectorOutputPort(
+                    "fault_count", 1, self._calc_fault_count, prerequisites_of_calc=state
+                )
 
         def _construct_copy(self, other, converter=None):
             plant = other.plant if T is float else other.plant.ToScalarType[T]()
@@ -256,6 +281,14 @@ def LogicTerrainEstimator_(T):
 
         def get_gate_output_port(self):
             return self._gate
+
+        def get_fault_output_port(self):
+            """The fault flag (only with ``params.fault_monitor``)."""
+            return self._fault
+
+        def get_fault_count_output_port(self):
+            """The fault count (only with ``params.fault_monitor``)."""
+            return self._fault_count
 
         # ---- computations -------------------------------------------------------------------
         def set_initial_state(self, context, alpha_est=None, alpha_foot=None, gate=None):
@@ -296,15 +329,14 @@ def LogicTerrainEstimator_(T):
             p = self.params
             x = context.get_discrete_state(self._state_index).CopyToVector()
             alpha_est, alpha_foot = x[0:2], x[2:4]
-            new_foot = self.calc_alpha_foot(
-                self._imu.Eval(context), self._q.Eval(context)
-            )
-            if new_foot is None:
-                update = False
+            imu, q, cop = self._imu.Eval(context), self._q.Eval(context), self._p_cop.Eval(context)
+            new_foot = self.calc_alpha_foot(imu, q) if all_finite(imu, q, cop) else None
+            faulty = new_foot is None
+            if faulty:
+                update = False  # hold alpha_est and alpha_foot
             else:
                 alpha_foot = new_foot
                 if p.mode == "logic":
-                    cop = self._p_cop.Eval(context)
                     cop = [c.value() for c in cop] if T is not float else cop
                     update = p.in_region(cop[0], cop[1])  # (21)
                 else:
@@ -314,6 +346,11 @@ def LogicTerrainEstimator_(T):
             discrete_state.get_mutable_vector(self._state_index).set_value(
                 np.array([*alpha_est, *alpha_foot, 1.0 if update else 0.0])
             )
+            if p.fault_monitor:
+                count = scalar_value(context.get_discrete_state(self._fault_index)[1])
+                discrete_state.get_mutable_vector(self._fault_index).set_value(
+                    constants(T, [float(faulty), count + float(faulty)])
+                )
 
         def _calc_alpha_est(self, context, output):
             output.SetFromVector(context.get_discrete_state(self._state_index).CopyToVector()[0:2])
@@ -323,6 +360,12 @@ def LogicTerrainEstimator_(T):
 
         def _calc_gate(self, context, output):
             output.SetFromVector(context.get_discrete_state(self._state_index).CopyToVector()[4:5])
+
+        def _calc_fault(self, context, output):
+            output.SetFromVector(context.get_discrete_state(self._fault_index).CopyToVector()[0:1])
+
+        def _calc_fault_count(self, context, output):
+            output.SetFromVector(context.get_discrete_state(self._fault_index).CopyToVector()[1:2])
 
     return Impl
 

@@ -1,0 +1,56 @@
+"""Shared helpers for the blocks' handling of non-finite inputs (issue 8, reliability).
+
+Every block holds its last valid outputs when one of its inputs is not finite (NaN, inf) and
+counts the controller ticks at which that happened; see each block's "Faults" section.  These
+helpers work for every scalar type a block supports: a ``float`` is checked directly, an
+``AutoDiffXd`` by its value, and a symbolic ``Expression`` only when it is a constant (an
+expression of variables is taken as finite, so ``ToSymbolic`` and ``Linearize`` see the
+fault-free equations).  The fault counters are monitoring values, not dynamics: they are built
+as constants (no derivatives), so a linearisation of a block sees them as decoupled and static.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+def scalar_value(x) -> float | None:
+    """The float value of a scalar of any supported type; None for a non-constant Expression."""
+    if isinstance(x, (float, int, np.floating, np.integer)):
+        return float(x)
+    value = getattr(x, "value", None)
+    if callable(value):  # AutoDiffXd
+        return float(value())
+    get_variables = getattr(x, "GetVariables", None)
+    if callable(get_variables):  # symbolic Expression
+        if len(get_variables()) == 0:
+            try:
+                return float(x.Evaluate())
+            except RuntimeError:  # "NaN is detected during Symbolic computation"
+                return math.nan
+        return None
+    return float(x)
+
+
+def all_finite(*arrays) -> bool:
+    """True if every element of every array is finite (symbolic variables count as finite)."""
+    for a in arrays:
+        arr = np.asarray(a)
+        if arr.dtype != object:
+            if not np.all(np.isfinite(arr)):
+                return False
+            continue
+        for x in arr.reshape(-1):
+            v = scalar_value(x)
+            if v is not None and not math.isfinite(v):
+                return False
+    return True
+
+
+def constants(T, values) -> np.ndarray:
+    """``values`` as a vector of scalar type ``T`` without derivatives."""
+    if T is float:
+        return np.asarray(values, dtype=float)
+    return np.array([T(float(v)) for v in values], dtype=object)
