@@ -298,6 +298,34 @@ def _main_margins(args: argparse.Namespace, rest: list[str]) -> int:
     return 0
 
 
+def _configure_bench(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    parser.add_argument("--seconds", type=positive_float, default=2.0,
+                        help="simulated seconds per run (2)")
+    parser.add_argument("--repeats", type=int, default=3, help="runs per figure, medians (3)")
+    parser.add_argument("--contact", choices=("point", "hydroelastic", "both"), default="both",
+                        help="contact model(s) (both)")
+    parser.add_argument("--quiet", action="store_true", help="no progress lines")
+
+
+@command("bench", "benchmark: plant alone vs closed loop at 1 kHz, per-block costs, into "
+         "--out/bench.json", _configure_bench)
+def _main_bench(args: argparse.Namespace, rest: list[str]) -> int:
+    from slopebal_drake.bench import CONTACTS, format_table, run_bench
+
+    out = Path(args.out)
+    _check_writable(out)
+    if args.repeats < 1:
+        raise UsageError(f"argument --repeats: must be >= 1 (got {args.repeats})")
+    contacts = CONTACTS if args.contact == "both" else (args.contact,)
+    bench = run_bench(out, sim_seconds=args.seconds, repeats=args.repeats, contacts=contacts,
+                      verbose=not args.quiet)
+    if args.quiet:
+        print(format_table(bench))
+    errors = [e for c in contacts for e in bench[c]["errors"]]
+    return 1 if errors else 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The top-level parser with one subparser per registered command."""
     parser = _Parser(prog="slopebal", description="Humanoid balance on changing slopes (Drake).")

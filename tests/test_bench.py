@@ -1,0 +1,106 @@
+"""The benchmark's code paths on a tiny duration: keys, JSON, CLI (nothing here is timed)."""
+
+import json
+
+import numpy as np
+import pytest
+
+from slopebal_drake import bench
+from slopebal_drake.cli import main
+
+TOP_KEYS = ("plant_only_rtf", "closed_loop_rtf", "cost_ratio", "controller_tick_median_us",
+            "controller_tick_p99_us", "blocks", "ik", "other_systems", "fell", "repeats")
+IK_KEYS = ("solve_median_us", "solve_p99_us", "solve_max_us", "iterations_median",
+           "iterations_max", "failures", "fallbacks", "max_com_error_m")
+
+
+def _check_contact(entry, sim_seconds, repeats):
+    for key in TOP_KEYS:
+        assert key in entry, key
+    for key in ("plant_only_rtf", "closed_loop_rtf", "cost_ratio", "controller_tick_median_us",
+                "controller_tick_p99_us"):
+        assert np.isfinite(entry[key]) and entry[key] > 0, key
+    assert set(entry["blocks"]) == set(bench.BLOCKS)
+    for name, stats in entry["blocks"].items():
+        assert stats["median_us"] > 0 and stats["p99_us"] >= stats["median_us"], name
+    for name in ("ft", "imu", "encoders", "ground_truth"):
+        assert name in entry["other_systems"]
+    for key in IK_KEYS:
+        assert key in entry["ik"], key
+    assert entry["ik"]["n_solves"] == round(sim_seconds / 1e-3)
+    assert entry["ik"]["failures"] == 0
+    assert entry["ik"]["max_com_error_m"] < 0.5e-3
+    assert len(entry["repeats"]) == repeats
+    assert not entry["fell"] and not entry["errors"]
+
+
+@pytest.fixture(scope="module")
+def small_bench(tmp_path_factory):
+    out = tmp_path_factory.mktemp("bench")
+    return out, bench.run_bench(out, sim_seconds=0.01, repeats=2, contacts=bench.CONTACTS,
+                                verbose=False)
+
+
+def test_run_bench_writes_the_keys_for_both_contacts(small_bench):
+    out, result = small_bench
+    on_disk = json.loads((out / "bench.json").read_text())
+    assert on_disk["point"]["blocks"].keys() == result["point"]["blocks"].keys()
+    for contact in bench.CONTACTS:
+        _check_contact(on_disk[contact], 0.01, 2)
+    assert on_disk["settings"]["controller_period_s"] == 1e-3
+    assert on_disk["metadata"]["drake"] and on_disk["metadata"]["machine"]["cpu_count"]
+    assert on_disk["timer_overhead_us"] > 0
+    table = bench.format_table(on_disk)
+    assert "closed-loop RTF" in table and "hydroelastic" in table
+
+
+def test_instrumentation_is_exclusive_and_restores_leaf_system():
+    from pydrake.systems.framework import LeafSystem
+
+    original = LeafSystem.DeclareVectorOutputPort
+    inst = bench._Instrument()
+    with inst.patch():
+        class Inner(LeafSystem):
+            def __init__(self):
+                super().__init__()
+                self.DeclareVectorOutputPort("y", 1, self._calc)
+
+            def _calc(self, context, output):
+                output.SetFromVector([sum(range(20000))])
+
+        class Outer(LeafSystem):
+            def __init__(self, inner):
+                super().__init__()
+                self.inner, self.ctx = inner, inner.CreateDefaultContext()
+                self.DeclareVectorOutputPort("z", 1, self._calc)
+
+            def _calc(self, context, output):
+                self.ctx.SetTime(context.get_time())  # invalidates the inner cache
+                output.SetFromVector(self.inner.get_output_port().Eval(self.ctx))
+
+        inner = Inner()
+        outer = Outer(inner)
+    assert LeafSystem.DeclareVectorOutputPort is original
+    ctx = outer.CreateDefaultContext()
+    for k in range(5):
+        ctx.SetTime(k * 1e-3)
+        outer.get_output_port().Eval(ctx)
+    inner_t = inst._total[id(inner)][0]
+    outer_t = inst._total[id(outer)][0]
+    assert inst.calls[id(inner)] == 5 and inst.calls[id(outer)] == 5
+    assert inner_t > outer_t > 0  # the inner sum dominates; outer excludes it
+
+
+def test_cli_bench_point_only(tmp_path, capsys):
+    status = main(["bench", "--out", str(tmp_path), "--seconds", "0.005", "--repeats", "1",
+                   "--contact", "point", "--quiet"])
+    assert status == 0
+    data = json.loads((tmp_path / "bench.json").read_text())
+    assert "point" in data and "hydroelastic" not in data
+    _check_contact(data["point"], 0.005, 1)
+    assert "plant-only RTF" in capsys.readouterr().out
+
+
+def test_cli_bench_bad_repeats(tmp_path, capsys):
+    assert main(["bench", "--out", str(tmp_path), "--repeats", "0"]) == 2
+    assert "--repeats" in capsys.readouterr().err
