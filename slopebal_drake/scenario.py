@@ -33,6 +33,9 @@ BOARD_LIMIT_DEG = 30.0
 # The two-foot support polygon in B [m] (paper Fig. 6).
 POLYGON_X = (-0.06, 0.13)
 POLYGON_Y = (-0.123, 0.123)
+# Injectable sensor faults (slopebal_drake.sensors.faults): signal -> size, and the kinds.
+FAULT_SIGNALS = {"wrench_left": 6, "wrench_right": 6, "imu_orientation": 4, "q": 23}
+FAULT_KINDS = ("dropout", "spike", "nan", "inf", "noise")
 
 
 class ScenarioError(ValueError):
@@ -110,6 +113,24 @@ class SensorNoise:
 
 
 @dataclass
+class FaultScenario:
+    """One sensor fault injected between the sensors and the controller (reliability tests).
+
+    ``kind``: ``dropout`` (the components read zero), ``spike`` (``magnitude`` is added),
+    ``nan`` / ``inf`` (they read NaN / inf), ``noise`` (Gaussian noise of standard deviation
+    ``magnitude``, seeded).  Active for ``start_s <= t < start_s + duration_s``.
+    """
+
+    signal: str = "wrench_left"  # "wrench_left" | "wrench_right" | "imu_orientation" | "q"
+    kind: str = "dropout"  # see FAULT_KINDS
+    start_s: float = 1.0  # [s]
+    duration_s: float = 0.01  # [s]
+    magnitude: float = 0.0  # spike value or noise std (signal units: N m, N, -, rad)
+    components: list[int] = field(default_factory=list)  # affected indices; empty = all
+    seed: int | None = None  # noise seed; None = the scenario's seed
+
+
+@dataclass
 class ControllerScenario:
     """The controller's parameters (defaults are the paper's, Section III)."""
 
@@ -143,6 +164,8 @@ class Scenario:
     bottle: BottleScenario = field(default_factory=BottleScenario)
     sensors: SensorNoise = field(default_factory=SensorNoise)
     controller: ControllerScenario = field(default_factory=ControllerScenario)
+    # Sensor faults injected during the run (none by default); see FaultScenario.
+    faults: list[FaultScenario] = field(default_factory=list)
 
 
 def builtin_scenarios() -> list[str]:
@@ -377,6 +400,17 @@ def validate(s: Scenario) -> None:
                     f"controller.K_d[{i}] must be < controller.K_s[{i}] = {c.K_s[i]:g} N m/rad "
                     f"(got {c.K_d[i]:g}): the paper's design condition K_d < K_s"
                 )
+    else:  # the robot variant's identified K_s
+        from slopebal_drake.systems.discrete_admittance import K_S_IDENTIFIED
+
+        K_s = K_S_IDENTIFIED[s.robot_variant]
+        for i in range(2):
+            if c.K_d[i] >= K_s[i]:
+                raise ScenarioError(
+                    f"controller.K_d[{i}] must be < {K_s[i]:g} N m/rad, the identified K_s of "
+                    f"the {s.robot_variant} robot (got {c.K_d[i]:g}): the paper's design "
+                    "condition K_d < K_s"
+                )
     nyquist = 0.5 / c.period_s
     if not 0 < c.filter_cutoff_hz < nyquist:
         raise ScenarioError(
@@ -392,3 +426,25 @@ def validate(s: Scenario) -> None:
             f"{POLYGON_Y[0]} < y- < y+ < {POLYGON_Y[1]} m, inside the support polygon "
             f"(got {c.cop_region})"
         )
+
+    for i, f in enumerate(s.faults):
+        prefix = f"faults[{i}]"
+        _choice(f"{prefix}.signal", f.signal, tuple(FAULT_SIGNALS))
+        _choice(f"{prefix}.kind", f.kind, FAULT_KINDS)
+        if not 0 <= f.start_s < s.duration_s:
+            raise ScenarioError(
+                f"{prefix}.start_s must be in [0, duration_s = {s.duration_s:g}) s (got "
+                f"{f.start_s})"
+            )
+        _positive(f"{prefix}.duration_s", f.duration_s)
+        if f.kind == "noise":
+            _non_negative(f"{prefix}.magnitude", f.magnitude)
+        size = FAULT_SIGNALS[f.signal]
+        for j, k in enumerate(f.components):
+            if not 0 <= k < size:
+                raise ScenarioError(
+                    f"{prefix}.components[{j}] must be an index in [0, {size - 1}] of "
+                    f"{f.signal} (got {k})"
+                )
+        if f.seed is not None and f.seed < 0:
+            raise ScenarioError(f"{prefix}.seed must be >= 0 (got {f.seed})")

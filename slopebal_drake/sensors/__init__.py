@@ -1,6 +1,8 @@
 """Sensors as LeafSystems: foot F/T, pelvis IMU, joint encoders, and evaluation ground truth.
 
-All noise and bias options default to off (see :class:`SensorNoise`).
+All noise and bias options default to off (see :class:`SensorNoise`); faults can be injected
+between the sensors and the controller with :class:`SensorFaultInjector` (see
+:mod:`slopebal_drake.sensors.faults`).
 :func:`add_sensors` adds and wires all four to a robot-on-board plant.
 """
 
@@ -9,17 +11,21 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from slopebal_drake.sensors.encoders import Encoders
+from slopebal_drake.sensors.faults import FAULT_KINDS, FaultInjection, SensorFaultInjector
 from slopebal_drake.sensors.force_torque import ForceTorqueSensor
 from slopebal_drake.sensors.ground_truth import SUMMARY_FIELDS, SUMMARY_INDEX, GroundTruth
 from slopebal_drake.sensors.imu import Imu
 from slopebal_drake.sensors.noise import NoiseStream, SensorNoise
 
 __all__ = [
+    "FAULT_KINDS",
     "Encoders",
+    "FaultInjection",
     "ForceTorqueSensor",
     "GroundTruth",
     "Imu",
     "NoiseStream",
+    "SensorFaultInjector",
     "SensorNoise",
     "SensorConfig",
     "Sensors",
