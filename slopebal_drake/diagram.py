@@ -27,7 +27,7 @@ from pydrake.multibody.plant import CoulombFriction
 from pydrake.systems.framework import BasicVector, Diagram, DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import LogVectorOutput
 
-from slopebal_drake import props
+from slopebal_drake import faults, props
 from slopebal_drake.controller import Controller, ControllerParams, build_controller
 from slopebal_drake.replay import ReplayRecorder, add_replay_recorder
 from slopebal_drake.robot import model as m
@@ -230,6 +230,7 @@ CONTROLLER_CHANNELS = {
     "theta_d": "admittance.theta_d",
     "p_BCom_d": "admittance.p_BCom_d",
     "ik_failures": "ik.ik_failures",
+    **faults.FAULT_CHANNELS,  # issue 8: per-block fault counts (slopebal_drake.faults)
 }
 
 
@@ -342,14 +343,13 @@ def build_diagram(scenario: Scenario, *, estimator_mode: str | None = None,
     com_B = X_WB.inverse().multiply(com_W)
     mass_total = plant.CalcTotalMass(ctx, [robot])
     params = controller_params_from_scenario(scenario, com_B, mass_total, mode)
+    params = faults.with_fault_monitoring(params)  # issue 8: every block reports held inputs
     controller = build_controller(params, m.actuated_joint_names(plant, robot),
                                   posture=handles.posture)
     builder.AddNamedSystem("controller", controller.diagram)
     ctrl = controller.diagram
-    builder.Connect(sensors.ft.GetOutputPort("wrench_left"), ctrl.GetInputPort("wrench_left"))
-    builder.Connect(sensors.ft.GetOutputPort("wrench_right"), ctrl.GetInputPort("wrench_right"))
-    builder.Connect(sensors.imu.GetOutputPort("orientation"), ctrl.GetInputPort("imu_orientation"))
-    builder.Connect(sensors.encoders.GetOutputPort("q"), ctrl.GetInputPort("q"))
+    # Sensors -> controller, through a fault injector if the scenario has faults (issue 8).
+    faults.connect_sensors(builder, sensors, ctrl, faults.injections_from_scenario(scenario))
     builder.Connect(ctrl.GetOutputPort("desired_state"), plant.get_desired_state_input_port(robot))
 
     evaluation = builder.AddNamedSystem("evaluation", EvaluationMonitor(plant, robot, bottle))
