@@ -117,7 +117,7 @@ def _mode_metrics(kind: str, s: Scenario, result: RunResult, loop) -> dict:
     if not logs["t"].size:
         return out
     if kind == "impact":
-        t_impact = _impact_time(logs, s)
+        t_impact = impact_time(s)
         out = mt.impact_metrics(logs, t_impact, result.fell)
         out["impact_time_s"] = t_impact
     elif kind == "slope" and logs["t"][-1] > t0:
@@ -128,8 +128,12 @@ def _mode_metrics(kind: str, s: Scenario, result: RunResult, loop) -> dict:
     return out
 
 
-def _impact_time(logs: dict, s: Scenario) -> float:
-    """First time after the release when the F/T-measured torque jumps (the strike)."""
+def impact_time(s: Scenario) -> float:
+    """Time [s] the bob reaches the impact angle: the release time plus the swing time.
+
+    The swing of the frictionless pendulum from the release to the impact angle is integrated
+    numerically (semi-implicit Euler, 0.1 ms).
+    """
     import math
 
     from slopebal_drake.props import GRAVITY
