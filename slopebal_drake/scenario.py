@@ -196,6 +196,8 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
         text = path.read_text()
     except OSError as e:
         raise ScenarioError(f"scenario file {path} cannot be read: {e.strerror}") from None
+    except UnicodeDecodeError:
+        raise ScenarioError(f"scenario file {path} is not UTF-8 text (a YAML file)") from None
     try:
         return scenario_from_yaml_text(text)
     except ScenarioError as e:
@@ -212,6 +214,7 @@ def scenario_from_yaml_text(text: str) -> Scenario:
         raw = {}
     if not isinstance(raw, dict):
         raise ScenarioError("a scenario must be a YAML mapping of field: value")
+    _check_duplicate_keys(text)
     _check_types("", raw, Scenario)
     try:
         scenario = yaml_load_typed(schema=Scenario, data=text) if raw else Scenario()
@@ -219,6 +222,33 @@ def scenario_from_yaml_text(text: str) -> Scenario:
         raise ScenarioError(_one_line(e)) from None
     validate(scenario)
     return scenario
+
+
+def _check_duplicate_keys(text: str) -> None:
+    """A field given twice is an error (YAML would silently keep the last value)."""
+    import yaml  # PyYAML, a pydrake dependency
+
+    try:
+        root = yaml.compose(text, Loader=yaml.SafeLoader)
+    except yaml.YAMLError:
+        return  # not reached: the text was parsed before
+
+    def walk(node, path: str) -> None:
+        if isinstance(node, yaml.MappingNode):
+            seen = set()
+            for key_node, value in node.value:
+                key = str(key_node.value)
+                name = f"{path}.{key}" if path else key
+                if key in seen:
+                    raise ScenarioError(f"field {name} is given twice: each field may appear "
+                                        "once")
+                seen.add(key)
+                walk(value, name)
+        elif isinstance(node, yaml.SequenceNode):
+            for i, item in enumerate(node.value):
+                walk(item, f"{path}[{i}]")
+
+    walk(root, "")
 
 
 _TYPE_NAMES = {float: "a number", int: "an integer", str: "a string", bool: "true or false"}
