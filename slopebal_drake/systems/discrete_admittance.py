@@ -18,11 +18,11 @@ from ._faults import all_finite, constants, scalar_value
 from ._params import as_pair, check_positive, set_frozen
 
 # COM-level stiffness K_s = [x (lateral), y (sagittal)] [N m/rad] per robot variant.
-# PLACEHOLDERS, TO BE REPLACED BY THE IDENTIFICATION on the simulated robot (issue 3,
-# "K_s, identified on the simulated robot"): this dict is the only place the defaults live.
-# The sagittal series-elastic value is the estimate of shared/notes/coman_datasheet.md Sec. 8
-# (two ankle-pitch SEAs in parallel minus the gravity term, about 626 N m/rad); the others are
-# only "clearly above K_d" (the roll joints are stiff, the rigid variant has only the motor PD).
+# Identified on the simulated robot by slopebal_drake.identification.identify_K_s (pelvis pushed
+# at COM height with the joint references fixed, fit of tau_ext + m g l sin q = K_s (theta_d - q));
+# tests/test_identification.py re-identifies them within 10 %. This dict is the only place the
+# defaults live. Gravity-like loading (COM leans commanded through the IK) gives a softer
+# sagittal value, about 390 N m/rad, for the series-elastic robot: see the README.
 K_S_IDENTIFIED: dict[str, tuple[float, float]] = {
     "series_elastic": (17810.0, 668.3),
     "rigid": (34800.0, 6282.0),
