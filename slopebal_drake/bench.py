@@ -81,7 +81,8 @@ class _Instrument:
     system's exclusive cost per simulator step [s].
     """
 
-    def __init__(self):
+    def __init__(self, clock=time.perf_counter):
+        self.clock = clock
         self.systems: dict[int, object] = {}  # id -> system
         self._total: dict[int, list[float]] = {}  # id -> [seconds in the current tick]
         self.ticks: dict[int, list[float]] = {}
@@ -95,7 +96,7 @@ class _Instrument:
             self._total[key] = [0.0]
             self.ticks[key] = []
             self.calls[key] = 0
-        total, stack, calls, clock = self._total[key], self._stack, self.calls, time.perf_counter
+        total, stack, calls, clock = self._total[key], self._stack, self.calls, self.clock
 
         def timed(*args):
             t0 = clock()

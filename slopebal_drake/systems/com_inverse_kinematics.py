@@ -12,6 +12,16 @@ floating pelvis free; each foot is pinned by 6 independent point equalities; the
 ``ComPositionConstraint`` with a 3-vector slack fixed by a bounding box; and the waist (pelvis)
 orientation by a bounding box on the pelvis quaternion, a linear constraint whose bounds are
 updated in place each tick.  The program is built once; only bounds and the initial guess change.
+
+Solver (``ComIkParams.solver``, default ``"newton"``): with the pelvis quaternion pinned to
+``R_body``, the problem is square (15 unknowns: pelvis position and the 12 leg joints; 15
+equations: each foot's position and orientation, the COM), so it is solved first by Newton's
+method on Drake's kinematics (forward kinematics and Jacobians of the same plant, the Jacobian's
+inverse reused across ticks while it contracts the residual by 20x per step), warm-started from the
+last solution: typically 1 to 2 steps and 0.1 to 0.2 ms per solve instead of 1.2 to 2 ms for SNOPT.
+If Newton does not reach ``newton_tol`` within ``newton_max_iterations`` steps, or a leg joint
+ends outside its limits, the SNOPT program above is solved instead (counted as a fallback), so
+the joint limits and the failure semantics are those of the SNOPT formulation.
 """
 
 from __future__ import annotations
@@ -25,6 +35,7 @@ import numpy as np
 from pydrake.common.eigen_geometry import Quaternion
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.multibody.inverse_kinematics import ComPositionConstraint, InverseKinematics
+from pydrake.multibody.tree import JacobianWrtVariable
 from pydrake.solvers import SnoptSolver, SolverOptions
 from pydrake.systems.framework import LeafSystem
 
@@ -37,6 +48,10 @@ _OWNER = "ComIkParams"
 #: Ways to form the velocity reference ``v_d``: ``backward_difference`` is
 #: ``(q_d(i) - q_d(i-1)) / T`` (zero on a held tick); ``zero`` always outputs zeros.
 VELOCITY_MODES = ("backward_difference", "zero")
+
+#: Solvers of :class:`ComIkProgram`: ``newton`` (Newton iterations on the square system, SNOPT
+#: as the fallback) or ``snopt`` (Drake's ``InverseKinematics`` program solved by SNOPT only).
+SOLVERS = ("newton", "snopt")
 
 
 @dataclass(frozen=True)
@@ -61,6 +76,10 @@ class ComIkParams:
     check_foot_position_tol: float = 5e-5  # accepted foot (F/T frame origin) error [m]
     check_foot_angle_tol: float = 1e-3  # accepted foot orientation error [rad] (0.057 deg)
     velocity: str = "backward_difference"  # v_d mode, one of VELOCITY_MODES
+    solver: str = "newton"  # one of SOLVERS; "newton" falls back to SNOPT when it fails
+    newton_tol: float = 1e-7  # Newton's residual tolerance: every foot position [m], foot
+    # rotation-vector [rad] and COM [m] component of the residual within it
+    newton_max_iterations: int = 8  # Newton steps before falling back to SNOPT [-]
 
     def __post_init__(self):
         for name in (
@@ -72,6 +91,7 @@ class ComIkParams:
             "check_com_tol",
             "check_foot_position_tol",
             "check_foot_angle_tol",
+            "newton_tol",
         ):
             set_frozen(self, name, check_positive(_OWNER, name, getattr(self, name)))
         if self.waist_quaternion_tol >= 0.1:
@@ -79,16 +99,19 @@ class ComIkParams:
                 f"{_OWNER}.waist_quaternion_tol = {self.waist_quaternion_tol:g} must be < 0.1 "
                 "(a small positive bound on the quaternion components)"
             )
-        limit = self.major_iterations_limit
-        if isinstance(limit, bool) or int(limit) != limit or limit < 1:
-            raise ValueError(
-                f"{_OWNER}.major_iterations_limit must be an integer >= 1 (got {limit!r})"
-            )
-        set_frozen(self, "major_iterations_limit", int(limit))
+        for name in ("major_iterations_limit", "newton_max_iterations"):
+            limit = getattr(self, name)
+            if isinstance(limit, bool) or int(limit) != limit or limit < 1:
+                raise ValueError(f"{_OWNER}.{name} must be an integer >= 1 (got {limit!r})")
+            set_frozen(self, name, int(limit))
         if self.velocity not in VELOCITY_MODES:
             raise ValueError(
                 f"{_OWNER}.velocity must be one of {', '.join(VELOCITY_MODES)} "
                 f"(got {self.velocity!r})"
+            )
+        if self.solver not in SOLVERS:
+            raise ValueError(
+                f"{_OWNER}.solver must be one of {', '.join(SOLVERS)} (got {self.solver!r})"
             )
 
     @property
@@ -114,7 +137,11 @@ class ComIkResult:
         foot_angle_error: largest foot orientation error [rad].
         waist_angle_error: pelvis orientation error w.r.t. ``R_body`` [rad].
         wall_time: wall-clock time of the solve call (bounds, guess, Solve) [s].
-        solver_time: SNOPT's own ``solve_time`` [s].
+        solver_time: SNOPT's own ``solve_time``, or the Newton iterations' wall time [s].
+        solver: ``"newton"`` or ``"snopt"``: which solver produced ``q_ik``.
+        iterations: Newton steps taken (0: the guess already met the tolerance); -1 when SNOPT
+            produced the result (pydrake does not expose SNOPT's iteration count).
+        fallback: Newton was tried first and did not give an accepted solution, so SNOPT ran.
     """
 
     success: bool
@@ -128,6 +155,15 @@ class ComIkResult:
     waist_angle_error: float
     wall_time: float
     solver_time: float
+    solver: str = "snopt"
+    iterations: int = -1
+    fallback: bool = False
+
+
+# Newton: a step whose residual is above this fraction of the previous one makes the next step
+# use a Jacobian evaluated afresh (otherwise the last one is reused, also across solves).
+_NEWTON_CONTRACTION = 0.05
+_NEWTON_MAX_STEP = 0.2  # [rad] or [m], largest component of one Newton step
 
 
 def _as_quaternion_wxyz(R_body) -> np.ndarray:
@@ -233,6 +269,115 @@ class ComIkProgram:
         self._options.SetOption(sid, "Major optimality tolerance", p.major_optimality_tol)
         self._options.SetOption(sid, "Major iterations limit", p.major_iterations_limit)
         self._check_context = plant.CreateDefaultContext()
+        self._setup_newton()
+
+    def _setup_newton(self) -> None:
+        """Index sets, work arrays and the context of the Newton solver."""
+        plant = self.plant
+        self._W = plant.world_frame()
+        self._newton_context = plant.CreateDefaultContext()
+        fq = self._pelvis.floating_positions_start()
+        fv = self._pelvis.floating_velocities_start_in_v()
+        free_q, free_v = [fq + 4, fq + 5, fq + 6], [fv + 3, fv + 4, fv + 5]  # pelvis position
+        for name in m.JOINT_NAMES:
+            if name[2:] in m.LEG_JOINTS:
+                joint = plant.GetJointByName(name, self.instance)
+                free_q.append(joint.position_start())
+                free_v.append(joint.velocity_start())
+        self._free_q = np.array(free_q, dtype=int)
+        self._free_v = np.array(free_v, dtype=int)
+        self._leg_q = self._free_q[3:]
+        self._leg_lower = plant.GetPositionLowerLimits()[self._leg_q]
+        self._leg_upper = plant.GetPositionUpperLimits()[self._leg_q]
+        locked = [plant.GetJointByName(n, self.instance).position_start()
+                  for n in self.locked_joints]
+        self._locked_q = np.array(locked, dtype=int)
+        self._locked_values = self.q_ik_nominal[self._locked_q].copy()
+        self._r = np.zeros(15)  # residual [rot_l, p_l, rot_r, p_r, com]
+        self._trace = np.zeros(2)  # trace of each foot's rotation at the last residual
+        self._zero3 = np.zeros(3)
+        self._Jinv = None  # inverse of the last Newton Jacobian (15 x 15), reused
+
+    def _residual(self, q, target) -> float:
+        """Fill ``self._r`` with the targets' errors at ``q``; returns its largest |entry|.
+
+        Per foot: the rotation vector (to first order) that takes ``R_BF`` to the identity, and
+        ``p_target - p_BF``; then ``p_target - p_BCom``.
+        """
+        plant, ctx, W, r = self.plant, self._newton_context, self._W, self._r
+        plant.SetPositions(ctx, q)
+        for i in (0, 1):
+            M = plant.CalcRelativeTransform(ctx, W, self._feet[i]).GetAsMatrix34()
+            k = 6 * i
+            r[k] = 0.5 * (M[1, 2] - M[2, 1])
+            r[k + 1] = 0.5 * (M[2, 0] - M[0, 2])
+            r[k + 2] = 0.5 * (M[0, 1] - M[1, 0])
+            r[k + 3 : k + 6] = self._p_BF[i] - M[:, 3]
+            self._trace[i] = M[0, 0] + M[1, 1] + M[2, 2]
+        r[12:15] = target - plant.CalcCenterOfMassPositionInWorld(ctx)
+        return float(np.max(np.abs(r)))
+
+    def _refresh_jacobian(self) -> bool:
+        """Jacobian of the residual's targets w.r.t. the free coordinates, at the context's q."""
+        plant, ctx, W, z = self.plant, self._newton_context, self._W, self._zero3
+        kV = JacobianWrtVariable.kV
+        J = np.vstack([
+            plant.CalcJacobianSpatialVelocity(ctx, kV, self._feet[0], z, W, W),
+            plant.CalcJacobianSpatialVelocity(ctx, kV, self._feet[1], z, W, W),
+            plant.CalcJacobianCenterOfMassTranslationalVelocity(ctx, kV, W, W),
+        ])[:, self._free_v]
+        try:
+            self._Jinv = np.linalg.inv(J)
+        except np.linalg.LinAlgError:
+            self._Jinv = None
+            return False
+        return bool(np.all(np.isfinite(self._Jinv)))
+
+    def _solve_newton(self, target, quat, guess):
+        """Newton's method on the square system; None if it fails (then SNOPT runs).
+
+        The pelvis quaternion is pinned to ``quat`` and the locked joints to ``posture``; the 15
+        free coordinates (pelvis position, 12 leg joints) solve the 15 equations (each foot's
+        position and orientation, the COM).  Converged when every residual component is within
+        ``params.newton_tol``; rejected if that takes more than ``params.newton_max_iterations``
+        steps or a leg joint ends outside its limits.
+
+        Returns:
+            (q_ik, steps, (com, foot position, foot angle, waist angle errors)) or None.
+        """
+        p = self.params
+        q = np.array(guess, dtype=float)
+        q[self._locked_q] = self._locked_values
+        q[0:4] = quat
+        free, r = self._free_q, self._r
+        e = self._residual(q, target)
+        steps = 0
+        while not e <= p.newton_tol:  # also stops on NaN
+            if steps == p.newton_max_iterations or not math.isfinite(e):
+                return None
+            if self._Jinv is None and not self._refresh_jacobian():
+                return None
+            dq = self._Jinv @ r
+            largest = float(np.max(np.abs(dq)))
+            if largest > _NEWTON_MAX_STEP:
+                dq *= _NEWTON_MAX_STEP / largest
+            q[free] += dq
+            steps += 1
+            e_new = self._residual(q, target)
+            if not e_new <= _NEWTON_CONTRACTION * e:
+                self._Jinv = None  # evaluate it afresh at the new q for the next step
+            e = e_new
+        legs = q[self._leg_q]
+        if np.any(legs < self._leg_lower) or np.any(legs > self._leg_upper):
+            return None
+        # The last residual is forward kinematics of q itself: its errors are the checks'.
+        e_com = float(np.linalg.norm(r[12:15]))
+        e_pos = max(float(np.linalg.norm(r[3:6])), float(np.linalg.norm(r[9:12])))
+        e_ang = max(
+            math.atan2(float(np.linalg.norm(r[6 * i : 6 * i + 3])), 0.5 * (self._trace[i] - 1.0))
+            for i in (0, 1)
+        )
+        return q, steps, (e_com, e_pos, e_ang, 0.0)  # pelvis quaternion = quat exactly
 
     @property
     def num_positions(self) -> int:
@@ -293,6 +438,34 @@ class ComIkProgram:
         guess = self.q_ik_nominal if q_guess is None else np.asarray(q_guess, dtype=float)
         if float(quat @ guess[0:4]) < 0.0:
             quat = -quat  # same rotation, nearest the guess
+        fallback = False
+        if p.solver == "newton":
+            newton = self._solve_newton(target, quat, guess)
+            if newton is not None:
+                q_ik, steps, (e_com, e_pos, e_ang, e_waist) = newton
+                ok = (
+                    e_com <= p.check_com_tol
+                    and e_pos <= p.check_foot_position_tol
+                    and e_ang <= p.check_foot_angle_tol
+                )
+                if ok:
+                    wall = time.perf_counter() - t0
+                    return ComIkResult(
+                        success=True,
+                        q_ik=q_ik,
+                        q=self.link_map.joint_positions(q_ik),
+                        solution_result="kSolutionFound",
+                        snopt_info=-1,
+                        com_error=e_com,
+                        foot_position_error=e_pos,
+                        foot_angle_error=e_ang,
+                        waist_angle_error=e_waist,
+                        wall_time=wall,
+                        solver_time=wall,
+                        solver="newton",
+                        iterations=steps,
+                    )
+            fallback = True
         eps = p.waist_quaternion_tol
         self._com_box.evaluator().set_bounds(target, target)
         self._quat_box.evaluator().set_bounds(quat - eps, quat + eps)
@@ -325,6 +498,7 @@ class ComIkProgram:
             waist_angle_error=e_waist,
             wall_time=wall,
             solver_time=float(details.solve_time),
+            fallback=fallback,
         )
 
 
@@ -543,6 +717,8 @@ class ComInverseKinematics(LeafSystem):
         self.solve_wall_times: list[float] = []  # [s], wall time per solve (update ticks)
         self.solve_solver_times: list[float] = []  # [s], SNOPT's solve_time per solve
         self.solve_success: list[bool] = []
+        self.solve_iterations: list[int] = []  # Newton steps per solve (-1: SNOPT solved it)
+        self.solve_fallbacks = 0  # solves where Newton failed and SNOPT ran
         self.last_result: ComIkResult | None = None
 
     def timing_stats(self) -> dict[str, float]:
@@ -552,7 +728,12 @@ class ComInverseKinematics(LeafSystem):
         stats = {
             "n_solves": float(wall.size),
             "n_failed": float(wall.size - sum(self.solve_success)),
+            "n_fallbacks": float(self.solve_fallbacks),
         }
+        steps = np.asarray([k for k in self.solve_iterations if k >= 0])
+        if steps.size:
+            stats["newton_steps_median"] = float(np.median(steps))
+            stats["newton_steps_max"] = float(steps.max())
         for key, arr in (("wall", wall), ("snopt", snopt)):
             if arr.size:
                 stats[f"{key}_median"] = float(np.median(arr))
@@ -580,6 +761,8 @@ class ComInverseKinematics(LeafSystem):
             self.solve_wall_times.append(result.wall_time)
             self.solve_solver_times.append(result.solver_time)
             self.solve_success.append(result.success)
+            self.solve_iterations.append(result.iterations)
+            self.solve_fallbacks += result.fallback
             ok = result.success
         if ok:
             q_new = result.q_ik
