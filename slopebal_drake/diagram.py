@@ -51,8 +51,11 @@ TORSO_BODY = "torso"
 # Collision box of the torso shell, in the torso frame [m] (only added for the impact).
 TORSO_BOX_SIZE = (0.14, 0.22, 0.30)
 TORSO_BOX_CENTER = (0.0, 0.0, -0.06)
-# The tray on the waist, in the pelvis frame: behind the torso, 0.11 m above the pelvis origin.
-X_PELVIS_TRAY = RigidTransform([-0.15, 0.0, 0.11])
+# The tray on the waist, in the pelvis frame: in front of the torso, 0.11 m above the pelvis
+# origin. (Behind the torso, at x = -0.15 m, the bottle's weight moves the robot's resting COP to
+# x = -0.035 m, outside the firm-contact region (x- = -0.03 m): the estimator then stays gated and
+# the robot falls after 7 s of Experiment III; see the README.)
+X_PELVIS_TRAY = RigidTransform([0.14, 0.0, 0.11])
 
 EVALUATION_FIELDS = (
     "pelvis_roll", "pelvis_pitch", "pelvis_yaw", "pelvis_height",
