@@ -1,0 +1,186 @@
+"""Bad input through the command line (issue 8): one line on stderr naming the field and the
+allowed range, exit status 2, no traceback, nothing simulated.
+
+Scenario files with typos, wrong types, missing files, non-finite numbers, non-positive gains,
+periods and masses, ``K_d >= K_s``, a cutoff at or above Nyquist, a COP region outside the
+support polygon, a board amplitude beyond the joints' range, ``duration <= 0``, bad faults; and
+the CLI's own arguments: unknown experiment names, unwritable output folders, bad options.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+
+from slopebal_drake import cli
+
+# (id, YAML text, substrings the one-line message must contain)
+BAD_SCENARIOS = [
+    ("unknown_key", "foo: 1\n", ["unknown field foo", "allowed fields"]),
+    ("unknown_nested_key", "controller: {Kd: [225, 400]}\n", ["controller.Kd"]),
+    ("wrong_type_number", "duration_s: ten\n", ["duration_s", "number"]),
+    ("wrong_type_list", "controller: {K_d: 5}\n", ["controller.K_d", "list"]),
+    ("wrong_type_bool", "impact: {enabled: 3}\n", ["impact.enabled", "true or false"]),
+    ("nan_duration", "duration_s: .nan\n", ["duration_s", "finite"]),
+    ("inf_damping", "controller: {B_d: [135, .inf]}\n", ["controller.B_d[1]", "finite"]),
+    ("zero_stiffness", "controller: {K_d: [0, 400]}\n", ["controller.K_d[0]", "> 0"]),
+    ("negative_damping", "controller: {B_d: [-1, 120]}\n", ["controller.B_d[0]", "> 0"]),
+    ("zero_period", "controller: {period_s: 0}\n", ["controller.period_s", "> 0"]),
+    ("zero_time_step", "time_step_s: 0\n", ["time_step_s", "> 0"]),
+    ("zero_impact_mass", "impact: {mass_kg: 0}\n", ["impact.mass_kg", "> 0"]),
+    ("negative_bottle_mass", "bottle: {mass_kg: -0.5}\n", ["bottle.mass_kg", "> 0"]),
+    ("Kd_ge_Ks_given", "controller: {K_s: [300, 300], K_d: [300, 200]}\n",
+     ["controller.K_d[0]", "< controller.K_s[0] = 300"]),
+    ("Kd_ge_Ks_identified", "controller: {K_d: [225, 700]}\n",
+     ["controller.K_d[1]", "< 668.3", "identified K_s"]),
+    ("cutoff_at_nyquist", "controller: {filter_cutoff_hz: 500}\n",
+     ["controller.filter_cutoff_hz", "(0, 500) Hz", "Nyquist"]),
+    ("cutoff_above_nyquist", "controller: {period_s: 0.004, filter_cutoff_hz: 200}\n",
+     ["controller.filter_cutoff_hz", "(0, 125) Hz"]),
+    ("cop_region_outside_polygon", "controller: {cop_region: [-0.07, 0.10, -0.09, 0.09]}\n",
+     ["controller.cop_region", "-0.06 < x- < x+ < 0.13", "support polygon"]),
+    ("cop_region_inverted", "controller: {cop_region: [0.05, 0.0, -0.09, 0.09]}\n",
+     ["controller.cop_region"]),
+    ("board_amplitude_beyond_range", "board: {pitch: {sinusoids: [{amplitude_deg: 31}]}}\n",
+     ["board.pitch", "[-30, 30] deg"]),
+    ("board_ramp_beyond_range", "board: {roll: {ramp_to_deg: -35}}\n",
+     ["board.roll", "[-30, 30] deg"]),
+    ("duration_zero", "duration_s: 0\n", ["duration_s", "> 0"]),
+    ("duration_negative", "duration_s: -2\n", ["duration_s", "> 0"]),
+    ("negative_seed", "seed: -1\n", ["seed", ">= 0"]),
+    ("unknown_variant", "robot_variant: soft\n", ["robot_variant", "series_elastic, rigid"]),
+    ("unknown_estimator_mode", "controller: {estimator_mode: magic}\n",
+     ["controller.estimator_mode", "logic, always_update, none"]),
+    ("not_a_mapping", "- 1\n- 2\n", ["YAML mapping"]),
+    ("invalid_yaml", "controller: {K_d: [1, 2}\n", ["not valid YAML"]),
+    ("duplicate_field", "duration_s: 1\nduration_s: 2\n", ["duration_s is given twice"]),
+    ("fault_unknown_signal", "faults: [{signal: foot, kind: nan}]\n",
+     ["faults[0].signal", "wrench_left, wrench_right, imu_orientation, q"]),
+    ("fault_after_the_end", "duration_s: 2\nfaults: [{start_s: 3}]\n",
+     ["faults[0].start_s", "[0, duration_s = 2)"]),
+    ("fault_component_out_of_range", "faults: [{signal: imu_orientation, components: [4]}]\n",
+     ["faults[0].components[0]", "[0, 3]"]),
+    ("fault_zero_duration", "faults: [{duration_s: 0}]\n", ["faults[0].duration_s", "> 0"]),
+]
+
+
+@pytest.fixture(autouse=True)
+def nothing_runs(monkeypatch):
+    """A case that slipped through validation must fail the test, not start a simulation."""
+    from slopebal_drake import experiments, stand
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("a bad input reached the simulation")
+
+    monkeypatch.setattr(experiments, "run_scenario", refuse)
+    monkeypatch.setattr(stand, "run_stand", refuse)
+
+
+def _usage_error(argv, capsys) -> str:
+    status = cli.main([str(a) for a in argv])
+    captured = capsys.readouterr()
+    assert status == cli.EXIT_USAGE, (status, captured.err)
+    assert "Traceback" not in captured.err + captured.out
+    lines = captured.err.splitlines()
+    assert len(lines) == 1, captured.err
+    assert lines[0].startswith("slopebal: error: ")
+    return lines[0]
+
+
+@pytest.mark.parametrize("text, expected", [c[1:] for c in BAD_SCENARIOS],
+                         ids=[c[0] for c in BAD_SCENARIOS])
+def test_bad_scenario_file(tmp_path, capsys, text, expected):
+    path = tmp_path / "mine.yaml"
+    path.write_text(text)
+    line = _usage_error(["run", path, "--out", tmp_path / "out"], capsys)
+    assert "mine.yaml" in line
+    for part in expected:
+        assert part in line, (part, line)
+    assert not (tmp_path / "out").exists()
+
+
+def test_scenario_file_that_is_not_text(tmp_path, capsys):
+    path = tmp_path / "binary.yaml"
+    path.write_bytes(b"\xff\xfe\x00\x01")
+    assert "not UTF-8" in _usage_error(["run", path, "--out", tmp_path / "o"], capsys)
+
+
+def _a_file(tmp_path):
+    path = tmp_path / "a_file"
+    path.write_text("")
+    return path
+
+
+BAD_ARGUMENTS = [
+    ("unknown_experiment", lambda d: ["run", "experiment_IV", "--out", d / "o"],
+     ["unknown experiment 'experiment_IV'", "experiment_II"]),
+    ("missing_file", lambda d: ["run", d / "nope.yaml", "--out", d / "o"],
+     ["scenario file not found", "nope.yaml"]),
+    ("folder_named_yaml", lambda d: ["run", d, "--out", d / "o"], ["unknown experiment"]),
+    ("out_is_a_file", lambda d: ["run", "flat_balance", "--out", _a_file(d)],
+     ["argument --out", "not a directory"]),
+    ("out_cannot_be_created", lambda d: ["run", "flat_balance", "--out", _a_file(d) / "sub"],
+     ["argument --out", "cannot write"]),
+    ("reproduce_out_cannot_be_created",
+     lambda d: ["reproduce", "--out", _a_file(d) / "sub"], ["argument --out", "cannot write"]),
+    ("missing_out", lambda d: ["run", "flat_balance"], ["--out"]),
+    ("duration_zero", lambda d: ["run", "flat_balance", "--out", d / "o", "--duration", "0"],
+     ["argument --duration", "positive"]),
+    ("duration_negative",
+     lambda d: ["run", "flat_balance", "--out", d / "o", "--duration", "-1"],
+     ["argument --duration"]),
+    ("duration_nan", lambda d: ["run", "flat_balance", "--out", d / "o", "--duration", "nan"],
+     ["argument --duration", "positive"]),
+    ("duration_text", lambda d: ["run", "flat_balance", "--out", d / "o", "--duration", "x"],
+     ["argument --duration", "number"]),
+    ("stand_duration_zero", lambda d: ["run", "stand", "--out", d / "o", "--duration", "0"],
+     ["argument --duration"]),
+    ("unknown_contact", lambda d: ["run", "flat_balance", "--out", d / "o", "--contact", "mesh"],
+     ["argument --contact", "point", "hydroelastic"]),
+    ("unknown_option", lambda d: ["run", "flat_balance", "--out", d / "o", "--bogus"],
+     ["--bogus"]),
+    ("no_command", lambda d: [], ["COMMAND"]),
+    ("unknown_command", lambda d: ["fly"], ["fly"]),
+    ("reproduce_scale_zero",
+     lambda d: ["reproduce", "--out", d / "o", "--duration-scale", "0"],
+     ["argument --duration-scale"]),
+    ("margins_grid_too_small", lambda d: ["margins", "--out", d / "o", "--grid", "1"],
+     ["argument --grid", "[3, 401]"]),
+    ("override_moves_fault_past_the_end", lambda d: ["run", _fault_file(d), "--out", d / "o",
+                                                     "--duration", "0.1"],
+     ["faults[0].start_s", "[0, duration_s = 0.1)"]),
+]
+
+
+def _fault_file(tmp_path):
+    path = tmp_path / "fault.yaml"
+    path.write_text("duration_s: 1.0\nfaults: [{signal: q, kind: nan, start_s: 0.5}]\n")
+    return path
+
+
+@pytest.mark.parametrize("make_argv, expected", [c[1:] for c in BAD_ARGUMENTS],
+                         ids=[c[0] for c in BAD_ARGUMENTS])
+def test_bad_argument(tmp_path, capsys, make_argv, expected):
+    line = _usage_error(make_argv(tmp_path), capsys)
+    for part in expected:
+        assert part in line, (part, line)
+
+
+def test_at_least_25_bad_input_cases():
+    assert len(BAD_SCENARIOS) + 1 + len(BAD_ARGUMENTS) >= 25
+
+
+@pytest.mark.parametrize("argv", [
+    ["run", "experiment_IV", "--out", "{tmp}/o"],
+    ["run", "{tmp}/bad.yaml", "--out", "{tmp}/o"],
+], ids=["unknown_experiment", "bad_file"])
+def test_the_real_process_prints_one_line_and_exits_2(tmp_path, argv):
+    (tmp_path / "bad.yaml").write_text("controller: {filter_cutoff_hz: 800}\n")
+    argv = [a.format(tmp=tmp_path) for a in argv]
+    proc = subprocess.run([sys.executable, "-m", "slopebal_drake.cli", *argv],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2
+    assert proc.stdout == "" and "Traceback" not in proc.stderr
+    assert len(proc.stderr.splitlines()) == 1 and proc.stderr.startswith("slopebal: error:")
