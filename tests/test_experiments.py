@@ -138,10 +138,6 @@ def test_experiment_III_bottle_stays_upright(surfboard_run):
     assert np.max(offset) < loop.bottle.tray_half_size
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "measured: the waist pitch reaches -4.3 deg (it rests at -1.8 deg on flat ground: the "
-    "series-elastic hips sag under the torso and the kinematic IK does not correct it); the "
-    "acceptance asks for +-4 deg"))
 def test_experiment_III_waist_pitch_level(surfboard_run):
     """Exp. III: waist pitch within +-4 deg."""
     s, _, r = surfboard_run
