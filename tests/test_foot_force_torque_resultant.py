@@ -155,3 +155,62 @@ def test_bad_parameters(kwargs, field):
 def test_yaml():
     p = load_params(FootForceTorqueParams, data="p_BSl: [0.01, 0.08, 0.03]\nf_z_min: 5.0\n")
     assert p.p_BSl == (0.01, 0.08, 0.03) and p.f_z_min == 5.0 and p.p_BSr == (0, -0.0726, 0.025)
+
+
+@pytest.mark.parametrize("axis", ["pitch", "roll"])
+def test_cop_on_static_tilted_robot_matches_simulator_contact_cop(axis):
+    """On a board held at 10 deg, the block's COP (from the F/T sensors) equals the simulator's
+    contact COP within 5 mm (issue acceptance). The contact COP is computed here from the plant's
+    contact results: the moment of the contact forces on the feet about B's origin."""
+    import math
+
+    from pydrake.systems.analysis import Simulator
+    from pydrake.systems.framework import DiagramBuilder
+
+    from slopebal_drake.robot import model
+    from slopebal_drake.robot.board import BoardProfile
+    from slopebal_drake.robot.plant import PlantConfig, add_posture_hold, build_robot_on_board
+    from slopebal_drake.sensors import add_sensors
+
+    tilt = math.radians(10.0)
+    roll, pitch = (tilt, 0.0) if axis == "roll" else (0.0, tilt)
+    builder = DiagramBuilder()
+    config = PlantConfig(board_profile=BoardProfile.static(roll, pitch),
+                         posture=model.upright_stance_posture(roll, pitch))
+    h = build_robot_on_board(builder, config)
+    add_posture_hold(builder, h)
+    sensors = add_sensors(builder, h)
+    block = builder.AddSystem(FootForceTorqueResultant())
+    builder.Connect(sensors.ft.GetOutputPort("wrench_left"), block.GetInputPort("wrench_left"))
+    builder.Connect(sensors.ft.GetOutputPort("wrench_right"), block.GetInputPort("wrench_right"))
+    diagram = builder.Build()
+    sim = Simulator(diagram)
+    sim.AdvanceTo(0.5)
+    root = sim.get_context()
+    plant = h.plant
+    pc = plant.GetMyContextFromRoot(root)
+    p_cop = block.GetOutputPort("p_cop").Eval(block.GetMyContextFromRoot(root))
+
+    # B from the actual foot poses; contact forces on the feet from the contact results.
+    feet = [plant.GetBodyByName(n, h.robot) for n in model.FOOT_BODIES]
+    X_WB = model.base_frame_from_feet(*[plant.EvalBodyPoseInWorld(pc, b) for b in feet])
+    R_BW = X_WB.rotation().inverse().matrix()
+    results = plant.get_contact_results_output_port().Eval(pc)
+    foot_index = {b.index() for b in feet}
+    f_B, m_B = np.zeros(3), np.zeros(3)
+    for k in range(results.num_point_pair_contacts()):
+        info = results.point_pair_contact_info(k)
+        f_W = info.contact_force()  # on body B of the pair, at the contact point
+        if info.bodyB_index() in foot_index:
+            f = f_W
+        elif info.bodyA_index() in foot_index:
+            f = -f_W
+        else:
+            continue
+        r_B = R_BW @ (info.contact_point() - X_WB.translation())
+        f_b = R_BW @ f
+        f_B += f_b
+        m_B += np.cross(r_B, f_b)
+    expected = np.array([-m_B[1] / f_B[2], m_B[0] / f_B[2]])
+    assert f_B[2] > 250.0
+    assert np.linalg.norm(p_cop - expected) < 5e-3
