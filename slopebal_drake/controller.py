@@ -30,7 +30,13 @@ Signal flow (each arrow is one connection in the sub-diagram)::
 Estimator modes (``params.estimator.mode``): ``"logic"`` (the paper), ``"always_update"`` (the
 paper's "without logic" comparison: the gate always open) and ``"none"`` (flat-ground
 assumption: the estimate never leaves its initial value 0, so ``q0 = 0`` and ``R_body = I``;
-``alpha_foot`` is still computed, for monitoring).
+``alpha_foot`` is still computed, for monitoring).  Baselines (``params.baseline`` set, modes
+``imu_pi`` and ``cop_integral``): the block named ``estimator`` is then
+:class:`~slopebal_drake.systems.imu_pi_estimator.ImuPiEstimator` or
+:class:`~slopebal_drake.systems.cop_integral_estimator.CopIntegralEstimator`, whose
+``alpha_est`` feeds the filter; the logic estimator runs beside it as ``foot_estimator`` (mode
+``none``) for its ``alpha_foot``, which the baseline copies to its own ``alpha_foot`` port, so
+the exported ``estimator.*`` ports are the same in every mode.
 
 Every block's outputs are exported as ``<block>.<port>`` (e.g. ``estimator.alpha_est``) for
 logging; callers connect only to exported ports.
@@ -44,11 +50,13 @@ from pydrake.systems.framework import Diagram, DiagramBuilder
 
 from slopebal_drake.systems.attitude_compensator import AttitudeCompensator
 from slopebal_drake.systems.com_inverse_kinematics import ComIkParams, ComInverseKinematics
+from slopebal_drake.systems.cop_integral_estimator import CopIntegralEstimator, CopIntegralParams
 from slopebal_drake.systems.discrete_admittance import AdmittanceParams, DiscreteAdmittance
 from slopebal_drake.systems.foot_force_torque_resultant import (
     FootForceTorqueParams,
     FootForceTorqueResultant,
 )
+from slopebal_drake.systems.imu_pi_estimator import ImuPiEstimator, ImuPiParams
 from slopebal_drake.systems.inclination_filter import FilterParams, InclinationFilter
 from slopebal_drake.systems.logic_terrain_estimator import EstimatorParams, LogicTerrainEstimator
 
@@ -62,6 +70,12 @@ class ControllerParams:
     filter: FilterParams = field(default_factory=FilterParams)
     admittance: AdmittanceParams = field(default_factory=AdmittanceParams)
     ik: ComIkParams = field(default_factory=ComIkParams)
+    # A baseline estimator in place of the logic estimator's alpha_est (None: the logic one).
+    baseline: ImuPiParams | CopIntegralParams | None = None
+
+
+#: Estimator modes that are baselines (a block replacing the logic estimator's output).
+BASELINE_MODES = {"imu_pi": ImuPiParams, "cop_integral": CopIntegralParams}
 
 
 @dataclass
@@ -70,19 +84,21 @@ class Controller:
 
     diagram: Diagram
     resultant: FootForceTorqueResultant
-    estimator: LogicTerrainEstimator
+    estimator: LogicTerrainEstimator | ImuPiEstimator | CopIntegralEstimator
     filter: InclinationFilter
     compensator: AttitudeCompensator
     admittance: DiscreteAdmittance
     ik: ComInverseKinematics
     params: ControllerParams
+    foot_estimator: LogicTerrainEstimator | None = None  # with a baseline only
 
 
 SENSOR_INPUTS = ("wrench_left", "wrench_right", "imu_orientation", "q")
 
 
 def build_controller(params: ControllerParams, actuated_joint_names: list[str],
-                     kinematic_plant=None, posture=None) -> Controller:
+                     kinematic_plant=None, posture=None, *,
+                     break_admittance_tau: bool = False) -> Controller:
     """Build the controller sub-diagram.
 
     Args:
@@ -94,6 +110,9 @@ def build_controller(params: ControllerParams, actuated_joint_names: list[str],
             for the estimator's forward kinematics; built when None.
         posture: link-side posture (23) [rad] at which the IK locks the upper body and starts;
             the nominal posture when None.
+        break_admittance_tau: analysis only (loop transfer at the F/T feedback): leave the
+            admittance's ``tau`` input unconnected from the resultant and export it as the
+            input ``admittance.tau``; default False (the loop closed).
 
     Returns:
         A :class:`Controller` whose diagram exports the sensor inputs ``wrench_left``,
@@ -102,9 +121,19 @@ def build_controller(params: ControllerParams, actuated_joint_names: list[str],
     """
     builder = DiagramBuilder()
     resultant = builder.AddNamedSystem("resultant", FootForceTorqueResultant(params.resultant))
-    estimator = builder.AddNamedSystem(
-        "estimator", LogicTerrainEstimator(kinematic_plant, params.estimator)
-    )
+    logic = LogicTerrainEstimator(kinematic_plant, params.estimator)
+    foot_estimator = None
+    if params.baseline is not None:  # the logic estimator only monitors alpha_foot
+        foot_estimator = builder.AddNamedSystem("foot_estimator", logic)
+        if isinstance(params.baseline, ImuPiParams):
+            estimator = builder.AddNamedSystem("estimator", ImuPiEstimator(params.baseline))
+        else:
+            estimator = builder.AddNamedSystem("estimator",
+                                               CopIntegralEstimator(params.baseline))
+        builder.Connect(logic.GetOutputPort("alpha_foot"),
+                        estimator.GetInputPort("alpha_foot_in"))
+    else:
+        estimator = builder.AddNamedSystem("estimator", logic)
     lowpass = builder.AddNamedSystem("filter", InclinationFilter(params.filter))
     compensator = builder.AddNamedSystem("compensator", AttitudeCompensator())
     admittance = builder.AddNamedSystem("admittance", DiscreteAdmittance(params.admittance))
@@ -114,29 +143,39 @@ def build_controller(params: ControllerParams, actuated_joint_names: list[str],
 
     builder.ExportInput(resultant.GetInputPort("wrench_left"), "wrench_left")
     builder.ExportInput(resultant.GetInputPort("wrench_right"), "wrench_right")
-    builder.ExportInput(estimator.GetInputPort("imu_orientation"), "imu_orientation")
-    builder.ExportInput(estimator.GetInputPort("q"), "q")
+    imu_in = builder.ExportInput(logic.GetInputPort("imu_orientation"), "imu_orientation")
+    builder.ExportInput(logic.GetInputPort("q"), "q")
 
-    builder.Connect(resultant.GetOutputPort("p_cop"), estimator.GetInputPort("p_cop"))
+    builder.Connect(resultant.GetOutputPort("p_cop"), logic.GetInputPort("p_cop"))
+    if isinstance(params.baseline, ImuPiParams):
+        builder.ConnectInput(imu_in, estimator.GetInputPort("imu_orientation"))
+    elif params.baseline is not None:
+        builder.Connect(resultant.GetOutputPort("p_cop"), estimator.GetInputPort("p_cop"))
     builder.Connect(estimator.GetOutputPort("alpha_est"), lowpass.GetInputPort("alpha_est"))
     builder.Connect(lowpass.GetOutputPort("alpha_filter"),
                     compensator.GetInputPort("alpha_filter"))
     builder.Connect(lowpass.GetOutputPort("alpha_filter_dot"),
                     compensator.GetInputPort("alpha_filter_dot"))
     builder.Connect(lowpass.GetOutputPort("alpha_filter"), admittance.GetInputPort("alpha"))
-    builder.Connect(resultant.GetOutputPort("tau"), admittance.GetInputPort("tau"))
+    if break_admittance_tau:
+        builder.ExportInput(admittance.GetInputPort("tau"), "admittance.tau")
+    else:
+        builder.Connect(resultant.GetOutputPort("tau"), admittance.GetInputPort("tau"))
     builder.Connect(compensator.GetOutputPort("q0"), admittance.GetInputPort("q0"))
     builder.Connect(compensator.GetOutputPort("q0_dot"), admittance.GetInputPort("q0_dot"))
     builder.Connect(admittance.GetOutputPort("p_BCom_d"), ik.GetInputPort("p_BCom_d"))
     builder.Connect(compensator.GetOutputPort("R_body"), ik.GetInputPort("R_body"))
 
     builder.ExportOutput(ik.GetOutputPort("desired_state"), "desired_state")
-    for name, system in (("resultant", resultant), ("estimator", estimator),
-                         ("filter", lowpass), ("compensator", compensator),
-                         ("admittance", admittance), ("ik", ik)):
+    blocks = [("resultant", resultant), ("estimator", estimator), ("filter", lowpass),
+              ("compensator", compensator), ("admittance", admittance), ("ik", ik)]
+    if foot_estimator is not None:
+        blocks.append(("foot_estimator", foot_estimator))
+    for name, system in blocks:
         for k in range(system.num_output_ports()):
             port = system.get_output_port(k)
             builder.ExportOutput(port, f"{name}.{port.get_name()}")
     diagram = builder.Build()
     diagram.set_name("controller")
-    return Controller(diagram, resultant, estimator, lowpass, compensator, admittance, ik, params)
+    return Controller(diagram, resultant, estimator, lowpass, compensator, admittance, ik, params,
+                      foot_estimator)
