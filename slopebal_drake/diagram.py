@@ -28,7 +28,12 @@ from pydrake.systems.framework import BasicVector, Diagram, DiagramBuilder, Leaf
 from pydrake.systems.primitives import LogVectorOutput
 
 from slopebal_drake import faults, props
-from slopebal_drake.controller import Controller, ControllerParams, build_controller
+from slopebal_drake.controller import (
+    BASELINE_MODES,
+    Controller,
+    ControllerParams,
+    build_controller,
+)
 from slopebal_drake.replay import ReplayRecorder, add_replay_recorder
 from slopebal_drake.robot import model as m
 from slopebal_drake.robot.board import (
@@ -123,6 +128,7 @@ def controller_params_from_scenario(s: Scenario, nominal_com_B: np.ndarray,
     posture.
     """
     c = s.controller
+    mass = mass * (1.0 + c.mass_error)  # the controller's model mass (a model error)
     l = float(np.linalg.norm(nominal_com_B))
     theta0 = (math.atan2(-nominal_com_B[1], nominal_com_B[2]),
               math.atan2(nominal_com_B[0], nominal_com_B[2]))
@@ -136,12 +142,15 @@ def controller_params_from_scenario(s: Scenario, nominal_com_B: np.ndarray,
         theta_d_init=theta0, tau_init=tau0,
     )
     xm, xp, ym, yp = c.cop_region
+    mode = estimator_mode or c.estimator_mode
+    baseline = BASELINE_MODES[mode](T=c.period_s) if mode in BASELINE_MODES else None
     estimator = EstimatorParams(
-        mode=estimator_mode or c.estimator_mode, x_cop_minus=xm, x_cop_plus=xp,
+        mode="none" if baseline is not None else mode, x_cop_minus=xm, x_cop_plus=xp,
         y_cop_minus=ym, y_cop_plus=yp, T=c.period_s,
     )
     lowpass = FilterParams(cutoff_hz=c.filter_cutoff_hz, T=c.period_s)
-    return ControllerParams(estimator=estimator, filter=lowpass, admittance=admittance)
+    return ControllerParams(estimator=estimator, filter=lowpass, admittance=admittance,
+                            baseline=baseline)
 
 
 class EvaluationMonitor(LeafSystem):
@@ -256,7 +265,8 @@ def torso_strike_point(plant, robot, context, height: float, direction: str) -> 
 
 
 def build_diagram(scenario: Scenario, *, estimator_mode: str | None = None,
-                  log_period: float = 5e-3, replay: bool = False) -> ClosedLoop:
+                  log_period: float = 5e-3, replay: bool = False,
+                  break_admittance_tau: bool = False) -> ClosedLoop:
     """Build the experiment's diagram.
 
     Args:
@@ -266,6 +276,10 @@ def build_diagram(scenario: Scenario, *, estimator_mode: str | None = None,
         log_period: period of the vector loggers [s].
         replay: add a Meshcat recorder (:mod:`slopebal_drake.replay`); off by default so that
             runs without ``--html`` carry no visualiser.
+        break_admittance_tau: analysis only (:mod:`slopebal_drake.analysis.full_robot`): the
+            F/T feedback is opened at the admittance's torque input, which becomes the
+            diagram's input port ``admittance.tau`` (see
+            :func:`~slopebal_drake.controller.build_controller`); default False.
 
     Returns:
         :class:`ClosedLoop` handles; ``loggers`` maps channel names (see
@@ -348,11 +362,16 @@ def build_diagram(scenario: Scenario, *, estimator_mode: str | None = None,
     params = controller_params_from_scenario(scenario, com_B, mass_total, mode)
     params = faults.with_fault_monitoring(params)  # issue 8: every block reports held inputs
     controller = build_controller(params, m.actuated_joint_names(plant, robot),
-                                  posture=handles.posture)
+                                  posture=handles.posture,
+                                  break_admittance_tau=break_admittance_tau)
     builder.AddNamedSystem("controller", controller.diagram)
+    if break_admittance_tau:
+        builder.ExportInput(controller.diagram.GetInputPort("admittance.tau"), "admittance.tau")
     ctrl = controller.diagram
-    # Sensors -> controller, through a fault injector if the scenario has faults (issue 8).
-    faults.connect_sensors(builder, sensors, ctrl, faults.injections_from_scenario(scenario))
+    # Sensors -> controller, through a fault injector if the scenario has faults (issue 8),
+    # delayed by the scenario's sensing latency if it has one.
+    sensed = _with_latency(builder, sensors, scenario)
+    faults.connect_sensors(builder, sensed, ctrl, faults.injections_from_scenario(scenario))
     builder.Connect(ctrl.GetOutputPort("desired_state"), plant.get_desired_state_input_port(robot))
 
     evaluation = builder.AddNamedSystem("evaluation", EvaluationMonitor(plant, robot, bottle))
@@ -374,6 +393,43 @@ def build_diagram(scenario: Scenario, *, estimator_mode: str | None = None,
                       sensors=sensors, controller=controller, evaluation=evaluation,
                       loggers=loggers, pendulum=pendulum, bottle=bottle, estimator_mode=mode,
                       replay=recorder)
+
+
+class _DelayedPorts:
+    """Stands in for a sensor system: ``GetOutputPort(name)`` of a :class:`SensorDelay`."""
+
+    def __init__(self, delay, names: dict[str, str]):
+        self._delay, self._names = delay, names
+
+    def GetOutputPort(self, name):
+        return self._delay.GetOutputPort(self._names[name])
+
+
+def _with_latency(builder, sensors: Sensors, scenario: Scenario):
+    """``sensors``, or (with ``sensors.latency_s``) a stand-in whose controller-facing output
+    ports come out of a :class:`~slopebal_drake.systems.sensor_delay.SensorDelay`."""
+    steps = round(scenario.sensors.latency_s / scenario.controller.period_s)
+    if steps < 1:
+        return sensors
+    from types import SimpleNamespace
+
+    from slopebal_drake.systems.sensor_delay import SensorDelay
+
+    sources = {"wrench_left": (sensors.ft, "wrench_left"),
+               "wrench_right": (sensors.ft, "wrench_right"),
+               "imu_orientation": (sensors.imu, "orientation"), "q": (sensors.encoders, "q")}
+    sizes = {name: system.GetOutputPort(port).size()
+             for name, (system, port) in sources.items()}
+    delay = builder.AddNamedSystem(
+        "sensor_latency", SensorDelay(sizes, steps, scenario.controller.period_s))
+    for name, (system, port) in sources.items():
+        builder.Connect(system.GetOutputPort(port), delay.GetInputPort(name))
+    return SimpleNamespace(
+        ft=_DelayedPorts(delay, {"wrench_left": "wrench_left", "wrench_right": "wrench_right"}),
+        imu=_DelayedPorts(delay, {"orientation": "imu_orientation"}),
+        encoders=_DelayedPorts(delay, {"q": "q"}),
+        ground_truth=sensors.ground_truth,
+    )
 
 
 def collect_logs(loop: ClosedLoop, root_context) -> dict:

@@ -25,7 +25,9 @@ from pathlib import Path
 from pydrake.common.yaml import yaml_load, yaml_load_typed
 
 SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
-ESTIMATOR_MODES = ("logic", "always_update", "none")
+# imu_pi and cop_integral are baselines (slopebal_drake.systems.imu_pi_estimator, ...).
+ESTIMATOR_MODES = ("logic", "always_update", "none", "imu_pi", "cop_integral")
+MAX_LATENCY_S = 0.05  # sensors.latency_s bound [s]
 ROBOT_VARIANTS = ("series_elastic", "rigid")
 CONTACT_MODELS = ("point", "hydroelastic")
 # The board's joints are limited to +-30 deg (see slopebal_drake.robot.board).
@@ -110,6 +112,9 @@ class SensorNoise:
     imu_angle_std_rad: float = 0.0  # [rad]
     imu_bias_rad: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])  # [rad] r/p/y
     encoder_std_rad: float = 0.0  # [rad]
+    # Sensing latency: every signal the controller reads arrives this late [s], a whole number
+    # of controller periods (0 = none).
+    latency_s: float = 0.0
 
 
 @dataclass
@@ -144,6 +149,9 @@ class ControllerScenario:
     )  # [x-, x+, y-, y+] in B [m]
     period_s: float = 1e-3  # controller period T [s]
     compliant: bool = True  # eq. (12) (True) or the stiff formula (13)
+    # Model error: the controller's mass m (eq. 14) is (1 + mass_error) times the simulated
+    # robot's mass (the robot itself is unchanged).
+    mass_error: float = 0.0
 
 
 @dataclass
@@ -412,10 +420,18 @@ def validate(s: Scenario) -> None:
         raise ScenarioError("sensors.ft_force_bias_n must be a list of 3 numbers [N]")
     if len(n.imu_bias_rad) != 3:
         raise ScenarioError("sensors.imu_bias_rad must be a list of 3 numbers [rad]")
+    steps = n.latency_s / s.controller.period_s if s.controller.period_s > 0 else 0.0
+    if not (0 <= n.latency_s <= MAX_LATENCY_S and abs(steps - round(steps)) < 1e-6):
+        raise ScenarioError(
+            f"sensors.latency_s must be in [0, {MAX_LATENCY_S:g}] s and a whole number of "
+            f"controller periods ({s.controller.period_s:g} s) (got {n.latency_s})"
+        )
 
     c = s.controller
     _choice("controller.estimator_mode", c.estimator_mode, ESTIMATOR_MODES)
     _positive("controller.period_s", c.period_s)
+    if not -0.5 <= c.mass_error <= 0.5:
+        raise ScenarioError(f"controller.mass_error must be in [-0.5, 0.5] (got {c.mass_error})")
     _pair("controller.K_d", c.K_d)
     _pair("controller.B_d", c.B_d)
     for i in range(2):
