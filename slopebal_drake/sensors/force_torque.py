@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.multibody.math import SpatialForce
-from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.systems.framework import BasicVector, LeafSystem, ValueProducer
 
 from slopebal_drake.robot import model as m
 from slopebal_drake.sensors.noise import NoiseStream, SensorNoise
@@ -49,17 +49,43 @@ class ForceTorqueSensor(LeafSystem):
         self._rf = self.DeclareAbstractInputPort(
             "reaction_forces", AbstractValue.Make([SpatialForce()])
         )
-        self.DeclareVectorOutputPort("wrench_left", BasicVector(6), self._left)
-        self.DeclareVectorOutputPort("wrench_right", BasicVector(6), self._right)
+        # Converting the reaction-force list to Python costs ~1 us per joint: do it once per
+        # new input for both sensors (a cache entry), and let the outputs depend on the input
+        # only (and on time when there is noise), not on every source.
+        prerequisites = {self._rf.ticket()}
+        if not all(n.off for n in self._noise):
+            prerequisites.add(self.time_ticket())
+        self._both = self.DeclareCacheEntry(
+            "both wrenches [left (6); right (6)]",
+            ValueProducer(allocate=lambda: AbstractValue.Make(np.zeros(12)),
+                          calc=self._calc_both),
+            prerequisites,
+        )
+        self.DeclareVectorOutputPort("wrench_left", BasicVector(6), self._left,
+                                     prerequisites_of_calc={self._both.ticket()})
+        self.DeclareVectorOutputPort("wrench_right", BasicVector(6), self._right,
+                                     prerequisites_of_calc={self._both.ticket()})
 
     def get_reaction_forces_input_port(self):
         """Connect to ``plant.get_reaction_forces_output_port()``."""
         return self._rf
 
+    def _calc_both(self, context, value):
+        forces = self._rf.Eval(context)
+        w = np.empty(12)
+        t = context.get_time()
+        for side in (0, 1):
+            F = forces[self._joint[side]]
+            k = 6 * side
+            w[k : k + 3] = F.rotational()
+            w[k + 3 : k + 6] = F.translational()
+            w[k : k + 6] *= -1.0
+            if not self._noise[side].off:
+                w[k : k + 6] += self._noise[side].sample(t)
+        value.set_value(w)
+
     def _wrench(self, context, side: int) -> np.ndarray:
-        F = self._rf.Eval(context)[self._joint[side]]
-        w = -np.concatenate([F.rotational(), F.translational()])
-        return w + self._noise[side].sample(context.get_time())
+        return self._both.Eval(context)[6 * side : 6 * side + 6]
 
     def _left(self, context, output):
         output.SetFromVector(self._wrench(context, 0))
