@@ -39,7 +39,7 @@ def all_finite(*arrays) -> bool:
     for a in arrays:
         arr = np.asarray(a)
         if arr.dtype != object:
-            if not np.all(np.isfinite(arr)):
+            if not np.isfinite(arr).all():
                 return False
             continue
         for x in arr.reshape(-1):

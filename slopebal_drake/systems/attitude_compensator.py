@@ -3,6 +3,7 @@ waist orientation in the base frame that keeps the waist upright in the world.""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -11,7 +12,7 @@ from pydrake.autodiffutils import AutoDiffXd
 from pydrake.common.eigen_geometry import AngleAxis_
 from pydrake.common.value import AbstractValue
 from pydrake.math import RotationMatrix_
-from pydrake.systems.framework import LeafSystem_
+from pydrake.systems.framework import LeafSystem_, ValueProducer
 from pydrake.systems.scalar_conversion import TemplateSystem
 
 from ._faults import all_finite, constants, scalar_value
@@ -42,6 +43,27 @@ class CompensatorParams:
                 f"(got {self.tilt_model!r})"
             )
         set_frozen(self, "T", check_positive(_OWNER, "T", self.T))
+
+
+def _paper_wxyz_float(q0_x: float, q0_y: float) -> np.ndarray:
+    """Eqs. (23)-(25) for floats: the quaternion ``[cos(phi/2), sin(phi/2) w_n]`` (w >= 0).
+
+    The same rotation as the generic path's ``RotationMatrix(AngleAxis(phi, w_n))`` (to
+    rounding): ``phi = atan2(|v|, r_z)`` is in ``[0, pi/2)`` since ``r_z > 0``, so ``w > 0``.
+    """
+    tan_x, tan_y = math.tan(q0_x), math.tan(q0_y)
+    r_z = 1.0 / math.sqrt(1.0 + tan_x * tan_x + tan_y * tan_y)  # (23)
+    r_x, r_y = r_z * tan_y, -r_z * tan_x
+    norm_v2 = r_x * r_x + r_y * r_y
+    if norm_v2 > _SMALL_V * _SMALL_V:
+        norm_v = math.sqrt(norm_v2)
+        half = 0.5 * math.atan2(norm_v, r_z)  # (25)
+        s = math.sin(half) / norm_v
+        return np.array([math.cos(half), -r_y * s, r_x * s, 0.0])  # (24), w_n = Rz(90) v_n
+    # First order: rotation vector phi w_n ~ [-r_y, r_x, 0] / r_z.
+    h1, h2 = -0.5 * r_y / r_z, 0.5 * r_x / r_z
+    n = math.sqrt(1.0 + h1 * h1 + h2 * h2)
+    return np.array([1.0 / n, h1 / n, h2 / n, 0.0])
 
 
 def _canonical_wxyz(q):
@@ -144,6 +166,20 @@ def AttitudeCompensator_(T):
             )
             memory = self.abstract_state_ticket(self._memory_index)
             alpha, alpha_dot = self._alpha.ticket(), self._alpha_dot.ticket()
+            # The outputs of the current inputs, computed once per input change:
+            # (alpha finite, [q0 (2), R_body (4)]) and (alpha_dot finite, q0_dot (2)).
+            self._fresh_alpha = self.DeclareCacheEntry(
+                "q0 and R_body of the current alpha_filter",
+                ValueProducer(allocate=lambda: AbstractValue.Make((False, None)),
+                              calc=self._calc_fresh_alpha),
+                {alpha},
+            )
+            self._fresh_alpha_dot = self.DeclareCacheEntry(
+                "q0_dot of the current alpha_filter_dot",
+                ValueProducer(allocate=lambda: AbstractValue.Make((False, None)),
+                              calc=self._calc_fresh_alpha_dot),
+                {alpha_dot},
+            )
             self._q0 = self.DeclareVectorOutputPort(
                 "q0", 2, self._calc_q0, prerequisites_of_calc={alpha, memory}
             )
@@ -187,30 +223,44 @@ def AttitudeCompensator_(T):
         def _memory(self, context):
             return context.get_abstract_state(self._memory_index).get_value()
 
-        def _q0_value(self, context):
+        def _finite(self, x) -> bool:
+            return bool(np.isfinite(x).all()) if T is float else all_finite(x)
+
+        def _calc_fresh_alpha(self, context, value):
             alpha = self._alpha.Eval(context)
-            if not all_finite(alpha):
-                return self._memory(context)[0:2]
-            return -alpha  # (22)
+            if not self._finite(alpha):
+                value.set_value((False, None))
+                return
+            if self.params.tilt_model == "roll_pitch":
+                wxyz = _canonical_wxyz(self._roll_pitch_wxyz(alpha))
+            elif T is float:
+                wxyz = _paper_wxyz_float(-float(alpha[0]), -float(alpha[1]))
+            else:
+                wxyz = _canonical_wxyz(self._paper_wxyz(-alpha))
+            value.set_value((True, np.concatenate([-alpha, wxyz])))  # (22), (23)-(25)
+
+        def _calc_fresh_alpha_dot(self, context, value):
+            alpha_dot = self._alpha_dot.Eval(context)
+            if not self._finite(alpha_dot):
+                value.set_value((False, None))
+                return
+            value.set_value((True, -alpha_dot))
+
+        def _q0_value(self, context):
+            finite, out = self._fresh_alpha.Eval(context)
+            return out[0:2] if finite else self._memory(context)[0:2]
 
         def _q0_dot_value(self, context):
-            alpha_dot = self._alpha_dot.Eval(context)
-            if not all_finite(alpha_dot):
-                return self._memory(context)[2:4]
-            return -alpha_dot
+            finite, out = self._fresh_alpha_dot.Eval(context)
+            return out if finite else self._memory(context)[2:4]
 
         def _R_body_value(self, context):
-            alpha = self._alpha.Eval(context)
-            if not all_finite(alpha):
-                return self._memory(context)[4:8]
-            if self.params.tilt_model == "roll_pitch":
-                wxyz = self._roll_pitch_wxyz(alpha)
-            else:
-                wxyz = self._paper_wxyz(-alpha)
-            return _canonical_wxyz(wxyz)
+            finite, out = self._fresh_alpha.Eval(context)
+            return out[2:6] if finite else self._memory(context)[4:8]
 
         def _faulty(self, context) -> bool:
-            return not all_finite(self._alpha.Eval(context), self._alpha_dot.Eval(context))
+            return not (self._fresh_alpha.Eval(context)[0]
+                        and self._fresh_alpha_dot.Eval(context)[0])
 
         def _update_memory(self, context, state):
             memory = self._memory(context)

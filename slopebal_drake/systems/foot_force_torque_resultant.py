@@ -8,7 +8,7 @@ import numpy as np
 import pydrake.math as dmath
 from pydrake.common.value import AbstractValue
 from pydrake.math import RollPitchYaw
-from pydrake.systems.framework import LeafSystem_
+from pydrake.systems.framework import LeafSystem_, ValueProducer
 from pydrake.systems.scalar_conversion import TemplateSystem
 
 from ._faults import all_finite, constants, scalar_value
@@ -39,11 +39,15 @@ class FootForceTorqueParams:
         set_frozen(self, "T", check_positive(_OWNER, "T", self.T))
 
 
-def _cross(a, b):
-    """a x b for length-3 arrays of any scalar type."""
-    return np.array(
-        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
-    )
+def _wrench_map(R_BS, p_BS) -> np.ndarray:
+    """6x6 map of a sensor wrench ``[tau_S; f_S]`` to ``[tau about B's origin; f]`` in B."""
+    p = np.asarray(p_BS, dtype=float)
+    p_cross = np.array([[0.0, -p[2], p[1]], [p[2], 0.0, -p[0]], [-p[1], p[0], 0.0]])
+    M = np.zeros((6, 6))
+    M[0:3, 0:3] = R_BS
+    M[0:3, 3:6] = p_cross @ R_BS
+    M[3:6, 3:6] = R_BS
+    return M
 
 
 @TemplateSystem.define("FootForceTorqueResultant_")
@@ -122,8 +126,19 @@ def FootForceTorqueResultant_(T):
             self._R_BSr = RollPitchYaw(p.rpy_BSr).ToRotationMatrix().matrix()
             self._p_BSl = np.array(p.p_BSl)
             self._p_BSr = np.array(p.p_BSr)
+            # [tau_B; f_B] = M_l w_l + M_r w_r, M_s = [[R_BS, [p_BS]x R_BS], [0, R_BS]] (16).
+            self._M = [_wrench_map(R, p_BS) for R, p_BS in
+                       ((self._R_BSl, self._p_BSl), (self._R_BSr, self._p_BSr))]
             self._wl = self.DeclareVectorInputPort("wrench_left", 6)
             self._wr = self.DeclareVectorInputPort("wrench_right", 6)
+            # The outputs of the current inputs, computed once per input change:
+            # (inputs finite, [tau (2), f_z (1), p_cop (2)]).
+            self._fresh = self.DeclareCacheEntry(
+                "resultant of the current inputs",
+                ValueProducer(allocate=lambda: AbstractValue.Make((False, None)),
+                              calc=self._calc_fresh),
+                {self.all_input_ports_ticket()},
+            )
             # Fault memory: [tau (2), f_z (1), p_cop (2)] of the last valid tick, fault count.
             self._memory_index = self.DeclareAbstractState(
                 AbstractValue.Make(constants(T, np.zeros(6)))
@@ -174,34 +189,43 @@ def FootForceTorqueResultant_(T):
 
         def _resultant(self, context):
             """(tau_B about B's origin (3), f_B (3)), both expressed in B."""
-            terms = []
-            for port, R_BS, p_BS in (
-                (self._wl, self._R_BSl, self._p_BSl),
-                (self._wr, self._R_BSr, self._p_BSr),
-            ):
-                w = port.Eval(context)
-                f = R_BS @ w[3:6]
-                terms.append((R_BS @ w[0:3] + _cross(p_BS, f), f))
-            (tau_l, f_l), (tau_r, f_r) = terms
-            tau_B, f_B = tau_l + tau_r, f_l + f_r
-            return tau_B, f_B
+            out = self._M[0] @ self._wl.Eval(context) + self._M[1] @ self._wr.Eval(context)
+            return out[0:3], out[3:6]
+
+        def _finite(self, w_l, w_r) -> bool:
+            if T is float:
+                return bool(np.isfinite(w_l).all() and np.isfinite(w_r).all())
+            return all_finite(w_l, w_r)
+
+        def _calc_fresh(self, context, value):
+            w_l, w_r = self._wl.Eval(context), self._wr.Eval(context)
+            if not self._finite(w_l, w_r):
+                value.set_value((False, None))
+                return
+            out = self._M[0] @ w_l + self._M[1] @ w_r  # [tau_B; f_B], (16)
+            if T is float:
+                f_z = max(out[5], self.params.f_z_min)
+            else:
+                f_z = dmath.max(out[5], self.params.f_z_min)
+            value.set_value(
+                (True, np.array([out[0], out[1], out[5], -out[1] / f_z, out[0] / f_z]))
+            )
 
         def _inputs_finite(self, context) -> bool:
-            return all_finite(self._wl.Eval(context), self._wr.Eval(context))
+            return self._fresh.Eval(context)[0]
 
         def _outputs(self, context):
             """``[tau (2), f_z (1), p_cop (2)]`` from the inputs, or held on a fault."""
-            if not self._inputs_finite(context):
+            finite, out = self._fresh.Eval(context)
+            if not finite:
                 return context.get_abstract_state(self._memory_index).get_value()[0:5]
-            tau_B, f_B = self._resultant(context)
-            f_z = dmath.max(f_B[2], self.params.f_z_min)
-            p_cop = np.array([-tau_B[1] / f_z, tau_B[0] / f_z])
-            return np.concatenate([tau_B[0:2], f_B[2:3], p_cop])
+            return out
 
         def _update_memory(self, context, state):
             memory = context.get_abstract_state(self._memory_index).get_value()
-            if self._inputs_finite(context):
-                new = np.concatenate([self._outputs(context), memory[5:6]])
+            finite, out = self._fresh.Eval(context)
+            if finite:
+                new = np.concatenate([out, memory[5:6]])
             else:
                 count = scalar_value(memory[5]) + 1.0
                 new = np.concatenate([memory[0:5], constants(T, [count])])
