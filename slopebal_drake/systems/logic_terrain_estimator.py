@@ -307,6 +307,8 @@ def LogicTerrainEstimator_(T):
 
             Returns None if the quaternion is invalid (zero norm or not finite).
             """
+            if T is float:
+                return self._calc_alpha_foot_float(imu_wxyz, q)
             imu_wxyz = np.asarray(imu_wxyz)
             norm2 = sum(v * v for v in imu_wxyz)
             norm2_value = norm2.value() if T is not float else norm2
@@ -325,12 +327,45 @@ def LogicTerrainEstimator_(T):
             k_b = k_sum / np.sqrt(sum(v * v for v in k_sum))  # (18)
             return np.array([dmath.atan2(-k_b[1], k_b[2]), dmath.atan2(k_b[0], k_b[2])])  # (19)
 
+        def _calc_alpha_foot_float(self, imu_wxyz, q):
+            """:meth:`calc_alpha_foot` for floats: the same equations, fewer temporaries.
+
+            ``R_W,Fl k + R_W,Fr k = R_W,IMU (R_IMU,Fl k + R_IMU,Fr k)`` and a rotation keeps
+            the norm, so (18) normalises the sum of the two z axes in the IMU frame, rotated.
+            """
+            w, x, y, z = (float(v) for v in imu_wxyz)
+            norm2 = w * w + x * x + y * y + z * z
+            if not (math.isfinite(norm2) and norm2 > 1e-12):
+                return None
+            q_plant = self._q_plant.copy()
+            q_plant[self._q_index] = q
+            plant, ctx, frame_imu = self.plant, self._plant_context, self._frame_imu
+            plant.SetPositions(ctx, q_plant)
+            # (``RotationMatrix.col`` would return a view of a temporary: use ``matrix()``.)
+            z_I = (plant.CalcRelativeRotationMatrix(ctx, frame_imu, self._frame_l).matrix()[:, 2]
+                   + plant.CalcRelativeRotationMatrix(ctx, frame_imu, self._frame_r).matrix()[:, 2])
+            a, b, c = (float(v) for v in z_I)  # (17), summed, in the IMU frame
+            s = 2.0 / norm2  # R_WI of the (unnormalised) quaternion, applied to z_I
+            k = (
+                a * (1.0 - s * (y * y + z * z)) + b * s * (x * y - w * z) + c * s * (x * z + w * y),
+                a * s * (x * y + w * z) + b * (1.0 - s * (x * x + z * z)) + c * s * (y * z - w * x),
+                a * s * (x * z - w * y) + b * s * (y * z + w * x) + c * (1.0 - s * (x * x + y * y)),
+            )
+            n = math.sqrt(k[0] * k[0] + k[1] * k[1] + k[2] * k[2])  # (18)
+            return np.array([math.atan2(-k[1] / n, k[2] / n), math.atan2(k[0] / n, k[2] / n)])
+
+        def _inputs_finite(self, imu, q, cop) -> bool:
+            if T is float:
+                return bool(np.isfinite(imu).all() and np.isfinite(q).all()
+                            and np.isfinite(cop).all())
+            return all_finite(imu, q, cop)
+
         def _update(self, context, discrete_state):
             p = self.params
             x = context.get_discrete_state(self._state_index).CopyToVector()
             alpha_est, alpha_foot = x[0:2], x[2:4]
             imu, q, cop = self._imu.Eval(context), self._q.Eval(context), self._p_cop.Eval(context)
-            new_foot = self.calc_alpha_foot(imu, q) if all_finite(imu, q, cop) else None
+            new_foot = self.calc_alpha_foot(imu, q) if self._inputs_finite(imu, q, cop) else None
             faulty = new_foot is None
             if faulty:
                 update = False  # hold alpha_est and alpha_foot
