@@ -77,7 +77,7 @@ class ComIkParams:
     check_foot_angle_tol: float = 1e-3  # accepted foot orientation error [rad] (0.057 deg)
     velocity: str = "backward_difference"  # v_d mode, one of VELOCITY_MODES
     solver: str = "newton"  # one of SOLVERS; "newton" falls back to SNOPT when it fails
-    newton_tol: float = 1e-7  # Newton's residual tolerance: every foot position [m], foot
+    newton_tol: float = 1e-6  # Newton's residual tolerance: every foot position [m], foot
     # rotation-vector [rad] and COM [m] component of the residual within it
     newton_max_iterations: int = 8  # Newton steps before falling back to SNOPT [-]
 
@@ -173,7 +173,7 @@ def _as_quaternion_wxyz(R_body) -> np.ndarray:
     if isinstance(R_body, Quaternion):
         return np.asarray(R_body.wxyz(), dtype=float)
     q = np.asarray(R_body, dtype=float).reshape(4)
-    n = float(np.linalg.norm(q))
+    n = math.sqrt(float(q @ q))
     if not (math.isfinite(n) and n > 1e-6):
         raise ValueError(f"R_body must be a non-zero quaternion wxyz (got {q})")
     return q / n
@@ -294,9 +294,17 @@ class ComIkProgram:
         self._locked_q = np.array(locked, dtype=int)
         self._locked_values = self.q_ik_nominal[self._locked_q].copy()
         self._r = np.zeros(15)  # residual [rot_l, p_l, rot_r, p_r, com]
-        self._trace = np.zeros(2)  # trace of each foot's rotation at the last residual
         self._zero3 = np.zeros(3)
         self._Jinv = None  # inverse of the last Newton Jacobian (15 x 15), reused
+        # Index maps from the two feet's stacked, flattened 3x4 [R | p] (24) into the residual:
+        # rotation residual 0.5 (R[1,2] - R[2,1], R[2,0] - R[0,2], R[0,1] - R[1,0]), position.
+        self._rot_rows = np.array([0, 1, 2, 6, 7, 8])
+        self._pos_rows = np.array([3, 4, 5, 9, 10, 11])
+        self._rot_a = np.array([6, 8, 1, 18, 20, 13])
+        self._rot_b = np.array([9, 2, 4, 21, 14, 16])
+        self._pos_at = np.array([3, 7, 11, 15, 19, 23])
+        self._p_targets = np.concatenate(self._p_BF)
+        self._feet_M = np.zeros(24)  # the feet's [R | p] at the last residual
 
     def _residual(self, q, target) -> float:
         """Fill ``self._r`` with the targets' errors at ``q``; returns its largest |entry|.
@@ -306,16 +314,15 @@ class ComIkProgram:
         """
         plant, ctx, W, r = self.plant, self._newton_context, self._W, self._r
         plant.SetPositions(ctx, q)
-        for i in (0, 1):
-            M = plant.CalcRelativeTransform(ctx, W, self._feet[i]).GetAsMatrix34()
-            k = 6 * i
-            r[k] = 0.5 * (M[1, 2] - M[2, 1])
-            r[k + 1] = 0.5 * (M[2, 0] - M[0, 2])
-            r[k + 2] = 0.5 * (M[0, 1] - M[1, 0])
-            r[k + 3 : k + 6] = self._p_BF[i] - M[:, 3]
-            self._trace[i] = M[0, 0] + M[1, 1] + M[2, 2]
+        M = np.concatenate((
+            plant.CalcRelativeTransform(ctx, W, self._feet[0]).GetAsMatrix34().ravel(),
+            plant.CalcRelativeTransform(ctx, W, self._feet[1]).GetAsMatrix34().ravel(),
+        ))
+        self._feet_M = M
+        r[self._rot_rows] = 0.5 * (M[self._rot_a] - M[self._rot_b])
+        r[self._pos_rows] = self._p_targets - M[self._pos_at]
         r[12:15] = target - plant.CalcCenterOfMassPositionInWorld(ctx)
-        return float(np.max(np.abs(r)))
+        return float(np.abs(r).max())
 
     def _refresh_jacobian(self) -> bool:
         """Jacobian of the residual's targets w.r.t. the free coordinates, at the context's q."""
@@ -368,14 +375,17 @@ class ComIkProgram:
                 self._Jinv = None  # evaluate it afresh at the new q for the next step
             e = e_new
         legs = q[self._leg_q]
-        if np.any(legs < self._leg_lower) or np.any(legs > self._leg_upper):
+        if (legs < self._leg_lower).any() or (legs > self._leg_upper).any():
             return None
         # The last residual is forward kinematics of q itself: its errors are the checks'.
-        e_com = float(np.linalg.norm(r[12:15]))
-        e_pos = max(float(np.linalg.norm(r[3:6])), float(np.linalg.norm(r[9:12])))
-        e_ang = max(
-            math.atan2(float(np.linalg.norm(r[6 * i : 6 * i + 3])), 0.5 * (self._trace[i] - 1.0))
-            for i in (0, 1)
+        r, M = r.tolist(), self._feet_M
+        e_com = math.sqrt(r[12] ** 2 + r[13] ** 2 + r[14] ** 2)
+        e_pos = math.sqrt(max(r[3] ** 2 + r[4] ** 2 + r[5] ** 2,
+                              r[9] ** 2 + r[10] ** 2 + r[11] ** 2))
+        e_ang = max(  # angle = atan2(|sin| , cos) of each foot's rotation
+            math.atan2(math.sqrt(r[k] ** 2 + r[k + 1] ** 2 + r[k + 2] ** 2),
+                       0.5 * (float(M[j] + M[j + 5] + M[j + 10]) - 1.0))
+            for k, j in ((0, 0), (6, 12))
         )
         return q, steps, (e_com, e_pos, e_ang, 0.0)  # pelvis quaternion = quat exactly
 
@@ -628,6 +638,13 @@ class ComInverseKinematics(LeafSystem):
         self._nq = nq
         self._sq = self.program.link_map.Sq  # link-side q = Sq @ q_ik
 
+        # State x = [q_ik (nq), v_d (23), failures (1)] -> outputs, as constant matrices.
+        nx = nq + m.NUM_JOINTS + 1
+        self._q_d_map = np.zeros((m.NUM_JOINTS, nx))
+        self._q_d_map[:, :nq] = self._sq
+        self._desired_map = np.zeros((2 * len(names), nx))
+        self._desired_map[: len(names)] = self._q_d_map[self._perm]
+        self._desired_map[len(names) :, nq : nq + m.NUM_JOINTS] = np.eye(m.NUM_JOINTS)[self._perm]
         self._p_BCom_d = self.DeclareVectorInputPort("p_BCom_d", 3)
         self._R_body = self.DeclareVectorInputPort("R_body", 4)
         x0 = np.concatenate([self.program.q_ik_nominal, np.zeros(m.NUM_JOINTS), [0.0]])
@@ -755,7 +772,7 @@ class ComInverseKinematics(LeafSystem):
         except ValueError:
             quat = None
         ok = False
-        if quat is not None and np.all(np.isfinite(p_BCom_d)):
+        if quat is not None and np.isfinite(p_BCom_d).all():
             result = self.program.solve(p_BCom_d, quat, q_prev)
             self.last_result = result
             self.solve_wall_times.append(result.wall_time)
@@ -776,13 +793,13 @@ class ComInverseKinematics(LeafSystem):
         discrete_state.get_mutable_vector(self._state_index).set_value(x_new)
 
     def _calc_desired_state(self, context, output):
-        q_ik, v_d, _ = self._split(context.get_discrete_state(self._state_index).get_value())
-        q_d = self._sq @ q_ik
-        output.SetFromVector(np.concatenate([q_d[self._perm], v_d[self._perm]]))
+        # [q_d[perm]; v_d[perm]] = D x, q_d = Sq q_ik (one product, see __init__).
+        output.SetFromVector(self._desired_map @ context.get_discrete_state(
+            self._state_index).get_value())
 
     def _calc_q_d(self, context, output):
-        q_ik, _, _ = self._split(context.get_discrete_state(self._state_index).get_value())
-        output.SetFromVector(self._sq @ q_ik)
+        output.SetFromVector(self._q_d_map @ context.get_discrete_state(
+            self._state_index).get_value())
 
     def _calc_failures(self, context, output):
         _, _, failures = self._split(context.get_discrete_state(self._state_index).get_value())
