@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from slopebal_drake import faults
 from slopebal_drake import metrics as mt
 from slopebal_drake import plotting
 from slopebal_drake.diagram import build_diagram
@@ -125,6 +126,7 @@ def _mode_metrics(kind: str, s: Scenario, result: RunResult, loop) -> dict:
     elif kind == "surfboard" and logs["t"][-1] > t0:
         out = mt.surfboard_metrics(logs, t0, tray_half_size=loop.bottle.tray_half_size)
     out["ik_failures"] = int(logs["ik_failures"][0][-1])
+    out.update(faults.fault_metrics(logs))
     return out
 
 

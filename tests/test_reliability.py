@@ -462,8 +462,6 @@ def test_ik_non_convergence_is_held_counted_and_in_the_metrics(monkeypatch, tmp_
     assert ik["ticks"] == 20 and 0.15 <= ik["first_time_s"] <= 0.16
 
 
-@pytest.mark.xfail(strict=True, reason="needs experiments._mode_metrics to add "
-                   "faults.fault_metrics(logs) (experiments.py is not this change's file)")
 def test_metrics_json_records_where_and_when_faults_happened(tmp_path):
     s = _scenario(0.3, [FaultScenario("wrench_left", "nan", 0.1, 0.002)])
     data = experiments.run_scenario(s, tmp_path, progress=False, plots=False)
