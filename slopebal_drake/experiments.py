@@ -24,9 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
-from slopebal_drake import faults
+from slopebal_drake import faults, plotting
 from slopebal_drake import metrics as mt
-from slopebal_drake import plotting
 from slopebal_drake.diagram import build_diagram
 from slopebal_drake.run import RunResult, simulate
 from slopebal_drake.scenario import Scenario, validate
