@@ -7,7 +7,9 @@ Commands (argparse subcommands):
   YAML file, writing ``metrics.json``, logs and plots into ``DIR``;
 * ``slopebal reproduce --out DIR``: the paper's three experiments, a table of this run's numbers
   beside the paper's;
-* ``slopebal margins --out DIR``: stability margins of the reduced model (``margins.json``).
+* ``slopebal margins --out DIR``: stability margins of the reduced model (``margins.json``);
+* ``slopebal sweep SPEC.yaml --out DIR [--workers N] [--scheduler ADDRESS]``: a parameter study
+  on Dask (:mod:`slopebal_drake.sweep`).
 
 Other commands (``reproduce``, ``margins``, ``bench``, ...) register with :func:`command`; new
 experiments with :func:`register_experiment`. A bad argument prints one line naming it and exits
@@ -268,7 +270,8 @@ def _markdown_summary(summary: dict) -> str:
     lines = []
     for name, entry in summary.items():
         lines += [f"### {name}", "", "| quantity | this run | paper |", "|---|---|---|"]
-        lines += [f"| {a} | {b} | {c} |" for a, b, c in entry["rows"]]
+        cells = [[str(c).replace("|", "\\|") for c in row] for row in entry["rows"]]
+        lines += [f"| {a} | {b} | {c} |" for a, b, c in cells]
         lines.append("")
     return "\n".join(lines)
 
@@ -324,6 +327,46 @@ def _main_bench(args: argparse.Namespace, rest: list[str]) -> int:
         print(format_table(bench))
     errors = [e for c in contacts for e in bench[c]["errors"]]
     return 1 if errors else 0
+
+
+def _configure_sweep(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("spec", metavar="SPEC",
+                        help="a study spec .yaml, or a shipped one (envelope, impact_threshold, "
+                             "robustness and their *_ci versions)")
+    parser.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    parser.add_argument("--workers", type=int, default=2,
+                        help="local worker processes (2); ignored with --scheduler")
+    parser.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                        help="address of an existing Dask scheduler (e.g. tcp://host:8786) "
+                             "instead of a local cluster")
+    parser.add_argument("--retry-errors", action="store_true",
+                        help="also rerun the runs recorded as errors")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+@command("sweep", "run a parameter study (Dask) into --out: one file per run, CSV tables, "
+         "figures", _configure_sweep)
+def _main_sweep(args: argparse.Namespace, rest: list[str]) -> int:
+    from slopebal_drake.sweep import StudyError, load_study, run_study
+
+    try:
+        spec = load_study(args.spec)
+    except StudyError as e:
+        raise UsageError(f"argument SPEC: {e}") from None
+    if not args.scheduler and not 1 <= args.workers <= 256:
+        raise UsageError(f"argument --workers: must be in [1, 256] (got {args.workers})")
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"argument --out: {str(out)!r} exists and is not a directory")
+    _check_writable(out)
+    outcome = run_study(spec, out, workers=args.workers, scheduler=args.scheduler,
+                        progress=not args.quiet, retry_errors=args.retry_errors)
+    print(f"{spec.name}: {len(outcome.ran)} run now ({len(outcome.failed)} failed), "
+          f"{len(outcome.skipped)} already done, {outcome.wall_s:.1f} s")
+    for path in outcome.tables:
+        if path.suffix == ".csv":
+            print(f"wrote {path}")
+    return 1 if outcome.failed else 0
 
 
 def build_parser() -> argparse.ArgumentParser:
