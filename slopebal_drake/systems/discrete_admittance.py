@@ -8,6 +8,7 @@ behave, at the COM, like the desired spring-damper ``K_d``, ``B_d`` about the eq
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -205,6 +206,9 @@ def DiscreteAdmittance_(T):
             self._mgl = p.m * p.g * p.l
             self._gain_A = p.T / (K_d * p.T + B_d)  # T / (K_d T + B_d), eq. (11)
             self._gain_prev = B_d / (K_d * p.T + B_d)  # B_d / (K_d T + B_d), eq. (11)
+            # The same numbers as Python floats, for the float path.
+            self._K_d_f, self._B_d_f, self._K_s_f = K_d.tolist(), B_d.tolist(), p.K_s
+            self._gain_A_f, self._gain_prev_f = self._gain_A.tolist(), self._gain_prev.tolist()
 
         def _construct_copy(self, other, converter=None):
             Impl._construct(self, other.params, converter=converter)
@@ -246,7 +250,52 @@ def DiscreteAdmittance_(T):
                 x[2:4] = np.asarray(tau).reshape(2)
             context.SetDiscreteState(self._state_index, x)
 
+        def _update_float(self, context, discrete_state):
+            """:meth:`_update` for floats, per axis with Python floats (same expressions)."""
+            p = self.params
+            theta_x, theta_y, tau_x_prev, tau_y_prev = (
+                context.get_discrete_state(self._state_index).get_value().tolist()
+            )
+            tau = self._tau.Eval(context).tolist()
+            q0 = self._q0.Eval(context).tolist()
+            q0_dot = self._q0_dot.Eval(context).tolist()
+            alpha = self._alpha.Eval(context).tolist()
+            faulty = not math.isfinite(sum(tau) + sum(q0) + sum(q0_dot) + sum(alpha))
+            if faulty:  # a sum is not finite iff a term is not (or the terms overflow)
+                faulty = not all(math.isfinite(v) for v in (*tau, *q0, *q0_dot, *alpha))
+            if p.fault_monitor:
+                count = float(context.get_discrete_state(self._fault_index).get_value()[1])
+                discrete_state.get_mutable_vector(self._fault_index).set_value(
+                    [float(faulty), count + float(faulty)]
+                )
+            if faulty:  # hold the state: the last valid outputs
+                discrete_state.get_mutable_vector(self._state_index).set_value(
+                    [theta_x, theta_y, tau_x_prev, tau_y_prev]
+                )
+                return
+            theta = []
+            for i, theta_prev, tau_prev in ((0, theta_x, tau_x_prev), (1, theta_y, tau_y_prev)):
+                K_d, B_d, K_s = self._K_d_f[i], self._B_d_f[i], self._K_s_f[i]
+                tau_dot = (tau[i] - tau_prev) / p.T
+                if p.compliant:
+                    tau_g = self._mgl * math.sin(theta_prev - tau[i] / K_s + alpha[i])  # (14)
+                    A = (
+                        K_d * q0[i]
+                        + B_d * q0_dot[i]
+                        + (K_d - K_s) / K_s * tau[i]
+                        + B_d / K_s * tau_dot
+                        - tau_g
+                    )  # (12)
+                else:
+                    tau_g = self._mgl * math.sin(theta_prev + alpha[i])  # (14), K_s -> inf
+                    A = K_d * q0[i] + B_d * q0_dot[i] - tau[i] - tau_g  # (13)
+                theta.append(self._gain_A_f[i] * A + self._gain_prev_f[i] * theta_prev)  # (11)
+            discrete_state.get_mutable_vector(self._state_index).set_value([*theta, *tau])
+
         def _update(self, context, discrete_state):
+            if T is float:
+                self._update_float(context, discrete_state)
+                return
             p = self.params
             x = context.get_discrete_state(self._state_index).CopyToVector()
             theta_prev, tau_prev = x[0:2], x[2:4]
@@ -287,6 +336,12 @@ def DiscreteAdmittance_(T):
             output.SetFromVector(x[0:2])
 
         def _calc_p_BCom_d(self, context, output):
+            if T is float:
+                theta_x, theta_y = context.get_discrete_state(self._state_index).get_value()[0:2]
+                tan_x, tan_y = math.tan(theta_x), math.tan(theta_y)
+                z_d = self.params.l / math.sqrt(1.0 + tan_x * tan_x + tan_y * tan_y)  # (15)
+                output.SetFromVector([z_d * tan_y, z_d * (-tan_x), z_d])
+                return
             theta = context.get_discrete_state(self._state_index).CopyToVector()[0:2]
             tan_x, tan_y = np.tan(theta[0]), np.tan(theta[1])
             z_d = self.params.l / np.sqrt(1.0 + tan_x * tan_x + tan_y * tan_y)  # (15)

@@ -158,7 +158,29 @@ def InclinationFilter_(T):
             y_prev = y if alpha_filter_prev is None else np.asarray(alpha_filter_prev).reshape(2)
             context.SetDiscreteState(self._state_index, np.concatenate([y, y_prev]))
 
+        def _update_float(self, context, discrete_state):
+            """:meth:`_update` for floats, with Python floats (same expressions)."""
+            y0, y1, _, _ = context.get_discrete_state(self._state_index).get_value().tolist()
+            u0, u1 = self._u.Eval(context).tolist()
+            faulty = not (math.isfinite(u0) and math.isfinite(u1))
+            if not faulty:
+                a = self._a
+                new = [a * y0 + (1.0 - a) * u0, a * y1 + (1.0 - a) * u1, y0, y1]
+                discrete_state.get_mutable_vector(self._state_index).set_value(new)
+            else:  # hold both outputs
+                discrete_state.get_mutable_vector(self._state_index).set_value(
+                    context.get_discrete_state(self._state_index).get_value()
+                )
+            if self.params.fault_monitor:
+                count = float(context.get_discrete_state(self._fault_index).get_value()[1])
+                discrete_state.get_mutable_vector(self._fault_index).set_value(
+                    [float(faulty), count + float(faulty)]
+                )
+
         def _update(self, context, discrete_state):
+            if T is float:
+                self._update_float(context, discrete_state)
+                return
             x = context.get_discrete_state(self._state_index).CopyToVector()
             u = self._u.Eval(context)
             faulty = not all_finite(u)
@@ -179,6 +201,10 @@ def InclinationFilter_(T):
             output.SetFromVector(context.get_discrete_state(self._state_index).CopyToVector()[0:2])
 
         def _calc_y_dot(self, context, output):
+            if T is float:
+                y0, y1, p0, p1 = context.get_discrete_state(self._state_index).get_value().tolist()
+                output.SetFromVector([(y0 - p0) / self.params.T, (y1 - p1) / self.params.T])
+                return
             x = context.get_discrete_state(self._state_index).CopyToVector()
             output.SetFromVector((x[0:2] - x[2:4]) / self.params.T)
 

@@ -382,10 +382,13 @@ def LogicTerrainEstimator_(T):
                 np.array([*alpha_est, *alpha_foot, 1.0 if update else 0.0])
             )
             if p.fault_monitor:
-                count = scalar_value(context.get_discrete_state(self._fault_index)[1])
-                discrete_state.get_mutable_vector(self._fault_index).set_value(
-                    constants(T, [float(faulty), count + float(faulty)])
-                )
+                if T is float:
+                    count = float(context.get_discrete_state(self._fault_index).get_value()[1])
+                    values = [float(faulty), count + float(faulty)]
+                else:
+                    count = scalar_value(context.get_discrete_state(self._fault_index)[1])
+                    values = constants(T, [float(faulty), count + float(faulty)])
+                discrete_state.get_mutable_vector(self._fault_index).set_value(values)
 
         def _calc_alpha_est(self, context, output):
             output.SetFromVector(context.get_discrete_state(self._state_index).CopyToVector()[0:2])
