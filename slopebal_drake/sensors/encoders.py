@@ -48,8 +48,16 @@ class Encoders(LeafSystem):
         self._n_q = NoiseStream(position_noise, m.NUM_JOINTS, stream=0)
         self._n_v = NoiseStream(velocity_noise, m.NUM_JOINTS, stream=1)
         self._x = self.DeclareVectorInputPort("robot_state", n)
-        self.DeclareVectorOutputPort("q", BasicVector(m.NUM_JOINTS), self._q)
-        self.DeclareVectorOutputPort("v", BasicVector(m.NUM_JOINTS), self._v)
+        # The outputs depend on the state input, and on time only through the noise.
+        pos, vel = {self._x.ticket()}, {self._x.ticket()}
+        if not self._n_q.off:
+            pos.add(self.time_ticket())
+        if not self._n_v.off:
+            vel.add(self.time_ticket())
+        self.DeclareVectorOutputPort("q", BasicVector(m.NUM_JOINTS), self._q,
+                                     prerequisites_of_calc=pos)
+        self.DeclareVectorOutputPort("v", BasicVector(m.NUM_JOINTS), self._v,
+                                     prerequisites_of_calc=vel)
 
     def get_robot_state_input_port(self):
         """Connect to ``plant.get_state_output_port(robot)``."""
@@ -58,9 +66,13 @@ class Encoders(LeafSystem):
     def _q(self, context, output):
         x = self._x.Eval(context)
         q = self._map.joint_positions(x[: self._nq])
-        output.SetFromVector(q + self._n_q.sample(context.get_time()))
+        if not self._n_q.off:
+            q = q + self._n_q.sample(context.get_time())
+        output.SetFromVector(q)
 
     def _v(self, context, output):
         x = self._x.Eval(context)
         v = self._map.joint_velocities(x[self._nq :])
-        output.SetFromVector(v + self._n_v.sample(context.get_time()))
+        if not self._n_v.off:
+            v = v + self._n_v.sample(context.get_time())
+        output.SetFromVector(v)

@@ -226,17 +226,16 @@ class GroundTruth(LeafSystem):
             (f_W (3) [N], tau_W (3) [N m]).
         """
         results = self._cr.Eval(context)
-        f = np.zeros(3)
-        tau = np.zeros(3)
+        feet = self._foot_indices
+        forces, points, moments = [], [], []
         for i in range(results.num_point_pair_contacts()):
             info = results.point_pair_contact_info(i)
-            a = int(info.bodyA_index()) in self._foot_indices
-            b = int(info.bodyB_index()) in self._foot_indices
+            a = int(info.bodyA_index()) in feet
+            b = int(info.bodyB_index()) in feet
             if a == b:
                 continue
-            fi = info.contact_force() if b else -info.contact_force()  # force on the foot
-            f += fi
-            tau += _cross(info.contact_point(), fi)
+            forces.append(info.contact_force() if b else -info.contact_force())  # on the foot
+            points.append(info.contact_point())
         for i in range(results.num_hydroelastic_contacts()):
             info = results.hydroelastic_contact_info(i)
             surface = info.contact_surface()
@@ -246,9 +245,20 @@ class GroundTruth(LeafSystem):
                 continue
             F = info.F_Ac_W()  # on the body of geometry M, at the centroid
             sign = 1.0 if a else -1.0
-            fi, mi = sign * F.translational(), sign * F.rotational()
-            f += fi
-            tau += mi + _cross(surface.centroid(), fi)
+            forces.append(sign * F.translational())
+            moments.append(sign * F.rotational())
+            points.append(surface.centroid())
+        if not forces:
+            return np.zeros(3), np.zeros(3)
+        Fs, Ps = np.array(forces), np.array(points)  # (n, 3) each
+        f = Fs.sum(axis=0)
+        tau = np.array([  # sum of p x f
+            float(Ps[:, 1] @ Fs[:, 2] - Ps[:, 2] @ Fs[:, 1]),
+            float(Ps[:, 2] @ Fs[:, 0] - Ps[:, 0] @ Fs[:, 2]),
+            float(Ps[:, 0] @ Fs[:, 1] - Ps[:, 1] @ Fs[:, 0]),
+        ])
+        if moments:
+            tau += np.sum(moments, axis=0)
         return f, tau
 
     def _cop(self, context, X_WB=None):
@@ -263,21 +273,29 @@ class GroundTruth(LeafSystem):
         return cop_from_wrench_about_base(tau_B, f_B), f_B
 
     def _summary(self, context, output):
-        X_WB = self._X_WB(context)
-        com_W = self._com_W(context)
+        # Every quantity from one synchronisation of the private context (the same numbers as
+        # the individual ports).
+        self._sync(context)
+        plant, ctx = self._plant, self._ctx
+        X_WL, X_WR = (plant.EvalBodyPoseInWorld(ctx, b) for b in self._feet)
+        X_WB = m.base_frame_from_feet(X_WL, X_WR)
+        com_W = plant.CalcCenterOfMassPositionInWorld(ctx, [self._robot])
         cop, f_B = self._cop(context, X_WB)
-        X_WP = self._pose(context, self._pelvis)
+        X_WP = plant.EvalBodyPoseInWorld(ctx, self._pelvis)
+        z_P = X_WP.rotation().matrix()[2, 2]
+        X_BoardW = plant.EvalBodyPoseInWorld(ctx, self._board_body).inverse()
         out = np.concatenate(
             [
-                self._board_angles(context),
+                [j.get_angle(ctx) for j in self._board_joints],
                 inclination_from_base(X_WB.rotation()),
                 com_W,
                 X_WB.inverse().multiply(com_W),
                 cop,
                 [f_B[2]],
                 X_WP.translation(),
-                [self._tilt(context)],
-                self._feet_in_board(context),
+                [math.acos(min(1.0, max(-1.0, z_P)))],
+                X_BoardW.multiply(X_WL.translation()),
+                X_BoardW.multiply(X_WR.translation()),
             ]
         )
         output.SetFromVector(out)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from pydrake.common.eigen_geometry import Quaternion
 from pydrake.math import RotationMatrix
@@ -58,16 +60,24 @@ class Imu(LeafSystem):
         self._n_w = NoiseStream(angular_velocity_noise, 3, stream=1)
         n = plant.num_positions(robot) + plant.num_velocities(robot)
         self._x = self.DeclareVectorInputPort("robot_state", n)
-        self.DeclareVectorOutputPort("orientation", BasicVector(4), self._orientation)
-        self.DeclareVectorOutputPort("angular_velocity", BasicVector(3), self._angular_velocity)
+        # The outputs depend on the state input, and on time only through the noise.
+        rot, rate = {self._x.ticket()}, {self._x.ticket()}
+        if not self._n_rot.off:
+            rot.add(self.time_ticket())
+        if not self._n_w.off:
+            rate.add(self.time_ticket())
+        self.DeclareVectorOutputPort("orientation", BasicVector(4), self._orientation,
+                                     prerequisites_of_calc=rot)
+        self.DeclareVectorOutputPort("angular_velocity", BasicVector(3), self._angular_velocity,
+                                     prerequisites_of_calc=rate)
 
     def get_robot_state_input_port(self):
         """Connect to ``plant.get_state_output_port(robot)``."""
         return self._x
 
     def _orientation(self, context, output):
-        quat = np.array(self._x.Eval(context)[self._iq : self._iq + 4])
-        quat /= np.linalg.norm(quat)
+        quat = self._x.Eval(context)[self._iq : self._iq + 4]
+        quat = quat / math.sqrt(float(quat @ quat))
         if not self._n_rot.off:
             n = self._n_rot.sample(context.get_time())
             angle = np.linalg.norm(n)
@@ -82,4 +92,6 @@ class Imu(LeafSystem):
 
     def _angular_velocity(self, context, output):
         w = self._x.Eval(context)[self._iv : self._iv + 3]
-        output.SetFromVector(w + self._n_w.sample(context.get_time()))
+        if not self._n_w.off:
+            w = w + self._n_w.sample(context.get_time())
+        output.SetFromVector(w)
