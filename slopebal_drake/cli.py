@@ -236,7 +236,8 @@ def _configure_reproduce(parser: argparse.ArgumentParser) -> None:
                         help="contact model (default: each scenario's)")
     parser.add_argument("--duration-scale", type=positive_float, default=1.0,
                         help="scale every scenario's duration (1.0)")
-    parser.add_argument("--html", action="store_true", help="also write a replay per experiment")
+    parser.add_argument("--no-html", action="store_true",
+                        help="skip the replay.html written for each experiment")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
@@ -254,7 +255,8 @@ def _main_reproduce(args: argparse.Namespace, rest: list[str]) -> int:
         scenario.duration_s *= args.duration_scale
         ns = argparse.Namespace(duration=None, contact=args.contact)
         scenario = _apply_overrides(scenario, ns)
-        metrics = run_scenario(scenario, out / name, progress=not args.quiet, html=args.html)
+        metrics = run_scenario(scenario, out / name, progress=not args.quiet,
+                               html=not args.no_html)
         rows = comparison_rows(metrics)
         summary[name] = {"rows": rows, "fell": metrics["fell"]}
         failed |= bool(metrics.get("errors"))
