@@ -1,0 +1,284 @@
+"""Parameter studies (slopebal_drake.sweep): spec loading, expansion, the Dask runner's fault
+tolerance and resumption (with injected run functions), and the shipped _ci specs end to end
+with two workers."""
+
+import csv
+import json
+import math
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from slopebal_drake import sweep
+from slopebal_drake.cli import main as cli_main
+from slopebal_drake.scenario import ScenarioError, load_scenario
+
+TESTS_DIR = Path(__file__).resolve().parent
+MARKERS_ENV = "SLOPEBAL_TEST_SWEEP_MARKERS"
+
+FAULTY_SPEC = """
+name: faulty
+base: flat_balance
+estimator_modes: [logic]
+grid:
+  - name: g
+    axes:
+      - name: rate
+        values: [1, 2, 3, 4, 5, 6]
+        paths: [board.pitch.ramp_rate_deg_s]
+"""
+
+
+# ---- run functions injected into the workers (imported there by name: tests/ on PYTHONPATH)
+def fake_run(run):
+    """A stand-in for a simulation: value 2 raises, value 3 kills its worker process."""
+    rate = dict(run.params)["rate"]
+    marker_dir = Path(os.environ[MARKERS_ENV])
+    (marker_dir / f"{run.run_id}.{os.getpid()}.{time.time_ns()}").write_text("")
+    if rate == 2:
+        raise RuntimeError("injected failure")
+    if rate == 3:
+        time.sleep(0.3)  # mid-run
+        os._exit(13)
+    time.sleep(0.2)
+    return {"metrics": {"success": rate < 5, "waist_pitch_span_deg": rate,
+                        "est_rms_error_deg": 0.1 * rate}, "log": {"t": [0.0, 0.05]}}
+
+
+def _executions(marker_dir: Path) -> list[str]:
+    return sorted(p.name.split(".")[0] for p in marker_dir.iterdir())
+
+
+@pytest.fixture
+def worker_env(tmp_path, monkeypatch):
+    """Spawned workers import this module (PYTHONPATH) and write markers to a folder."""
+    markers = tmp_path / "markers"
+    markers.mkdir()
+    monkeypatch.setenv(MARKERS_ENV, str(markers))
+    path = os.environ.get("PYTHONPATH", "")
+    monkeypatch.setenv("PYTHONPATH", os.pathsep.join(p for p in (str(TESTS_DIR), path) if p))
+    return markers
+
+
+# ---- spec loading -------------------------------------------------------------------------
+@pytest.mark.parametrize("text, field", [
+    ("nme: x\ngrid: []", "unknown field nme"),
+    ("name: x\nestimator_modes: [magic]\nmonte_carlo: {parameters: [{path: seed}]}",
+     "estimator_modes[0]"),
+    ("name: x\nduration_s: -1\nmonte_carlo: {parameters: [{path: seed}]}", "duration_s"),
+    ("name: x", "at least one of grid"),
+    ("name: x\ngrid: [{name: g, axes: []}]", "grid[0].axes"),
+    ("name: x\ngrid: [{name: g, axes: [{name: a, values: [1], paths: [board.nope]}]}]",
+     "unknown field 'nope'"),
+    ("name: x\ngrid: [{name: g, axes: [{name: a, values: [99], paths: [board.pitch.offset_deg]"
+     "}]}]", "g (logic, a=99): board.pitch: peak angle"),
+    ("name: x\ngrid: [{name: g, axes: [{name: a, values: [1, 2], paths: [duration_s], "
+     "scales: [1, 2]}]}]", "grid[0].axes[0].scales"),
+    ("name: x\nbisection: [{name: b, parameter: impact_speed_m_s, low: 2, high: 1}]",
+     "bisection[0]: low must be < high"),
+    ("name: x\nmonte_carlo: {samples: 0, parameters: [{path: seed}]}", "monte_carlo.samples"),
+    ("name: x\nmonte_carlo: {parameters: [{path: seed, kind: beta}]}",
+     "monte_carlo.parameters[0].kind"),
+    ("name: x\nmonte_carlo: {parameters: [{path: seed, kind: uniform, low: 0.5, high: 0.5}]}",
+     "integer field"),
+    ("name: x\nset: {duration_s: abc}\nmonte_carlo: {parameters: [{path: seed}]}",
+     "set.duration_s must be a number"),
+    ("name: [1\n", "not valid YAML"),
+])
+def test_bad_specs_are_one_line_errors_naming_the_field(text, field):
+    with pytest.raises(sweep.StudyError) as info:
+        sweep.study_from_yaml_text(text)
+    message = str(info.value)
+    assert field in message
+    assert "\n" not in message
+
+
+def test_load_study_names_the_file_and_unknown_names():
+    with pytest.raises(sweep.StudyError, match="unknown study 'nope'"):
+        sweep.load_study("nope")
+    assert {"envelope", "envelope_ci", "impact_threshold", "impact_threshold_ci",
+            "robustness", "robustness_ci"} <= set(sweep.builtin_studies())
+
+
+def test_shipped_specs_expand():
+    full = sweep.load_study("envelope")
+    runs = sweep.expand_study(full)
+    assert len(runs) == (2 * 36 + 7) * 5
+    assert set(full.estimator_modes) == {"logic", "always_update", "none", "imu_pi",
+                                         "cop_integral"}
+    assert len({r.run_id for r in runs}) == len(runs)
+    # Experiment II's board motion (14 deg p2p, from 0 to -14 deg) is one value of each axis.
+    r = next(r for r in runs if r.group == "pitch_sine" and dict(r.params) == {
+        "p2p_deg": 12.0, "period_s": 3.0})
+    s = sweep.scenario_for_run(r)
+    assert s.board.pitch.offset_deg == -6.0 and s.board.pitch.sinusoids[0].amplitude_deg == 6.0
+    roll = next(r for r in runs if r.group == "roll_sine")
+    s = sweep.scenario_for_run(roll)
+    assert len(s.board.roll.sinusoids) == 1 and s.board.pitch.sinusoids[0].amplitude_deg == 0
+    assert len(sweep.expand_study(sweep.load_study("robustness"))) == 50 * 5
+    assert sweep.load_study("impact_threshold").bisection[0].parameter == "impact_speed_m_s"
+
+
+def test_set_scenario_value_paths_and_derived_parameters():
+    s = load_scenario("experiment_I")
+    sweep.set_scenario_value(s, "board.roll.sinusoids[0].period_s", 3.0)  # appended
+    assert s.board.roll.sinusoids[0].period_s == 3.0
+    sweep.set_scenario_value(s, "bottle.enabled", 1)
+    assert s.bottle.enabled is True
+    with pytest.raises(ScenarioError, match="0 or 1"):
+        sweep.set_scenario_value(s, "bottle.enabled", 0.5)
+    with pytest.raises(ScenarioError, match="out of range"):
+        sweep.set_scenario_value(s, "board.roll.sinusoids[3].period_s", 3.0)
+    sweep.set_scenario_value(s, "impact_speed_m_s", 0.81)
+    assert sweep.impact_speed(s) == pytest.approx(0.81, rel=1e-12)
+    assert sweep.impact_speed(load_scenario("experiment_I")) == pytest.approx(1.15, abs=0.01)
+    sweep.set_scenario_value(s, "K_s_error_y", -0.3)
+    from slopebal_drake.systems.discrete_admittance import K_S_IDENTIFIED
+
+    assert s.controller.K_s == pytest.approx([K_S_IDENTIFIED["series_elastic"][0],
+                                              0.7 * K_S_IDENTIFIED["series_elastic"][1]])
+
+
+def test_monte_carlo_draws_are_seeded_per_sample():
+    spec = sweep.load_study("robustness")
+    mc = spec.monte_carlo
+    a = sweep.monte_carlo_draws(mc)
+    assert a == sweep.monte_carlo_draws(mc)
+    short = sweep.monte_carlo_draws(type(mc)(**{**mc.__dict__, "samples": 3}))
+    assert short == a[:3]  # a sample does not depend on how many there are
+    latency = [dict(d)["sensors.latency_s"] for d in a]
+    assert set(latency) <= {0.001, 0.002, 0.003, 0.004, 0.005}
+    mass = np.array([dict(d)["controller.mass_error"] for d in a])
+    assert np.all(np.abs(mass) <= 0.2)
+
+
+def test_bisector_finds_the_threshold():
+    b = sweep.Bisection(name="b", parameter="x", low=0.0, high=10.0, tolerance=0.01,
+                        max_iterations=30)
+    bis = sweep.Bisector(b)
+    runs = 0
+    while values := bis.next_values():
+        for v in values:
+            bis.record(v, v <= math.pi)
+            runs += 1
+    assert bis.status == "done"
+    assert bis.threshold <= math.pi < bis.hi and bis.hi - bis.threshold <= 0.01
+    assert runs == 2 + bis.iterations
+    below = sweep.Bisector(b)
+    for v in below.next_values():
+        below.record(v, False)
+    assert below.status == "below_range" and below.threshold is None and not below.next_values()
+
+
+# ---- the runner: faults and resumption (no simulation) ------------------------------------
+def _results(out: Path) -> dict:
+    return {r["params"]["rate"]: r for r in sweep.load_results(out).values()}
+
+
+def test_failures_are_recorded_and_rerun_completes_only_the_missing(tmp_path, worker_env):
+    spec = sweep.study_from_yaml_text(FAULTY_SPEC)
+    out = tmp_path / "out"
+    outcome = sweep.run_study(spec, out, workers=2, run_fn=fake_run, progress=False)
+    results = _results(out)
+    assert sorted(results) == [1, 2, 3, 4, 5, 6]  # every run recorded
+    for rate in (1, 4, 5, 6):
+        assert results[rate]["status"] == "ok"
+        assert results[rate]["metrics"]["waist_pitch_span_deg"] == rate
+    assert results[2]["status"] == "error"
+    assert results[2]["error"] == "RuntimeError: injected failure"
+    assert "fake_run" in results[2]["traceback"]
+    assert results[3]["status"] == "error"
+    assert "worker process died" in results[3]["error"]
+    assert "KilledWorker" in results[3]["error"]
+    assert sorted(outcome.failed) == sorted([results[2]["run_id"], results[3]["run_id"]])
+    executed = _executions(worker_env)
+    # The crashing run was tried 1 + crash_retries times; every other run ran exactly once.
+    assert executed.count(results[3]["run_id"].split(".")[0]) == 2
+    for rate in (1, 2, 4, 5, 6):
+        assert executed.count(results[rate]["run_id"].split(".")[0]) == 1
+    rows = list(csv.DictReader(open(out / "runs.csv")))
+    assert len(rows) == 6 and {r["status"] for r in rows} == {"ok", "error"}
+    assert (out / "g_summary.csv").is_file() and (out / "g_success.png").is_file()
+    summary = list(csv.DictReader(open(out / "g_summary.csv")))
+    assert summary[0]["largest_held_rate"] == "1.0"  # 2 failed
+
+    # Re-run after losing two finished results: only those two run again.
+    for rate in (4, 6):
+        sweep.run_path(out, results[rate]["run_id"]).unlink()
+    for marker in worker_env.iterdir():
+        marker.unlink()
+    again = sweep.run_study(spec, out, workers=2, run_fn=fake_run, progress=False)
+    assert sorted(again.ran) == sorted([results[4]["run_id"], results[6]["run_id"]])
+    assert len(again.skipped) == 4
+    assert sorted(_executions(worker_env)) == sorted(
+        results[r]["run_id"].split(".")[0] for r in (4, 6))
+    assert sorted(_results(out)) == [1, 2, 3, 4, 5, 6]
+
+
+# ---- the shipped _ci specs, end to end on two workers --------------------------------------
+def _rows(out: Path) -> list[dict]:
+    return list(csv.DictReader(open(out / "runs.csv")))
+
+
+def test_envelope_ci_end_to_end(tmp_path, capsys):
+    out = tmp_path / "envelope"
+    assert cli_main(["sweep", "envelope_ci", "--out", str(out), "--workers", "2",
+                     "--quiet"]) == 0
+    rows = _rows(out)
+    assert len(rows) == 12 and all(r["status"] == "ok" for r in rows)
+    for family in ("pitch_sine", "ramp_pitch"):
+        assert (out / f"{family}_summary.csv").is_file()
+        for metric in sweep.GRID_METRICS:
+            assert (out / f"{family}_{metric}.png").is_file()
+    assert len(list((out / "runs").glob("*.json"))) == 12
+    rec = json.loads(next((out / "runs").glob("pitch_sine-*.json")).read_text())
+    assert set(rec["log"]) == {"t", "board_angles_deg", "alpha_filter_deg", "waist_rp_deg",
+                               "p_cop_m"}
+    assert len(rec["log"]["t"]) == len(rec["log"]["board_angles_deg"][0]) > 10
+    # Running the same command again runs nothing.
+    capsys.readouterr()
+    assert cli_main(["sweep", "envelope_ci", "--out", str(out), "--workers", "2",
+                     "--quiet"]) == 0
+    assert "0 run now (0 failed), 12 already done" in capsys.readouterr().out
+
+
+def test_impact_threshold_ci_end_to_end(tmp_path):
+    out = tmp_path / "impact"
+    assert cli_main(["sweep", "impact_threshold_ci", "--out", str(out), "--workers", "2",
+                     "--quiet"]) == 0
+    table = list(csv.DictReader(open(out / "thresholds.csv")))
+    assert [t["mode"] for t in table] == ["logic", "none"]
+    rows = _rows(out)
+    for t in table:
+        runs = [r for r in rows if r["mode"] == t["mode"]]
+        assert int(t["runs"]) == len(runs)
+        assert t["status"] in ("done", "below_range", "above_range")
+        if t["status"] == "done":
+            assert len(runs) == 3  # the bracket and one midpoint (max_iterations: 1)
+    speeds = {float(r["impact_speed_m_s"]) for r in rows}
+    assert {0.3, 3.0} <= speeds
+    assert (out / "thresholds.png").is_file()
+
+
+def test_robustness_ci_end_to_end_and_same_seed_same_results(tmp_path):
+    out = tmp_path / "robustness"
+    assert cli_main(["sweep", "robustness_ci", "--out", str(out), "--workers", "2",
+                     "--quiet"]) == 0
+    summary = list(csv.DictReader(open(out / "monte_carlo_summary.csv")))
+    assert summary[0]["mode"] == "logic" and summary[0]["runs"] == "3"
+    assert (out / "monte_carlo.png").is_file()
+    # The same run again, in this process: identical metrics and log (the seed fixes the draws
+    # and the sensor noise).
+    spec = sweep.load_study("robustness_ci")
+    run = sweep.expand_study(spec)[1]
+    recorded = json.loads(sweep.run_path(out, run.run_id).read_text())
+    again = sweep.execute_run(run)
+    for key in ("realtime_factor",):
+        recorded["metrics"].pop(key)
+        again["metrics"].pop(key)
+    assert again["metrics"] == recorded["metrics"]
+    assert again["log"] == recorded["log"]
+    assert recorded["settings"] == [list(x) for x in run.settings]
