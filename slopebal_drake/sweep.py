@@ -1157,8 +1157,8 @@ def _summarise_grid(spec, family: GridFamily, rows: list[dict], out_dir: Path) -
     for metric in GRID_METRICS:
         if len(axes) == 2:
             a0, a1 = axes[0], axes[1]
-            fig, axs = plt.subplots(1, len(modes), figsize=(3.6 * len(modes) + 1.2, 3.6),
-                                    squeeze=False, sharey=True)
+            fig, axs = plt.subplots(1, len(modes), figsize=(3.6 * len(modes) + 1.2, 4.0),
+                                    squeeze=False, sharey=True, layout="constrained")
             values = [_metric(r, metric) for r in rows]
             finite = [v for v in values if math.isfinite(v)]
             vmin, vmax = (min(finite), max(finite)) if finite else (0.0, 1.0)
@@ -1184,11 +1184,11 @@ def _summarise_grid(spec, family: GridFamily, rows: list[dict], out_dir: Path) -
                                 ("fell" if metric == "success" else f"{v:.1f}"),
                                 ha="center", va="center", fontsize=7)
             axs[0, 0].set_ylabel(a1.name)
-            fig.colorbar(image, ax=axs[0, :].tolist(), shrink=0.8, label=metric)
+            fig.colorbar(image, ax=axs[0, :].tolist(), shrink=0.9, label=metric)
             fig.suptitle(f"{spec.name} / {family.name}: {metric}")
         else:
             a0 = axes[0]
-            fig, ax = plt.subplots(figsize=(6, 3.6))
+            fig, ax = plt.subplots(figsize=(6, 3.6), layout="constrained")
             for mode in modes:
                 pts = sorted((r[a0.name], _metric(r, metric)) for r in rows if r["mode"] == mode)
                 ax.plot([p[0] for p in pts], [p[1] for p in pts], "o-", label=mode)
@@ -1201,7 +1201,7 @@ def _summarise_grid(spec, family: GridFamily, rows: list[dict], out_dir: Path) -
         paths.append(path)
 
     # Largest value held, per mode (bars; one group per second-axis value).
-    fig, ax = plt.subplots(figsize=(6, 3.6))
+    fig, ax = plt.subplots(figsize=(6, 3.6), layout="constrained")
     keys = [k for k in summary[0] if k.startswith("largest_held")] if summary else []
     width = 0.8 / max(1, len(modes))
     for i, entry in enumerate(summary):
@@ -1248,7 +1248,7 @@ def _summarise_bisections(spec, rows, out_dir: Path) -> list[Path]:
     plt = plotting.plt
     table = bisection_summary(spec, rows)
     paths = [_write_csv(out_dir / "thresholds.csv", table)]
-    fig, ax = plt.subplots(figsize=(6, 3.6))
+    fig, ax = plt.subplots(figsize=(6, 3.6), layout="constrained")
     labels = [f"{e['bisection']}\n{e['mode']}" for e in table]
     heights = [e["threshold"] if e["threshold"] is not None else 0.0 for e in table]
     bars = ax.bar(range(len(table)), heights, color=[f"C{i % 10}" for i in range(len(table))])
@@ -1289,7 +1289,8 @@ def _summarise_monte_carlo(spec, rows, out_dir: Path) -> list[Path]:
                 entry[f"{metric}_{stat}"] = float(fn(vals)) if vals.size else None
         table.append(entry)
     paths = [_write_csv(out_dir / "monte_carlo_summary.csv", table)]
-    fig, axs = plt.subplots(1, 1 + len(MC_METRICS), figsize=(3.2 * (1 + len(MC_METRICS)), 3.6))
+    fig, axs = plt.subplots(1, 1 + len(MC_METRICS), figsize=(3.2 * (1 + len(MC_METRICS)), 3.8),
+                            layout="constrained")
     axs[0].bar(range(len(modes)), [e["success_rate"] for e in table],
                color=[f"C{i}" for i in range(len(modes))])
     axs[0].set_xticks(range(len(modes)), modes, fontsize=8)
