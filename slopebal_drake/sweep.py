@@ -20,6 +20,40 @@ grown by one default element when the index equals its length; a number set on a
 ``impact_speed_m_s`` (sets the pendulum's release angle), ``K_s_error_x`` / ``K_s_error_y``
 (the controller's ``K_s`` is the identified one times ``1 + e``).
 
+Spec format (every field but one of ``grid`` / ``bisection`` / ``monte_carlo`` optional; a
+path with ``[i]`` must be quoted inside a flow list ``[...]`` and written in block style as a
+``set:`` key)::
+
+    name: my_study                      # file-name-safe
+    description: "..."
+    base: experiment_II                 # shipped scenario name, or a .yaml path (spec-relative)
+    duration_s: 10.0                    # simulated seconds (default: the base's)
+    set:                                # settings of every run, path: number
+      board.start_s: 0.5
+    estimator_modes: [logic, always_update, none, imu_pi, cop_integral]
+    grid:                               # each family: 1 or 2 axes, cartesian product
+      - name: pitch_sine
+        set:
+          board.pitch.sinusoids[0].phase_deg: 90.0
+        axes:
+          - name: p2p_deg
+            values: [4, 8, 12]
+            paths: ["board.pitch.sinusoids[0].amplitude_deg", board.pitch.offset_deg]
+            scales: [0.5, -0.5]         # each path gets value * scale
+          - {name: period_s, values: [1, 2], paths: ["board.pitch.sinusoids[0].period_s"]}
+    bisection:                          # per mode: the largest value survived
+      - {name: impact_speed, parameter: impact_speed_m_s, low: 0.2, high: 2.5,
+         tolerance: 0.02, max_iterations: 7}
+    monte_carlo:
+      samples: 50
+      seed: 7
+      parameters:                       # kind: uniform (low, high) | normal (mean, std) |
+        - {path: controller.mass_error, kind: uniform, low: -0.2, high: 0.2}   # choice (values)
+        - {path: sensors.latency_s, kind: choice, values: [0.001, 0.003, 0.005]}
+
+Grid families, bisections and the Monte Carlo section may also set their own ``base``,
+``duration_s`` and ``set``.
+
 **Runner** (:func:`run_study`): a ``LocalCluster(n_workers=N, threads_per_worker=1,
 processes=True)`` by default, or ``Client(address)`` for an existing scheduler.  Each run's
 result (status, the study metrics, a small 20 Hz log) is written by the driver as
@@ -889,6 +923,9 @@ def run_study(spec: StudySpec, out_dir: Path | str, *, workers: int = 2,
             is recorded as an error (a run that kills its worker is recorded after
             ``1 + crash_retries`` deaths; the others on that worker are re-run).
         summarise: write the tables and figures at the end (:func:`summarise_study`).
+
+    The local workers are started with ``multiprocessing``'s spawn method: a script that calls
+    this must do so under ``if __name__ == "__main__":`` (the CLI and notebooks need nothing).
     """
     import dask
     from distributed import Client, KilledWorker, LocalCluster, as_completed
