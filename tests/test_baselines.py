@@ -138,7 +138,7 @@ def test_cop_integral_closed_loop_converges_to_the_slope():
     system = CopIntegralEstimator()
     x, l = np.zeros(4), 0.53
     slope = np.array([-0.08, 0.15])
-    for _ in range(20000):  # 20 s
+    for _ in range(60000):  # 60 s (time constant about 3 s at the default gain)
         d = slope - x[0:2]
         cop = [l * math.tan(d[1]), -l * math.tan(d[0])]
         x, _ = system.step(x, cop)

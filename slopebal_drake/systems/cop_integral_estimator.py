@@ -38,14 +38,19 @@ class CopIntegralParams:
 
     Checked on construction (``ValueError`` naming the field): ``K_i >= 0``,
     ``error_limit > 0``, ``0 < limit <= pi / 2``, ``T > 0``.  The references give no numbers;
-    the defaults are this project's choice: with the COM 0.53 m above the soles the COP moves
-    about 0.53 m per rad of uncompensated slope, so ``K_i = 2 rad/(m s)`` is a loop of time
-    constant about 1 s, slower than the admittance's sway (~1.5 Hz), which it must not fight.
+    the defaults are this project's choice, measured on the simulated robot (Experiment II's
+    controller, board ramping to -10 deg at 2 deg/s): the COP moves about 0.75 m per rad of
+    uncompensated slope (the COM's 0.53 m times 1 + m g l / K_d^y for the admittance's static
+    lean), but leaning the COM first moves the COP the other way, so the loop must stay well
+    below the admittance's sway: ``K_i = 2 rad/(m s)`` oscillates with growing amplitude and
+    the robot falls before the board moves, 1.0 is lightly damped (period about 2 s), 0.5 is
+    well damped (the estimate lags the 2 deg/s ramp by about 2 deg).  Default 0.6.  The error
+    saturation bounds the estimate's rate to ``K_i error_limit`` (2.75 deg/s by default).
     """
 
-    K_i: tuple[float, float] = (2.0, 2.0)  # integral gain [rad/(m s)]
+    K_i: tuple[float, float] = (0.6, 0.6)  # integral gain [rad/(m s)]
     cop_ref: tuple[float, float] = (0.0, 0.0)  # COP reference [x, y] in B [m]
-    error_limit: float = 0.05  # |COP error| used by the integral, saturated [m]
+    error_limit: float = 0.08  # |COP error| used by the integral, saturated [m]
     limit: float = math.radians(30.0)  # |alpha_est| bound, anti-windup [rad]
     T: float = 1e-3  # update period [s]
 
