@@ -166,6 +166,15 @@ _NEWTON_CONTRACTION = 0.05
 _NEWTON_MAX_STEP = 0.2  # [rad] or [m], largest component of one Newton step
 
 
+def _selection(S) -> np.ndarray | None:
+    """Column index per row if ``S`` is a 0/1 selection matrix (one 1 per row), else None."""
+    S = np.asarray(S)
+    ones = S == 1.0
+    if np.all((S == 0.0) | ones) and np.all(ones.sum(axis=1) == 1):
+        return np.argmax(ones, axis=1)
+    return None
+
+
 def _as_quaternion_wxyz(R_body) -> np.ndarray:
     """Unit quaternion wxyz (4,) from a quaternion (4), RotationMatrix or Quaternion."""
     if isinstance(R_body, RotationMatrix):
@@ -296,15 +305,8 @@ class ComIkProgram:
         self._r = np.zeros(15)  # residual [rot_l, p_l, rot_r, p_r, com]
         self._zero3 = np.zeros(3)
         self._Jinv = None  # inverse of the last Newton Jacobian (15 x 15), reused
-        # Index maps from the two feet's stacked, flattened 3x4 [R | p] (24) into the residual:
-        # rotation residual 0.5 (R[1,2] - R[2,1], R[2,0] - R[0,2], R[0,1] - R[1,0]), position.
-        self._rot_rows = np.array([0, 1, 2, 6, 7, 8])
-        self._pos_rows = np.array([3, 4, 5, 9, 10, 11])
-        self._rot_a = np.array([6, 8, 1, 18, 20, 13])
-        self._rot_b = np.array([9, 2, 4, 21, 14, 16])
-        self._pos_at = np.array([3, 7, 11, 15, 19, 23])
-        self._p_targets = np.concatenate(self._p_BF)
-        self._feet_M = np.zeros(24)  # the feet's [R | p] at the last residual
+        self._p_BF_lists = [p.tolist() for p in self._p_BF]
+        self._trace = (3.0, 3.0)  # trace of each foot's R_BF at the last residual
 
     def _residual(self, q, target) -> float:
         """Fill ``self._r`` with the targets' errors at ``q``; returns its largest |entry|.
@@ -312,17 +314,24 @@ class ComIkProgram:
         Per foot: the rotation vector (to first order) that takes ``R_BF`` to the identity, and
         ``p_target - p_BF``; then ``p_target - p_BCom``.
         """
-        plant, ctx, W, r = self.plant, self._newton_context, self._W, self._r
+        plant, ctx, W = self.plant, self._newton_context, self._W
         plant.SetPositions(ctx, q)
-        M = np.concatenate((
-            plant.CalcRelativeTransform(ctx, W, self._feet[0]).GetAsMatrix34().ravel(),
-            plant.CalcRelativeTransform(ctx, W, self._feet[1]).GetAsMatrix34().ravel(),
-        ))
-        self._feet_M = M
-        r[self._rot_rows] = 0.5 * (M[self._rot_a] - M[self._rot_b])
-        r[self._pos_rows] = self._p_targets - M[self._pos_at]
-        r[12:15] = target - plant.CalcCenterOfMassPositionInWorld(ctx)
-        return float(np.abs(r).max())
+        (l0, l1, l2), (r0, r1, r2) = (
+            plant.CalcRelativeTransform(ctx, W, frame).GetAsMatrix34().tolist()
+            for frame in self._feet
+        )
+        (pl_x, pl_y, pl_z), (pr_x, pr_y, pr_z) = self._p_BF_lists
+        c = (target - plant.CalcCenterOfMassPositionInWorld(ctx)).tolist()
+        r = [
+            0.5 * (l1[2] - l2[1]), 0.5 * (l2[0] - l0[2]), 0.5 * (l0[1] - l1[0]),
+            pl_x - l0[3], pl_y - l1[3], pl_z - l2[3],
+            0.5 * (r1[2] - r2[1]), 0.5 * (r2[0] - r0[2]), 0.5 * (r0[1] - r1[0]),
+            pr_x - r0[3], pr_y - r1[3], pr_z - r2[3],
+            *c,
+        ]
+        self._r[:] = r
+        self._trace = (l0[0] + l1[1] + l2[2], r0[0] + r1[1] + r2[2])
+        return max(map(abs, r))
 
     def _refresh_jacobian(self) -> bool:
         """Jacobian of the residual's targets w.r.t. the free coordinates, at the context's q."""
@@ -378,14 +387,14 @@ class ComIkProgram:
         if (legs < self._leg_lower).any() or (legs > self._leg_upper).any():
             return None
         # The last residual is forward kinematics of q itself: its errors are the checks'.
-        r, M = r.tolist(), self._feet_M
+        r = r.tolist()
         e_com = math.sqrt(r[12] ** 2 + r[13] ** 2 + r[14] ** 2)
         e_pos = math.sqrt(max(r[3] ** 2 + r[4] ** 2 + r[5] ** 2,
                               r[9] ** 2 + r[10] ** 2 + r[11] ** 2))
         e_ang = max(  # angle = atan2(|sin| , cos) of each foot's rotation
             math.atan2(math.sqrt(r[k] ** 2 + r[k + 1] ** 2 + r[k + 2] ** 2),
-                       0.5 * (float(M[j] + M[j + 5] + M[j + 10]) - 1.0))
-            for k, j in ((0, 0), (6, 12))
+                       0.5 * (trace - 1.0))
+            for k, trace in zip((0, 6), self._trace, strict=True)
         )
         return q, steps, (e_com, e_pos, e_ang, 0.0)  # pelvis quaternion = quat exactly
 
@@ -645,6 +654,10 @@ class ComInverseKinematics(LeafSystem):
         self._desired_map = np.zeros((2 * len(names), nx))
         self._desired_map[: len(names)] = self._q_d_map[self._perm]
         self._desired_map[len(names) :, nq : nq + m.NUM_JOINTS] = np.eye(m.NUM_JOINTS)[self._perm]
+        # For the rigid IK plant both maps are selections: outputs by indexing (no product).
+        self._q_d_select = _selection(self._q_d_map)
+        self._desired_select = _selection(self._desired_map)
+        self._sq_select = _selection(self._sq)
         self._p_BCom_d = self.DeclareVectorInputPort("p_BCom_d", 3)
         self._R_body = self.DeclareVectorInputPort("R_body", 4)
         x0 = np.concatenate([self.program.q_ik_nominal, np.zeros(m.NUM_JOINTS), [0.0]])
@@ -772,7 +785,7 @@ class ComInverseKinematics(LeafSystem):
         except ValueError:
             quat = None
         ok = False
-        if quat is not None and np.isfinite(p_BCom_d).all():
+        if quat is not None and math.isfinite(sum(p_BCom_d.tolist())):
             result = self.program.solve(p_BCom_d, quat, q_prev)
             self.last_result = result
             self.solve_wall_times.append(result.wall_time)
@@ -783,7 +796,9 @@ class ComInverseKinematics(LeafSystem):
             ok = result.success
         if ok:
             q_new = result.q_ik
-            if self.params.velocity == "backward_difference":
+            if self.params.velocity == "backward_difference" and self._sq_select is not None:
+                v_d = (q_new[self._sq_select] - q_prev[self._sq_select]) / self.params.T
+            elif self.params.velocity == "backward_difference":
                 v_d = (self._sq @ q_new - self._sq @ q_prev) / self.params.T
             else:
                 v_d = np.zeros(m.NUM_JOINTS)
@@ -793,13 +808,19 @@ class ComInverseKinematics(LeafSystem):
         discrete_state.get_mutable_vector(self._state_index).set_value(x_new)
 
     def _calc_desired_state(self, context, output):
-        # [q_d[perm]; v_d[perm]] = D x, q_d = Sq q_ik (one product, see __init__).
-        output.SetFromVector(self._desired_map @ context.get_discrete_state(
-            self._state_index).get_value())
+        # [q_d[perm]; v_d[perm]] = D x, q_d = Sq q_ik (see __init__).
+        x = context.get_discrete_state(self._state_index).get_value()
+        if self._desired_select is not None:
+            output.SetFromVector(x[self._desired_select])
+        else:
+            output.SetFromVector(self._desired_map @ x)
 
     def _calc_q_d(self, context, output):
-        output.SetFromVector(self._q_d_map @ context.get_discrete_state(
-            self._state_index).get_value())
+        x = context.get_discrete_state(self._state_index).get_value()
+        if self._q_d_select is not None:
+            output.SetFromVector(x[self._q_d_select])
+        else:
+            output.SetFromVector(self._q_d_map @ x)
 
     def _calc_failures(self, context, output):
         _, _, failures = self._split(context.get_discrete_state(self._state_index).get_value())
