@@ -54,3 +54,35 @@ def constants(T, values) -> np.ndarray:
     if T is float:
         return np.asarray(values, dtype=float)
     return np.array([T(float(v)) for v in values], dtype=object)
+
+
+def floats_finite(*arrays) -> bool:
+    """:func:`all_finite` for float arrays (or sequences), without numpy reductions.
+
+    A sum of floats is finite when every term is (a non-finite sum, from a non-finite term or
+    from an overflow, falls back to checking every element), so the common case costs one
+    ``tolist`` and one ``sum`` per array instead of an ``isfinite`` array and its reduction.
+    """
+    values = [a.tolist() if isinstance(a, np.ndarray) else list(a) for a in arrays]
+    if math.isfinite(sum(sum(v) for v in values)):
+        return True
+    return all(math.isfinite(x) for v in values for x in v)
+
+
+class _Frozen(np.ndarray):
+    """A read-only float array that ``copy.deepcopy`` shares instead of copying.
+
+    Drake clones a Python abstract state value with ``copy.deepcopy`` whenever it copies the
+    state (twice per tick for an unrestricted update); the blocks' fault memories are never
+    modified in place (each update sets a new array), so sharing them is safe and free.
+    """
+
+    def __deepcopy__(self, memo):
+        return self
+
+
+def frozen(values) -> np.ndarray:
+    """``values`` as a read-only float array that deepcopy shares (see :class:`_Frozen`)."""
+    arr = np.array(values, dtype=float).view(_Frozen)
+    arr.flags.writeable = False
+    return arr

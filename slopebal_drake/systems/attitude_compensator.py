@@ -15,7 +15,7 @@ from pydrake.math import RotationMatrix_
 from pydrake.systems.framework import LeafSystem_, ValueProducer
 from pydrake.systems.scalar_conversion import TemplateSystem
 
-from ._faults import all_finite, constants, scalar_value
+from ._faults import all_finite, constants, floats_finite, frozen, scalar_value
 from ._params import check_positive, set_frozen
 
 _OWNER = "CompensatorParams"
@@ -224,7 +224,7 @@ def AttitudeCompensator_(T):
             return context.get_abstract_state(self._memory_index).get_value()
 
         def _finite(self, x) -> bool:
-            return bool(np.isfinite(x).all()) if T is float else all_finite(x)
+            return floats_finite(x) if T is float else all_finite(x)
 
         def _calc_fresh_alpha(self, context, value):
             alpha = self._alpha.Eval(context)
@@ -264,6 +264,16 @@ def AttitudeCompensator_(T):
 
         def _update_memory(self, context, state):
             memory = self._memory(context)
+            if T is float:  # each cache entry read once
+                alpha_ok, alpha_out = self._fresh_alpha.Eval(context)
+                rate_ok, rate_out = self._fresh_alpha_dot.Eval(context)
+                held = memory.tolist()
+                new = (alpha_out[0:2].tolist() if alpha_ok else held[0:2]) + (
+                    rate_out.tolist() if rate_ok else held[2:4]) + (
+                    alpha_out[2:6].tolist() if alpha_ok else held[4:8])
+                new.append(held[8] + (0.0 if alpha_ok and rate_ok else 1.0))
+                state.get_mutable_abstract_state(self._memory_index).set_value(frozen(new))
+                return
             count = scalar_value(memory[8]) + (1.0 if self._faulty(context) else 0.0)
             new = np.concatenate([
                 self._q0_value(context), self._q0_dot_value(context),

@@ -11,7 +11,7 @@ from pydrake.math import RollPitchYaw
 from pydrake.systems.framework import LeafSystem_, ValueProducer
 from pydrake.systems.scalar_conversion import TemplateSystem
 
-from ._faults import all_finite, constants, scalar_value
+from ._faults import all_finite, constants, floats_finite, frozen, scalar_value
 from ._params import as_vector, check_positive, set_frozen
 
 _OWNER = "FootForceTorqueParams"
@@ -129,6 +129,11 @@ def FootForceTorqueResultant_(T):
             # [tau_B; f_B] = M_l w_l + M_r w_r, M_s = [[R_BS, [p_BS]x R_BS], [0, R_BS]] (16).
             self._M = [_wrench_map(R, p_BS) for R, p_BS in
                        ((self._R_BSl, self._p_BSl), (self._R_BSr, self._p_BSr))]
+            # Float path: the rows tau_x, tau_y, f_z of [M_l, M_r] as (index, coefficient)
+            # pairs of their non-zero entries in [w_l; w_r] (12).
+            M_lr = np.hstack(self._M)
+            self._terms = [[(j, float(M_lr[i, j])) for j in range(12) if M_lr[i, j] != 0.0]
+                           for i in (0, 1, 5)]
             self._wl = self.DeclareVectorInputPort("wrench_left", 6)
             self._wr = self.DeclareVectorInputPort("wrench_right", 6)
             # The outputs of the current inputs, computed once per input change:
@@ -193,14 +198,18 @@ def FootForceTorqueResultant_(T):
             return out[0:3], out[3:6]
 
         def _finite(self, w_l, w_r) -> bool:
-            if T is float:
-                return bool(np.isfinite(w_l).all() and np.isfinite(w_r).all())
-            return all_finite(w_l, w_r)
+            return floats_finite(w_l, w_r) if T is float else all_finite(w_l, w_r)
 
         def _calc_fresh(self, context, value):
             w_l, w_r = self._wl.Eval(context), self._wr.Eval(context)
             if not self._finite(w_l, w_r):
                 value.set_value((False, None))
+                return
+            if T is float:  # the same sums (16) with Python floats, non-zero terms only
+                w = w_l.tolist() + w_r.tolist()
+                tau_x, tau_y, f_B_z = (sum(c * w[j] for j, c in terms) for terms in self._terms)
+                f_z = max(f_B_z, self.params.f_z_min)
+                value.set_value((True, np.array([tau_x, tau_y, f_B_z, -tau_y / f_z, tau_x / f_z])))
                 return
             out = self._M[0] @ w_l + self._M[1] @ w_r  # [tau_B; f_B], (16)
             if T is float:
@@ -229,7 +238,9 @@ def FootForceTorqueResultant_(T):
             else:
                 count = scalar_value(memory[5]) + 1.0
                 new = np.concatenate([memory[0:5], constants(T, [count])])
-            state.get_mutable_abstract_state(self._memory_index).set_value(new)
+            state.get_mutable_abstract_state(self._memory_index).set_value(
+                frozen(new) if T is float else new
+            )
 
         def _calc_tau(self, context, output):
             output.SetFromVector(self._outputs(context)[0:2])

@@ -18,7 +18,7 @@ from pydrake.math import RotationMatrix_
 from pydrake.systems.framework import BasicVector_, LeafSystem_
 from pydrake.systems.scalar_conversion import TemplateSystem
 
-from ._faults import all_finite, constants, scalar_value
+from ._faults import all_finite, constants, floats_finite, scalar_value
 from ._params import as_pair, check_positive, set_frozen
 
 _OWNER = "EstimatorParams"
@@ -333,7 +333,7 @@ def LogicTerrainEstimator_(T):
             ``R_W,Fl k + R_W,Fr k = R_W,IMU (R_IMU,Fl k + R_IMU,Fr k)`` and a rotation keeps
             the norm, so (18) normalises the sum of the two z axes in the IMU frame, rotated.
             """
-            w, x, y, z = (float(v) for v in imu_wxyz)
+            w, x, y, z = np.asarray(imu_wxyz, dtype=float).tolist()
             norm2 = w * w + x * x + y * y + z * z
             if not (math.isfinite(norm2) and norm2 > 1e-12):
                 return None
@@ -342,9 +342,11 @@ def LogicTerrainEstimator_(T):
             plant, ctx, frame_imu = self.plant, self._plant_context, self._frame_imu
             plant.SetPositions(ctx, q_plant)
             # (``RotationMatrix.col`` would return a view of a temporary: use ``matrix()``.)
-            z_I = (plant.CalcRelativeRotationMatrix(ctx, frame_imu, self._frame_l).matrix()[:, 2]
-                   + plant.CalcRelativeRotationMatrix(ctx, frame_imu, self._frame_r).matrix()[:, 2])
-            a, b, c = (float(v) for v in z_I)  # (17), summed, in the IMU frame
+            z_l = plant.CalcRelativeRotationMatrix(ctx, frame_imu, self._frame_l).matrix()
+            z_r = plant.CalcRelativeRotationMatrix(ctx, frame_imu, self._frame_r).matrix()
+            (_, _, a_l), (_, _, b_l), (_, _, c_l) = z_l.tolist()
+            (_, _, a_r), (_, _, b_r), (_, _, c_r) = z_r.tolist()
+            a, b, c = a_l + a_r, b_l + b_r, c_l + c_r  # (17), summed, in the IMU frame
             s = 2.0 / norm2  # R_WI of the (unnormalised) quaternion, applied to z_I
             k = (
                 a * (1.0 - s * (y * y + z * z)) + b * s * (x * y - w * z) + c * s * (x * z + w * y),
@@ -355,10 +357,7 @@ def LogicTerrainEstimator_(T):
             return np.array([math.atan2(-k[1] / n, k[2] / n), math.atan2(k[0] / n, k[2] / n)])
 
         def _inputs_finite(self, imu, q, cop) -> bool:
-            if T is float:
-                return bool(np.isfinite(imu).all() and np.isfinite(q).all()
-                            and np.isfinite(cop).all())
-            return all_finite(imu, q, cop)
+            return floats_finite(imu, q, cop) if T is float else all_finite(imu, q, cop)
 
         def _update(self, context, discrete_state):
             p = self.params
