@@ -142,13 +142,19 @@ class GroundTruth(LeafSystem):
         self._cr = self.DeclareAbstractInputPort(
             "contact_results", AbstractValue.Make(ContactResults())
         )
-        vec = self.DeclareVectorOutputPort
+        # Every output is a function of the two inputs only (not of time or other state).
+        inputs = {self._x.ticket(), self._cr.ticket()}
+
+        def vec(name, model, calc):
+            return self.DeclareVectorOutputPort(name, model, calc, prerequisites_of_calc=inputs)
+
         vec("board_angles", BasicVector(2), lambda c, o: o.SetFromVector(self._board_angles(c)))
         vec("alpha", BasicVector(2), lambda c, o: o.SetFromVector(self._alpha(c)))
         self.DeclareAbstractOutputPort(
             "X_WB",
             lambda: AbstractValue.Make(RigidTransform()),
             lambda c, o: o.set_value(self._X_WB(c)),
+            prerequisites_of_calc=inputs,
         )
         vec("com_W", BasicVector(3), lambda c, o: o.SetFromVector(self._com_W(c)))
         vec("com_B", BasicVector(3), lambda c, o: o.SetFromVector(self._com_B(c)))
@@ -158,6 +164,7 @@ class GroundTruth(LeafSystem):
             "pelvis_pose",
             lambda: AbstractValue.Make(RigidTransform()),
             lambda c, o: o.set_value(self._pose(c, self._pelvis)),
+            prerequisites_of_calc=inputs,
         )
         vec(
             "pelvis_height",
