@@ -608,12 +608,16 @@ class ComInverseKinematics(LeafSystem):
 
     Timing (per-solve wall time of every update, all contexts, since construction or
     :meth:`reset_stats`) is kept in :attr:`solve_wall_times` and :attr:`solve_solver_times` and
-    summarised by :meth:`timing_stats`.  SNOPT's iteration counts are not exposed by pydrake
+    summarised by :meth:`timing_stats`, with the Newton steps per solve in
+    :attr:`solve_iterations` (-1 for a SNOPT solve) and the SNOPT fallbacks in
+    :attr:`solve_fallbacks`.  SNOPT's iteration counts are not exposed by pydrake
     (``SnoptSolverDetails`` has ``info``, ``solve_time``, ``F``, ``Fmul``, ``xmul`` only).
 
-    Measured on the 2-core machine (400 ticks at 1 ms, COM +-2 cm / +-1 cm / -5 mm, waist
-    +-0.1 rad pitch, +-0.05 rad roll): median 1.2 ms, p99 2-3 ms, max 3-4 ms per solve; errors
-    COM 4e-7 m, feet 2e-6 m and 5e-5 deg.
+    Measured on the 2-core machine, 4000 COM / waist references recorded from Experiment II
+    (point contact) replayed warm-started, no fallback: Newton (default) median 0.08 ms, p99
+    0.2 ms, max 0.6 ms per solve, 1 step for 84 % of the solves, worst errors COM 1.0e-6 m,
+    feet 1.0e-6 m and 1.0e-6 rad; SNOPT only (``solver="snopt"``) median 1.7 ms, p99 2.3 ms,
+    max 3.9 ms, worst errors COM 2.0e-6 m, feet 1.0e-6 m and 8.8e-6 rad.
 
     Args:
         actuated_joint_names: link-side joint names in the simulation plant's actuator order
