@@ -958,6 +958,60 @@ def run_study(spec: StudySpec, out_dir: Path | str, *, workers: int = 2,
               "distributed.scheduler.worker-saturation": 1.0}
     counts = {"done": 0, "failed": 0}
     deaths: dict[str, int] = {}
+    state: dict = {}
+    queue: collections.deque[RunSpec] = collections.deque()
+    for run in static:
+        runs_by_id[run.run_id] = run
+        if _is_done(existing.get(run.run_id), retry_errors):
+            outcome.skipped.append(run.run_id)
+        else:
+            queue.append(run)
+    bar = tqdm(total=len(queue), disable=not progress, unit="run",
+               desc=f"{spec.name}", dynamic_ncols=True)
+    in_flight: set[str] = set()
+
+    def show():
+        bar.set_postfix(done=counts["done"], failed=counts["failed"],
+                        left=bar.total - bar.n, refresh=True)
+
+    def fill():
+        """Keep one run per worker thread in flight: a worker never holds a second
+        run that a crash of the first would take down with it."""
+        capacity = max(1, sum(state["client"].nthreads().values()))
+        while queue and len(in_flight) < capacity:
+            run = queue.popleft()
+            runs_by_id[run.run_id] = run
+            in_flight.add(run.run_id)
+            futures.add(state["client"].submit(_run_on_worker, run, run_fn,
+                                               key=run.run_id, pure=False))
+
+    def advance_bisections():
+        """Feed finished bisection values, queue what the bisectors ask for next."""
+        progressed = True
+        while progressed:
+            progressed = False
+            for key, bis in bisectors.items():
+                for value in bis.next_values():
+                    run, rec = done_value(key, value)
+                    if run.run_id in value_of:
+                        continue  # queued or running
+                    if _is_done(rec, retry_errors):
+                        bis.record(value, _survived(rec))
+                        outcome.skipped.append(run.run_id)
+                        runs_by_id[run.run_id] = run
+                        progressed = True
+                    else:
+                        value_of[run.run_id] = (key, value)
+                        queue.append(run)
+                        bar.total += 1
+
+    advance_bisections()
+    if not queue:  # nothing to run: no cluster
+        bar.close()
+        outcome.wall_s = time.perf_counter() - start
+        if summarise:
+            outcome.tables = summarise_study(spec, out_dir)
+        return outcome
     with dask.config.set(config):
         cluster = None
         if scheduler:
@@ -966,55 +1020,9 @@ def run_study(spec: StudySpec, out_dir: Path | str, *, workers: int = 2,
             cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                                    dashboard_address=None, silence_logs=50)
             client = Client(cluster)
+        state["client"] = client
+        futures = as_completed()  # filled by fill()
         try:
-            queue: collections.deque[RunSpec] = collections.deque()
-            for run in static:
-                runs_by_id[run.run_id] = run
-                if _is_done(existing.get(run.run_id), retry_errors):
-                    outcome.skipped.append(run.run_id)
-                else:
-                    queue.append(run)
-            bar = tqdm(total=len(queue), disable=not progress, unit="run",
-                       desc=f"{spec.name}", dynamic_ncols=True)
-            futures = as_completed()
-            in_flight: set[str] = set()
-
-            def show():
-                bar.set_postfix(done=counts["done"], failed=counts["failed"],
-                                left=bar.total - bar.n, refresh=True)
-
-            def fill():
-                """Keep one run per worker thread in flight: a worker never holds a second
-                run that a crash of the first would take down with it."""
-                capacity = max(1, sum(client.nthreads().values()))
-                while queue and len(in_flight) < capacity:
-                    run = queue.popleft()
-                    runs_by_id[run.run_id] = run
-                    in_flight.add(run.run_id)
-                    futures.add(client.submit(_run_on_worker, run, run_fn, key=run.run_id,
-                                              pure=False))
-
-            def advance_bisections():
-                """Feed finished bisection values, queue what the bisectors ask for next."""
-                progressed = True
-                while progressed:
-                    progressed = False
-                    for key, bis in bisectors.items():
-                        for value in bis.next_values():
-                            run, rec = done_value(key, value)
-                            if run.run_id in value_of:
-                                continue  # queued or running
-                            if _is_done(rec, retry_errors):
-                                bis.record(value, _survived(rec))
-                                outcome.skipped.append(run.run_id)
-                                runs_by_id[run.run_id] = run
-                                progressed = True
-                            else:
-                                value_of[run.run_id] = (key, value)
-                                queue.append(run)
-                                bar.total += 1
-
-            advance_bisections()
             fill()
             show()
             while in_flight:
