@@ -273,17 +273,21 @@ def _timed_run(diagram, plant, robot, sim_seconds, instrument=None) -> dict:
         instrument.reset()
         instrument.attach(simulator)
     error = None
+    cpu_start = time.process_time()
     start = time.perf_counter()
     try:
         simulator.AdvanceTo(sim_seconds)
     except RuntimeError as e:  # a solver error: report it, keep the timing
         error = " ".join(str(e).split())[:300]
     wall = time.perf_counter() - start
+    cpu = time.process_time() - cpu_start
     sim_time = float(context.get_time())
     return {
         "wall_s": wall,
+        "cpu_s": cpu,
         "sim_s": sim_time,
         "rtf": sim_time / wall if wall > 0 else float("nan"),
+        "cpu_rtf": sim_time / cpu if cpu > 0 else float("nan"),
         "fell": _pelvis_fell(plant, robot, context, z0),
         "error": error,
     }
@@ -370,6 +374,11 @@ def bench_contact(contact: str, *, sim_seconds: float, repeats: int,
             "cost_ratio": closed["wall_s"] / plant_run["wall_s"],
             "plant_only_wall_s": plant_run["wall_s"],
             "closed_loop_wall_s": closed["wall_s"],
+            # The same from the process's CPU time (less sensitive to other processes on the
+            # machine than wall time; equal to it on an idle machine).
+            "plant_only_cpu_rtf": plant_run["cpu_rtf"],
+            "closed_loop_cpu_rtf": closed["cpu_rtf"],
+            "cost_ratio_cpu": closed["cpu_s"] / plant_run["cpu_s"],
             "simulated_s": closed["sim_s"],
             "instrumented_closed_loop_rtf": inst["rtf"],
             "blocks": {b: blocks[b] for b in BLOCKS if b in blocks},
@@ -416,6 +425,9 @@ ROWS = (
     ("plant_only_rtf", "plant-only RTF", ".3f"),
     ("closed_loop_rtf", "closed-loop RTF", ".3f"),
     ("cost_ratio", "cost ratio", ".2f"),
+    ("plant_only_cpu_rtf", "plant-only RTF (CPU time)", ".3f"),
+    ("closed_loop_cpu_rtf", "closed-loop RTF (CPU time)", ".3f"),
+    ("cost_ratio_cpu", "cost ratio (CPU time)", ".2f"),
     ("controller_tick_median_us", "controller tick median [us]", ".0f"),
     ("controller_tick_p99_us", "controller tick p99 [us]", ".0f"),
     ("python_tick_median_us", "all Python systems, tick median [us]", ".0f"),
