@@ -281,10 +281,13 @@ def _markdown_summary(summary: dict) -> str:
 def _configure_margins(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, metavar="DIR", help="output folder")
     parser.add_argument("--grid", type=int, default=61, help="stability-map grid size (61)")
+    parser.add_argument("--skip-full", action="store_true",
+                        help="reduced model only (the full robot's linearisation and its "
+                             "simulated checks take several minutes)")
 
 
-@command("margins", "stability margins of the reduced model into --out/margins.json",
-         _configure_margins)
+@command("margins", "stability margins of the reduced model and of the full robot into "
+         "--out/margins.json", _configure_margins)
 def _main_margins(args: argparse.Namespace, rest: list[str]) -> int:
     from slopebal_drake.analysis.margins import run_reduced_margins, write_margins_json
 
@@ -294,11 +297,22 @@ def _main_margins(args: argparse.Namespace, rest: list[str]) -> int:
         raise UsageError(f"argument --grid: must be in [3, 401] (got {args.grid})")
     reduced = run_reduced_margins(out, grid=args.grid)
     path = write_margins_json(out, reduced=reduced)
-    for axis, m in reduced.items():
-        if isinstance(m, dict) and "max_abs_eig" in m:
-            print(f"reduced {axis}: max|z| = {m['max_abs_eig']:.6f}, "
-                  f"GM = {m['gain_margin_db']} dB, PM = {m['phase_margin_deg']} deg, "
-                  f"delay margin = {m['delay_margin_ms']} ms")
+    sections = [("reduced", reduced)]
+    if not getattr(args, "skip_full", False):
+        from slopebal_drake.analysis.full_robot import run_full_margins
+
+        # The full robot's maps come from one linearisation but each point is an eigenvalue
+        # problem of ~150 states: at most 15 x 15.
+        full = run_full_margins(out, grid=min(args.grid, 15),
+                                progress=lambda msg: print(f"full robot: {msg}", flush=True))
+        path = write_margins_json(out, full=full)
+        sections.append(("full", full))
+    for name, section in sections:
+        for axis, m in section.items():
+            if isinstance(m, dict) and "max_abs_eig" in m and "gain_margin_db" in m:
+                print(f"{name} {axis}: max|z| = {m['max_abs_eig']:.6f}, "
+                      f"GM = {m['gain_margin_db']} dB, PM = {m['phase_margin_deg']} deg, "
+                      f"delay margin = {m['delay_margin_ms']} ms")
     print(f"wrote {path}")
     return 0
 
