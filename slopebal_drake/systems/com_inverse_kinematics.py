@@ -343,11 +343,11 @@ class ComIkProgram:
             plant.CalcJacobianCenterOfMassTranslationalVelocity(ctx, kV, W, W),
         ])[:, self._free_v]
         try:
-            self._Jinv = np.linalg.inv(J)
+            Jinv = np.linalg.inv(J)
         except np.linalg.LinAlgError:
-            self._Jinv = None
-            return False
-        return bool(np.all(np.isfinite(self._Jinv)))
+            Jinv = None
+        self._Jinv = Jinv if Jinv is not None and np.isfinite(Jinv).all() else None
+        return self._Jinv is not None
 
     def _solve_newton(self, target, quat, guess):
         """Newton's method on the square system; None if it fails (then SNOPT runs).
