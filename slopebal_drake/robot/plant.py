@@ -241,7 +241,13 @@ def settled_robot_positions(config: PlantConfig) -> np.ndarray:
     board held static at the profile's initial angles, with the spring damping raised to
     :data:`SETTLE_SPRING_DAMPING` so the sway dies out; cached per configuration.
     """
-    key = dataclasses.replace(config, settle_time=float(config.settle_time), contact="point")
+    # The rest pose depends on the board only through its initial angles: key the cache by
+    # those, so runs that differ only in the later board motion share one settling run.
+    alpha0 = evaluate_profile(config.board_profile, 0.0)[:2]
+    key = dataclasses.replace(
+        config, settle_time=float(config.settle_time), contact="point",
+        board_profile=BoardProfile.static(float(alpha0[0]), float(alpha0[1])),
+    )
     return np.array(_settled(key))
 
 
