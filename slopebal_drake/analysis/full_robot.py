@@ -1000,10 +1000,22 @@ class GainSwap:
         as ``(x, y)``, ``compliant``)."""
         return dataclasses.replace(self.base_params, **changes)
 
-    def rows(self, params) -> tuple[np.ndarray, np.ndarray]:
+    def rows(self, params, swap_axes=AXES) -> tuple[np.ndarray, np.ndarray]:
         """``(rows, Gamma_tau)``: the admittance's rows of ``A`` without the torque term, and the
-        4x2 gain of the torque it reads."""
+        4x2 gain of the torque it reads; the rows of the axes in ``swap_axes`` with ``params``,
+        the others with the linearised parameters (the admittance's law is per axis, so an axis'
+        rows depend on that axis' gains and formula only)."""
         jac = admittance_jacobians(params, self.state, self.inputs)
+        if tuple(swap_axes) != AXES:
+            base = admittance_jacobians(self.base_params, self.state, self.inputs)
+            keep = [AXES.index(a) for a in AXES if a not in swap_axes]
+            keep = keep + [2 + a for a in keep]
+            mixed = {"Phi": jac["Phi"].copy(), "Gamma": {k: v.copy()
+                                                         for k, v in jac["Gamma"].items()}}
+            mixed["Phi"][keep] = base["Phi"][keep]
+            for k in mixed["Gamma"]:
+                mixed["Gamma"][k][keep] = base["Gamma"][k][keep]
+            jac = mixed
         n = self.model.A.shape[0]
         rows = np.zeros((4, n))
         rows[:, self.ia] = jac["Phi"]
@@ -1011,14 +1023,16 @@ class GainSwap:
             rows += jac["Gamma"][name] @ C
         return rows, jac["Gamma"]["tau"]
 
-    def closed_loop(self, params=None, *, delay: int = 0, delay_axes=AXES) -> np.ndarray:
-        """Closed-loop ``A`` with ``params`` and ``delay`` added periods of F/T delay on
-        ``delay_axes``; the delay states are appended after the model's states."""
+    def closed_loop(self, params=None, *, delay: int = 0, delay_axes=AXES,
+                    swap_axes=AXES) -> np.ndarray:
+        """Closed-loop ``A`` with ``params`` (on the axes ``swap_axes``, see :meth:`rows`) and
+        ``delay`` added periods of F/T delay on ``delay_axes``; the delay states are appended
+        after the model's states."""
         params = self.base_params if params is None else params
         mdl = self.model
         if mdl.open_loop:
             raise ValueError("closed_loop needs the closed-loop model")
-        rows, G_tau = self.rows(params)
+        rows, G_tau = self.rows(params, swap_axes)
         axes = [AXES.index(a) for a in delay_axes] if delay else []
         n = mdl.A.shape[0]
         nd = delay * len(axes)
@@ -1042,9 +1056,10 @@ class GainSwap:
         extra = [f"delay_{a}[{j}]" for a in delay_axes for j in range(delay)] if delay else []
         return list(self.model.state_names) + extra
 
-    def max_abs_eig(self, params=None, *, delay: int = 0, delay_axes=AXES) -> float:
+    def max_abs_eig(self, params=None, *, delay: int = 0, delay_axes=AXES,
+                    swap_axes=AXES) -> float:
         """Largest ``|z|`` of :meth:`closed_loop` without the neutral modes."""
-        A = self.closed_loop(params, delay=delay, delay_axes=delay_axes)
+        A = self.closed_loop(params, delay=delay, delay_axes=delay_axes, swap_axes=swap_axes)
         ev, _neutral = split_neutral(A, self.state_names(delay, delay_axes))
         return float(np.abs(ev).max())
 
@@ -1081,7 +1096,7 @@ def frequency_response(sys: control.StateSpace, omega) -> np.ndarray:
     return out
 
 
-def margin_omega(dt: float, n: int = 20000) -> np.ndarray:
+def margin_omega(dt: float, n: int = 3000) -> np.ndarray:
     """Log-spaced frequencies [rad/s] from 1e-3 rad/s to just below Nyquist."""
     return np.geomspace(1e-3, 0.9999 * math.pi / dt, n)
 
@@ -1264,7 +1279,7 @@ def _phasor(t, y, omega):
 
 def board_tilt_response(result: FullRobotLinearization, freqs_hz, *, amplitude_deg: float = 2.0,
                         ramp_s: float = 1.0, settle_s: float = 1.0, periods: int = 2,
-                        min_window_s: float = 2.0) -> list[dict]:
+                        min_window_s: float = 2.0, loop: ClosedLoop | None = None) -> list[dict]:
     """Board pitch to waist pitch and to ``x_cop``: linear model vs simulated sinusoidal tilts.
 
     Each frequency is one run from the equilibrium: the board's commanded pitch is
@@ -1275,12 +1290,16 @@ def board_tilt_response(result: FullRobotLinearization, freqs_hz, *, amplitude_d
     derivative); the logged ``x_cop`` at ``t`` is the F/T of the step before, so its linear
     value carries ``e^{-j w T}``.
 
+    ``loop`` simulates another diagram of the same structure instead (e.g. the estimator in
+    ``always_update`` mode, whose linearisation at the equilibrium is the same: the gate is open
+    there), against the same linear model.
+
     Returns:
         one dict per frequency: ``f_hz``, and per output ``waist_pitch``/``x_cop``:
         ``gain_sim``, ``gain_lin`` [output unit per rad], ``phase_sim_deg``, ``phase_lin_deg``,
         ``gain_error`` (``|g_sim / g_lin - 1|``), ``phase_error_deg`` (wrapped difference).
     """
-    loop = result.closed.map.loop
+    loop = result.closed.map.loop if loop is None else loop
     eq = result.equilibrium
     red = result.closed.reduced()
     outputs = ("waist_pitch", "x_cop")
@@ -1306,7 +1325,11 @@ def board_tilt_response(result: FullRobotLinearization, freqs_hz, *, amplitude_d
         Hr = frequency_response(G, [w])[0]
         lin = {name: complex(Hr[i, 0] + 1j * w * Hr[i, 1]) for i, name in enumerate(outputs)}
         lin["x_cop"] *= np.exp(-1j * w * G.dt)
-        row = {"f_hz": float(f), "diverged": run["diverged"], "window_s": [t_a, t_b]}
+        gate = logs["gate"][0][sel]
+        row = {"f_hz": float(f), "diverged": run["diverged"], "window_s": [t_a, t_b],
+               "gate_closed_fraction": float(np.mean(gate < 0.5)),
+               "x_cop_range": [float(logs["p_cop"][0][sel].min()),
+                               float(logs["p_cop"][0][sel].max())]}
         for name in outputs:
             gs, gl = abs(sim[name]), abs(lin[name])
             dphi = math.degrees(np.angle(sim[name] / lin[name]))
@@ -1461,7 +1484,8 @@ def push_response(result: FullRobotLinearization, axis: str = "sagittal", *,
 def gain_map(swap: GainSwap, axis: str, K_d_values, B_d_values, *,
              compliant: bool | None = None, K_s=None) -> np.ndarray:
     """``max |z|`` of the full loop over ``K_d x B_d`` of one axis (the other axis at the
-    linearised gains), rows = ``B_d``; ``compliant``/``K_s`` change the formula (None: keep)."""
+    linearised gains and formula), rows = ``B_d``; ``compliant``/``K_s`` change that axis'
+    formula (None: keep)."""
     a = AXES.index(axis)
     base = swap.base_params
     rho = np.full((len(B_d_values), len(K_d_values)), np.nan)
@@ -1478,7 +1502,7 @@ def gain_map(swap: GainSwap, axis: str, K_d_values, B_d_values, *,
                 params = swap.params(**changes)
             except ValueError:  # e.g. K_d >= K_s: not a valid admittance
                 continue
-            rho[i, j] = swap.max_abs_eig(params)
+            rho[i, j] = swap.max_abs_eig(params, swap_axes=(axis,))
     return rho
 
 
@@ -1678,7 +1702,10 @@ def destabilising_check(result: FullRobotLinearization, setup: FullRobotSetup | 
     }
 
 
-def _tilt_figure(result, tables: dict):
+def tilt_figure(result: FullRobotLinearization, tables: dict):
+    """Board pitch to waist pitch and ``x_cop``: the linear model's gain and phase over
+    frequency and the simulated points (``tables``: amplitude label -> rows of
+    :func:`board_tilt_response`)."""
     import matplotlib.pyplot as plt
 
     red = result.closed.reduced()
@@ -1707,7 +1734,9 @@ def _tilt_figure(result, tables: dict):
     return fig
 
 
-def _push_figure(pushes: dict):
+def push_figure(pushes: dict):
+    """COM angle after the push, simulation and linear model (``pushes``: axis -> result of
+    :func:`push_response`)."""
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, len(pushes), figsize=(6 * len(pushes), 4.2), squeeze=False)
@@ -1727,7 +1756,9 @@ def _push_figure(pushes: dict):
     return fig
 
 
-def _closed_loop_eig_figure(spectra: dict):
+def closed_loop_eigenvalue_figure(spectra: dict):
+    """Closed-loop eigenvalues (``spectra``: label -> eigenvalues) on the unit circle, and a
+    zoom near ``z = 1``."""
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, 2, figsize=(12, 5.5))
@@ -1834,7 +1865,7 @@ def run_full_margins(out_dir: str | Path, *, setup: FullRobotSetup = FullRobotSe
     gs_p = swap.params(compliant=True, K_d=tuple(dest["controller"]["K_d"]),
                        B_d=tuple(dest["controller"]["B_d"]))
     A_p = swap.closed_loop(gs_p)
-    fig = _closed_loop_eig_figure({
+    fig = closed_loop_eigenvalue_figure({
         "experiments' gains, eq. (13)": ev,
         "paper's gains, eq. (12)": split_neutral(A_p, swap.state_names())[0]})
     fig.savefig(out / "full_closed_loop_eigenvalues.png", dpi=110)
@@ -1846,26 +1877,32 @@ def run_full_margins(out_dir: str | Path, *, setup: FullRobotSetup = FullRobotSe
                                                  **(tilt_kwargs or {}))
     result["board_tilt"] = tables
     if tables:
-        fig = _tilt_figure(lin, tables)
+        fig = tilt_figure(lin, tables)
         fig.savefig(out / "full_board_tilt.png", dpi=110)
         plt.close(fig)
     if push:
         say("pushes at the pelvis (simulation)")
         pushes = {axis: push_response(lin, axis) for axis in AXES}
-        fig = _push_figure(pushes)
+        fig = push_figure(pushes)
         fig.savefig(out / "full_push.png", dpi=110)
         plt.close(fig)
         result["push"] = {k: {kk: vv for kk, vv in v.items() if kk != "trace"}
                           for k, v in pushes.items()}
     if maps:
         say(f"stability maps ({grid} x {grid})")
-        result["maps"] = _draw_maps(swap, out, grid)
+        result["maps"] = draw_stability_maps(swap, out, grid)
     result["wall_time_s"] = time.perf_counter() - start
     return _jsonable(result)
 
 
-def _draw_maps(swap: GainSwap, out: Path, grid: int) -> dict:
+def draw_stability_maps(swap: GainSwap, out: str | Path, grid: int) -> dict:
+    """The full robot's stability maps per axis, as ``full_<axis>_map_{Kd_Bd, Kd_Bd_eq12,
+    delay}.png`` in ``out``: ``K_d x B_d`` with the linearised formula, ``K_d x B_d`` with
+    eq. (12) and the identified ``K_s`` (up to ``K_d = K_s``), and ``B_d`` x added F/T delay
+    (0 to 60 periods); ``grid`` points per axis.  Returns the grids and ``max |z|`` arrays."""
     import matplotlib.pyplot as plt
+
+    out = Path(out)
 
     info = {}
     base = swap.base_params
@@ -1907,6 +1944,7 @@ def _draw_maps(swap: GainSwap, out: Path, grid: int) -> dict:
                      "stable_fraction": float(np.nanmean(rho < 1.0))},
             "eq12": {"K_d": K_d12, "B_d": B_d12, "max_abs_eig": rho12,
                      "stable_fraction": float(np.nanmean(rho12 < 1.0))},
-            "delay": {"B_d": B_dd, "delay_periods": delays, "max_abs_eig": rho_d},
+            "delay": {"B_d": B_dd, "delay_periods": delays, "max_abs_eig": rho_d,
+                      "stable_fraction": float(np.mean(rho_d < 1.0))},
         }
     return info

@@ -1,0 +1,216 @@
+"""The whole simulated robot linearised (slopebal_drake.analysis.full_robot), checked against the
+nonlinear simulation of the same diagram.
+
+One settled equilibrium of ``flat_balance`` (the experiments' controller: eq. 13, K_d = (225,
+400), B_d = (135, 120)) is linearised once per module, closed and opened at the admittance's
+torque input.  Known failures are strict xfails with the measured numbers in their reasons.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from slopebal_drake.analysis import full_robot as fr
+from slopebal_drake.analysis import margins as mg
+
+
+@pytest.fixture(scope="module")
+def lin():
+    return fr.linearize_setting(fr.FullRobotSetup())
+
+
+@pytest.fixture(scope="module")
+def margins(lin):
+    red = lin.open.reduced()
+    rho = lin.closed.max_abs_eig()
+    return {axis: fr.loop_margins(fr.axis_loop_transfer(red, axis), max_abs_eig=rho)
+            for axis in fr.AXES}
+
+
+# ---- the linearisation itself --------------------------------------------------------------
+
+
+def test_linear_model_predicts_the_nonlinear_map(lin):
+    """A^k dz against F^k(z0 + dz) - F^k(z0) for a random dz (every state, 1e-6 rad / m / rad/s,
+    1e-4 N m), 20 periods: the Simulator's event order (unrestricted plant step before the
+    controller's discrete updates) and the blocks' one-period delays are in the map."""
+    check = fr.prediction_check(lin.closed, steps=20, scale=1e-6)
+    assert check["one_step"] < 1e-4, check
+    assert check["max"] < 1e-3, check
+
+
+def test_open_and_closed_diagrams_agree_and_samples_are_not_state(lin):
+    # closing the opened diagram's tau loop gives the closed diagram's Jacobian
+    assert lin.closure_mismatch < 1e-5
+    # the plant's sampled ports do not enter the next state (overwritten before read)
+    assert fr.sampled_state_independence(lin.closed) == 0.0
+
+
+def test_ik_converged_far_below_the_perturbation(lin):
+    """The IK's residual (COM, feet) over every evaluation vs the finite-difference step."""
+    for model in (lin.closed, lin.open):
+        assert model.ik_residual < 1e-3 * model.h, (model.ik_residual, model.h)
+
+
+def test_neutral_modes_are_the_robots_position_on_the_board(lin):
+    neutral = lin.closed.neutral_eigenvalues()
+    assert neutral.size == 3
+    assert np.abs(neutral - 1.0).max() < 1e-7
+    red = lin.closed.reduced()
+    assert red.invariance_residual < 1e-10
+    assert abs(red.max_abs_eig() - lin.closed.max_abs_eig()) < 1e-9
+
+
+def test_gain_swap_reproduces_the_finite_differences(lin):
+    swap = fr.GainSwap(lin.closed)
+    assert swap.reconstruction_error() < 1e-9
+    assert abs(swap.max_abs_eig() - lin.closed.max_abs_eig()) < 1e-12
+
+
+# ---- stability and margins at the experiments' gains ----------------------------------------
+
+
+def test_default_gains_stable_with_positive_margins(lin, margins):
+    rho = lin.closed.max_abs_eig()
+    assert rho < 1.0
+    for axis, fm in margins.items():
+        m = fm.margins
+        # the loop broken at tau and closed again has the closed diagram's spectrum
+        L = fr.axis_loop_transfer(lin.open.reduced(), axis)
+        assert abs(mg.max_abs_eig(L) - rho) < 1e-6, axis
+        assert m.stable, axis
+        assert m.gain_margin_db > 0.0, (axis, m)
+        assert m.delay_margin_ms > 0.0, (axis, m)
+        assert fm.phase_margin_lag_deg > 0.0, (axis, fm)
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "python-control's phase margin (arg L + 180 wrapped to [-180, 180)) is negative at the "
+    "experiments' gains although the loop is stable: measured -75.6 deg lateral (crossover "
+    "10.2 rad/s, arg L = +104 deg) and -41.2 deg sagittal (3.92 rad/s, arg L = +139 deg); the "
+    "phase leads there, the smallest destabilising lag over all crossovers is 138.8 deg and "
+    "120.8 deg, delay margins 22.8 ms and 46.8 ms, gain margins 5.7 dB and 29.1 dB"))
+def test_python_control_phase_margin_positive(margins):
+    for axis, fm in margins.items():
+        assert fm.margins.phase_margin_deg > 0.0, (axis, fm.margins.phase_margin_deg)
+
+
+def test_delay_margin_agrees_with_the_delay_map(lin, margins):
+    """The smallest added F/T delay (whole periods) that destabilises the loop follows the
+    delay margin of the loop transfer: ceil(delay margin / T)."""
+    swap = fr.GainSwap(lin.closed)
+    for axis, fm in margins.items():
+        d = fr.first_unstable_delay(swap, axis)
+        assert d == math.ceil(fm.margins.delay_margin_ms), (axis, d, fm.margins.delay_margin_ms)
+
+
+def test_margins_code_on_the_reduced_model_equals_compute_margins():
+    """loop_margins (python-control on the sampled frequency response) gives
+    compute_margins' numbers (python-control on the transfer function) on a small loop."""
+    from slopebal_drake.analysis.reduced_model import ReducedModelParams
+
+    p = ReducedModelParams()
+    p = p.replace(B_d=0.6 * math.sqrt(p.K_d * p.I))
+    L = mg.reduced_loop_transfer(p, method="closed_form")
+    a, b = mg.compute_margins(L), fr.loop_margins(L).margins
+    assert b.gain_margin_db == pytest.approx(a.gain_margin_db, rel=1e-6)
+    assert b.phase_margin_deg == pytest.approx(a.phase_margin_deg, rel=1e-6)
+    assert b.delay_margin_ms == pytest.approx(a.delay_margin_ms, rel=1e-6)
+
+
+# ---- a destabilising setting: analysis and simulation on the same side ----------------------
+
+
+def test_paper_gains_unstable_and_the_simulation_diverges(lin):
+    """eq. (12), K_d = (225, 110), B_d = (135, 50), identified K_s: max|z| > 1 from the gain
+    swap and from a fresh linearisation of a diagram built with them, and the nonlinear
+    simulation from the same state diverges; the default setting's does not."""
+    check = fr.destabilising_check(lin, sim_s=0.5)
+    assert check["max_abs_eig"] > 1.0
+    assert check["max_abs_eig_gain_swap"] == pytest.approx(check["max_abs_eig"], rel=1e-6)
+    assert check["simulation_diverged"], check
+    calm = fr.simulate_from_equilibrium(lin.closed.map.loop, lin.equilibrium, 0.5)
+    assert not calm["diverged"]
+    tau = calm["logs"]["tau"][:, 1:]
+    assert np.ptp(tau, axis=1).max() < 1.0  # N m: stays at rest
+
+
+# ---- predictions against simulation ---------------------------------------------------------
+
+
+PUSH_TOL = 0.25
+
+
+@pytest.fixture(scope="module")
+def pushes(lin):
+    return {axis: fr.push_response(lin, axis) for axis in fr.AXES}
+
+
+def test_push_linear_model_matches_simulation(pushes):
+    for axis, r in pushes.items():
+        assert not r["diverged"]
+        e = r["errors"]["linear_model"]
+        assert e["omega_error"] < 0.05 and e["zeta_error"] < 0.05, (axis, e)
+
+
+def test_push_lateral_matches_the_virtual_spring_damper(pushes):
+    """eq. (4) with K_d, B_d and the robot's inertia about B's x axis, within 25 %."""
+    e = pushes["lateral"]["errors"]["plant_inertia"]
+    assert e["omega_error"] < PUSH_TOL and e["zeta_error"] < PUSH_TOL, e
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "sagittal push vs eq. (4) (K_d 400, B_d 120, robot inertia about B_y 10.7 kg m^2: "
+    "w_n 6.12 rad/s, zeta 0.92): the simulation gives w_n 4.03 rad/s, zeta 0.385 (errors 34 % "
+    "and 58 %); the compliant robot with the stiff formula (13) is softer and far less damped "
+    "than the virtual system; the compliant pendulum of Fig. 3 with the identified K_s = 668 "
+    "predicts 4.70 rad/s, 0.43 (test_push_matches_the_compliant_pendulum)"))
+def test_push_sagittal_matches_the_virtual_spring_damper(pushes):
+    e = pushes["sagittal"]["errors"]["plant_inertia"]
+    assert e["omega_error"] < PUSH_TOL and e["zeta_error"] < PUSH_TOL, e
+
+
+def test_push_matches_the_compliant_pendulum(pushes):
+    """Fig. 3's pendulum with the identified K_s, closed by eq. (13), within 25 % (both axes)."""
+    for axis, r in pushes.items():
+        e = r["errors"]["compliant_pendulum_eq13"]
+        assert e["omega_error"] < PUSH_TOL and e["zeta_error"] < PUSH_TOL, (axis, e)
+
+
+TILT_FREQS = (0.2, 0.5, 1.0, 2.0)
+TILT_WINDOWS = {"min_window_s": 0.5, "periods": 1, "settle_s": 0.5, "ramp_s": 0.5}
+
+
+def _tilt_errors(rows):
+    return [(r["f_hz"], name, round(r[name]["gain_error"], 3),
+             round(r[name]["phase_error_deg"], 1))
+            for r in rows for name in ("waist_pitch", "x_cop")]
+
+
+def _tilt_ok(rows):
+    return all(r[name]["gain_error"] < 0.2 and abs(r[name]["phase_error_deg"]) < 20.0
+               for r in rows for name in ("waist_pitch", "x_cop"))
+
+
+@pytest.mark.slow
+def test_board_tilt_small_amplitude_matches_linear_model(lin):
+    """0.2 deg board pitch at 0.2, 0.5, 1, 2 Hz: waist pitch and x_cop within 20 %, 20 deg."""
+    rows = fr.board_tilt_response(lin, TILT_FREQS, amplitude_deg=0.2, **TILT_WINDOWS)
+    assert not any(r["diverged"] for r in rows)
+    assert _tilt_ok(rows), _tilt_errors(rows)
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason=(
+    "2 deg board pitch with the logic estimator is not linear at 1 and 2 Hz: here (1-period "
+    "windows) 1 Hz x_cop gain +17 %, phase -32 deg; 2 Hz waist pitch phase +28 deg (x_cop "
+    "+16 %, -16 deg); with 2 s windows (slopebal margins) 1 Hz waist pitch gain +356 %, "
+    "-38 deg and 2 Hz +26 %, -55 deg, while 0.2 and 0.5 Hz agree within 2 %, 1 deg.  The COP "
+    "(equilibrium -1.4 cm) crosses the firm-contact bound x_cop^- = -3 cm, the gate of eq. (20) "
+    "closes (50 % and 32 % of the time) and the COP then swings over the whole support polygon "
+    "(-6.1 to +13.3 cm); the same tilts with the gate always open (always_update) agree within "
+    "0.4 %, 0.2 deg, and at 0.2 deg all four frequencies agree"))
+def test_board_tilt_2deg_matches_linear_model(lin):
+    rows = fr.board_tilt_response(lin, (1.0, 2.0), amplitude_deg=2.0, **TILT_WINDOWS)
+    assert _tilt_ok(rows), _tilt_errors(rows)
