@@ -29,11 +29,13 @@ their state, so F/T to motor reference is 2 periods.  The map reproduces that by
 and :func:`prediction_check` compares the linear model's prediction with the nonlinear map.
 
 Coordinates.  The pelvis quaternion is replaced by a rotation vector in W (``R = exp(r) R0``),
-so that no direction of the state breaks the unit norm.  Three coordinates are neutral and
-removed after checking that no other state depends on them: the robot's horizontal position
-and its yaw on the flat board (the whole loop is invariant to them, eigenvalue 1 exactly).
-The fault monitors' flags and counters and the IK's failure count (counters, eigenvalue 1,
-read by no block) are removed the same way.
+so that no direction of the state breaks the unit norm.  The fault monitors' flags and counters
+and the IK's failure count (counters, eigenvalue 1, read by no block) are removed.  The robot's
+horizontal position and yaw on the board are neutral: a continuum of equilibria, three
+eigenvalues at 1 (to ~1e-10).  They are weakly coupled to the rest (the board's drives deflect
+a little differently when the robot stands elsewhere on it), so they are not deleted but
+projected out as a modal subspace (:func:`split_neutral`, :func:`reduce_neutral`); the
+slowest remaining modes are friction creep of the feet (time constants 6 to 280 s).
 
 The IK is solved to ``FullRobotSetup.ik_tol`` (1e-12, far below the perturbations' effect on
 its targets; :attr:`FullLinearModel.ik_residual` reports the largest residual seen).
@@ -41,7 +43,9 @@ its targets; :attr:`FullLinearModel.ik_residual` reports the largest residual se
 Loop break.  With ``build_diagram(..., break_admittance_tau=True)`` the admittance's torque input
 is the diagram input ``admittance.tau``: the open loop ``G`` goes from that input to the torque
 the resultant measures (``resultant.tau`` at the same tick), and the physical loop is
-``u = +y``.  Per axis, the other axis' loop is closed (loop-at-a-time margins).
+``u = +y``.  Per axis, the other axis' loop is closed (loop-at-a-time margins), and the margins
+are python-control's on the sampled frequency response (:func:`loop_margins`: its
+transfer-function route cannot handle ~150 states).
 
 Other inputs, for the predictions checked against simulation: the board's commanded pitch and
 pitch rate (the board's desired-state source, whose profile is swapped for the evaluation; see
@@ -51,8 +55,13 @@ pitch rate (the board's desired-state source, whose profile is swapped for the e
 Stability maps over ``K_d x B_d`` and added F/T delay reuse one linearisation: the
 admittance is a 4-state block whose rows in ``A`` are replaced by Drake's linearisation of a
 ``DiscreteAdmittance`` with the new gains, fed by the measured Jacobians of its inputs
-(:class:`GainSwap`); spot checks against a fresh finite-difference linearisation of a diagram
-built with those gains are in the tests and the notebook.
+(:class:`GainSwap`; exact at the linearised gains, and equal to a fresh finite-difference
+linearisation of a diagram built with the paper's gains to 1e-9).
+
+Measured at the experiments' gains (``flat_balance``; numbers in ``margins.json`` and notebook
+05): closed loop stable, max |z| 0.9999965 (a 280 s creep mode); margins lateral 5.7 dB, delay
+22.8 ms, sagittal 29.1 dB, 46.8 ms; the paper's printed gains (eq. 12) give max |z| 2.11 and
+the simulation diverges.
 """
 
 from __future__ import annotations
@@ -634,9 +643,9 @@ def split_neutral(A: np.ndarray, names, tol: float = 1e-7):
     if not idx:
         return ev, np.zeros(0, complex)
     weight = np.abs(V[idx]).max(axis=0) / np.abs(V).max(axis=0)
-    near = np.flatnonzero((np.abs(ev - 1.0) < tol) & (weight > 0.5))
+    near = np.flatnonzero((np.abs(ev - 1.0) < tol) & (weight > 0.2))
     chosen = near[np.argsort(np.abs(ev[near] - 1.0))][: len(idx)]
-    if len(chosen) < len(idx) or weight[chosen].min() < 0.5:
+    if len(chosen) < len(idx):
         raise RuntimeError(
             f"split_neutral: expected {len(idx)} neutral eigenvalues at 1 (found "
             f"{len(chosen)}, weights {weight[chosen]})"
@@ -1485,7 +1494,8 @@ def gain_map(swap: GainSwap, axis: str, K_d_values, B_d_values, *,
              compliant: bool | None = None, K_s=None) -> np.ndarray:
     """``max |z|`` of the full loop over ``K_d x B_d`` of one axis (the other axis at the
     linearised gains and formula), rows = ``B_d``; ``compliant``/``K_s`` change that axis'
-    formula (None: keep)."""
+    formula (None: keep).  With eq. (13), which does not use ``K_s``, ``K_d`` may exceed it.
+    Invalid parameters (eq. 12 with ``K_d >= K_s``) are NaN."""
     a = AXES.index(axis)
     base = swap.base_params
     rho = np.full((len(B_d_values), len(K_d_values)), np.nan)
@@ -1498,6 +1508,9 @@ def gain_map(swap: GainSwap, axis: str, K_d_values, B_d_values, *,
                 changes["compliant"] = compliant
             if K_s is not None:
                 changes["K_s"] = tuple(K_s)
+            elif not changes.get("compliant", base.compliant):
+                # eq. (13) does not use K_s, but AdmittanceParams still asks K_d < K_s
+                changes["K_s"] = (1e12, 1e12)
             try:
                 params = swap.params(**changes)
             except ValueError:  # e.g. K_d >= K_s: not a valid admittance
@@ -1903,6 +1916,7 @@ def draw_stability_maps(swap: GainSwap, out: str | Path, grid: int) -> dict:
     import matplotlib.pyplot as plt
 
     out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
 
     info = {}
     base = swap.base_params
