@@ -630,10 +630,12 @@ def _neutral_indices(names) -> list[int]:
     return [names.index(n) for n in NEUTRAL_COORDINATES if n in names]
 
 
-def split_neutral(A: np.ndarray, names, tol: float = 1e-7):
+def split_neutral(A: np.ndarray, names, tol: float = 1e-5):
     """``(eigenvalues, neutral eigenvalues)`` of ``A``: the neutral ones are the
-    ``len(NEUTRAL_COORDINATES)`` eigenvalues within ``tol`` of 1 whose eigenvectors lean most on
-    the neutral coordinates (the robot's horizontal position and yaw).
+    ``len(NEUTRAL_COORDINATES)`` eigenvalues closest to 1 (within ``tol``) among those whose
+    eigenvectors lean on the neutral coordinates (the robot's horizontal position and yaw: an
+    entry at least 0.2 of the largest).  They are 1 to ~1e-9 at a well-settled equilibrium; two
+    of them form a nearly defective pair, which a less settled state splits to ~1e-7.
 
     Raises:
         RuntimeError: if fewer such eigenvalues are found.
@@ -695,7 +697,7 @@ def _real_basis(vectors: np.ndarray) -> np.ndarray:
     return u[:, sv > 1e-9 * sv[0]][:, : vectors.shape[1]]
 
 
-def reduce_neutral(model: FullLinearModel, tol: float = 1e-7) -> ReducedModel:
+def reduce_neutral(model: FullLinearModel, tol: float = 1e-5) -> ReducedModel:
     """Project the neutral modes (see :func:`split_neutral`) out of ``model``."""
     import scipy.linalg
 
