@@ -223,7 +223,7 @@ def scenario_from_yaml_text(text: str) -> Scenario:
     if not isinstance(raw, dict):
         raise ScenarioError("a scenario must be a YAML mapping of field: value")
     _check_duplicate_keys(text)
-    _check_types("", raw, Scenario)
+    check_yaml_types("", raw, Scenario)
     try:
         scenario = yaml_load_typed(schema=Scenario, data=text) if raw else Scenario()
     except (RuntimeError, ValueError, TypeError, AssertionError) as e:
@@ -262,8 +262,23 @@ def _check_duplicate_keys(text: str) -> None:
 _TYPE_NAMES = {float: "a number", int: "an integer", str: "a string", bool: "true or false"}
 
 
-def _check_value(path: str, value, annotation) -> None:
-    """Raise a ScenarioError naming ``path`` if ``value`` does not fit ``annotation``."""
+def check_yaml_types(prefix: str, raw: dict, schema, error=None) -> None:
+    """Check raw YAML data against a dataclass schema before ``yaml_load_typed`` reads it.
+
+    ``yaml_load_typed``'s own messages often do not name the field; this walks the data and
+    raises ``error`` (default :class:`ScenarioError`) with the dotted field path for the first
+    unknown field or value of the wrong type.  Shared by scenarios and study specs.
+    """
+    error = ScenarioError if error is None else error
+    hints = typing.get_type_hints(schema)
+    for key, value in raw.items():
+        if key not in hints:
+            raise error(f"unknown field {prefix}{key}: allowed fields are {', '.join(hints)}")
+        _check_value(f"{prefix}{key}", value, hints[key], error)
+
+
+def _check_value(path: str, value, annotation, error) -> None:
+    """Raise ``error`` naming ``path`` if ``value`` does not fit ``annotation``."""
     origin = typing.get_origin(annotation)
     args = typing.get_args(annotation)
     if origin in (typing.Union, types.UnionType):
@@ -273,30 +288,25 @@ def _check_value(path: str, value, annotation) -> None:
         origin, args = typing.get_origin(annotation), typing.get_args(annotation)
     if dataclasses.is_dataclass(annotation):
         if not isinstance(value, dict):
-            raise ScenarioError(f"{path} must be a mapping of the fields of "
-                                f"{annotation.__name__} (got {value!r})")
-        _check_types(path + ".", value, annotation)
+            raise error(f"{path} must be a mapping of the fields of "
+                        f"{annotation.__name__} (got {value!r})")
+        check_yaml_types(path + ".", value, annotation, error)
     elif origin is list:
         if not isinstance(value, list):
-            raise ScenarioError(f"{path} must be a list (got {value!r})")
+            raise error(f"{path} must be a list (got {value!r})")
         for i, item in enumerate(value):
-            _check_value(f"{path}[{i}]", item, args[0])
+            _check_value(f"{path}[{i}]", item, args[0], error)
+    elif origin is dict:
+        if not isinstance(value, dict):
+            raise error(f"{path} must be a mapping of path: number (got {value!r})")
+        for k, v in value.items():
+            _check_value(f"{path}.{k}", v, args[1], error)
     elif annotation is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ScenarioError(f"{path} must be a number (got {value!r})")
+            raise error(f"{path} must be a number (got {value!r})")
     elif annotation in (int, str, bool):
         if isinstance(value, bool) != (annotation is bool) or not isinstance(value, annotation):
-            raise ScenarioError(f"{path} must be {_TYPE_NAMES[annotation]} (got {value!r})")
-
-
-def _check_types(prefix: str, raw: dict, schema) -> None:
-    hints = typing.get_type_hints(schema)
-    for key, value in raw.items():
-        if key not in hints:
-            raise ScenarioError(
-                f"unknown field {prefix}{key}: allowed fields are {', '.join(hints)}"
-            )
-        _check_value(f"{prefix}{key}", value, hints[key])
+            raise error(f"{path} must be {_TYPE_NAMES[annotation]} (got {value!r})")
 
 
 def with_overrides(scenario: Scenario, **changes) -> Scenario:

@@ -83,7 +83,6 @@ import re
 import tempfile
 import time
 import traceback
-import types
 import typing
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -95,6 +94,7 @@ from slopebal_drake.scenario import (
     ESTIMATOR_MODES,
     Scenario,
     ScenarioError,
+    check_yaml_types,
     load_scenario,
     validate,
 )
@@ -266,7 +266,7 @@ def study_from_yaml_text(text: str, root: Path | str | None = None) -> StudySpec
         raise StudyError(f"not valid YAML: {_one_line(e)}") from None
     if not isinstance(raw, dict):
         raise StudyError("a study must be a YAML mapping of field: value")
-    _check_types("", raw, StudySpec)
+    check_yaml_types("", raw, StudySpec, StudyError)
     try:
         spec = yaml_load_typed(schema=StudySpec, data=text) if raw else StudySpec()
     except (RuntimeError, ValueError, TypeError, AssertionError) as e:
@@ -287,46 +287,6 @@ def _resolve_base(base: str, root: Path) -> str:
 
 def _one_line(e: Exception) -> str:
     return " ".join(str(e).split())
-
-
-def _check_types(prefix: str, raw: dict, schema) -> None:
-    hints = typing.get_type_hints(schema)
-    for key, value in raw.items():
-        if key not in hints:
-            raise StudyError(f"unknown field {prefix}{key}: allowed fields are "
-                             f"{', '.join(hints)}")
-        _check_value(f"{prefix}{key}", value, hints[key])
-
-
-def _check_value(path: str, value, annotation) -> None:
-    origin, args = typing.get_origin(annotation), typing.get_args(annotation)
-    if origin in (typing.Union, types.UnionType):
-        if value is None and type(None) in args:
-            return
-        annotation = next(a for a in args if a is not type(None))
-        origin, args = typing.get_origin(annotation), typing.get_args(annotation)
-    if dataclasses.is_dataclass(annotation):
-        if not isinstance(value, dict):
-            raise StudyError(f"{path} must be a mapping of the fields of "
-                             f"{annotation.__name__} (got {value!r})")
-        _check_types(path + ".", value, annotation)
-    elif origin is list:
-        if not isinstance(value, list):
-            raise StudyError(f"{path} must be a list (got {value!r})")
-        for i, item in enumerate(value):
-            _check_value(f"{path}[{i}]", item, args[0])
-    elif origin is dict:
-        if not isinstance(value, dict):
-            raise StudyError(f"{path} must be a mapping of path: number (got {value!r})")
-        for k, v in value.items():
-            _check_value(f"{path}.{k}", v, args[1])
-    elif annotation is float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise StudyError(f"{path} must be a number (got {value!r})")
-    elif annotation in (int, str, bool):
-        if isinstance(value, bool) != (annotation is bool) or not isinstance(value, annotation):
-            kind = {int: "an integer", str: "a string", bool: "true or false"}[annotation]
-            raise StudyError(f"{path} must be {kind} (got {value!r})")
 
 
 def validate_study(spec: StudySpec) -> None:
