@@ -1601,26 +1601,10 @@ def bode_figure(L: control.StateSpace, margins: FullMargins, *, title: str = "",
 def nyquist_figure(L: control.StateSpace, *, title: str = "", radius: float = 3.0,
                    n: int = 4000):
     """Nyquist plot of ``L`` from 0 to Nyquist and mirrored, -1 marked, clipped to ``radius``."""
-    import matplotlib.pyplot as plt
 
     omega = np.concatenate([[1e-3], np.geomspace(0.1, 0.999 * math.pi / L.dt, n)])
     H = frequency_response(L, omega)[:, 0, 0]
-    fig, ax = plt.subplots(figsize=(6, 6))
-    ax.plot(H.real, H.imag, "C0", label="L, w > 0")
-    ax.plot(H.real, -H.imag, "C0--", lw=0.8, label="L, w < 0")
-    ax.plot([-1.0], [0.0], "r+", ms=12, mew=2, label="-1")
-    t = np.linspace(0, 2 * np.pi, 200)
-    ax.plot(np.cos(t), np.sin(t), color="0.7", lw=0.6)
-    r = max(radius, 1.2 * float(np.abs(H).max())) if radius is None else radius
-    ax.set_xlim(-r, r)
-    ax.set_ylim(-r, r)
-    ax.set_aspect("equal")
-    ax.set_xlabel("Re L")
-    ax.set_ylabel("Im L")
-    ax.legend(loc="upper right", fontsize=8)
-    ax.set_title(title)
-    fig.tight_layout()
-    return fig
+    return mg.nyquist_figure_from_response(H, title=title, radius=radius)
 
 
 # ---- checks ----------------------------------------------------------------------------------

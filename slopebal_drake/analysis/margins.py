@@ -223,6 +223,13 @@ def nyquist_figure(L: LoopLike, *, title: str = "", radius: float = 3.0) -> plt.
     omega = np.concatenate([[1e-3], _omega_grid(L, 6000)])
     z = np.exp(1j * omega * L.dt)
     values = np.array([complex(np.asarray(L(zk)).reshape(-1)[0]) for zk in z])
+    return nyquist_figure_from_response(values, title=title, radius=radius)
+
+
+def nyquist_figure_from_response(values: np.ndarray, *, title: str = "",
+                                 radius: float = 3.0) -> plt.Figure:
+    """Nyquist plot of sampled loop values ``L(e^{j w T})`` for ``w >= 0`` (mirrored for
+    ``w < 0``), with -1 and the unit circle marked and the view clipped to ``|s| <= radius``."""
     fig, ax = plt.subplots(figsize=(6, 6))
     ax.plot(values.real, values.imag, "C0", label="L, w > 0")
     ax.plot(values.real, -values.imag, "C0--", lw=0.8, label="L, w < 0")
