@@ -1033,6 +1033,48 @@ def run_study(spec: StudySpec, out_dir: Path | str, *, workers: int = 2,
     return outcome
 
 
+def measure_speedup(spec: StudySpec, out_dir: Path | str, *, workers: tuple[int, ...] = (1, 2),
+                    progress: bool = False,
+                    run_fn: Callable[[RunSpec], dict] | None = None) -> dict:
+    """Wall time of the whole ``spec`` with each worker count, each into a fresh folder.
+
+    Each timing is one :func:`run_study` call from a clean ``DIR/workers_<N>`` (removed first),
+    cluster start-up and the workers' first model build included, tables not written; the
+    speed-up of ``N`` workers is ``wall(workers[0]) / wall(N)``.  Measure on a quiet machine:
+    other processes on the same cores change every figure (the load average is recorded).
+
+    Returns (and writes to ``DIR/speedup.json``): ``study``, ``runs``, ``workers``,
+    ``wall_s`` and ``speedup`` (keyed by the worker count as a string), ``failed`` runs per
+    count (a failed run makes the comparison meaningless) and ``loadavg_start`` /
+    ``loadavg_end``.  ``run_fn`` is passed to :func:`run_study` (default: the simulation).
+    """
+    import shutil
+
+    from slopebal_drake.experiments import write_json
+
+    if not workers or any(int(n) < 1 for n in workers):
+        raise StudyError(f"workers must be counts >= 1 (got {list(workers)})")
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    load = os.getloadavg() if hasattr(os, "getloadavg") else None
+    result = {"study": spec.name, "runs": len(expand_study(spec)), "workers": list(workers),
+              "wall_s": {}, "speedup": {}, "failed": {},
+              "loadavg_start": None if load is None else list(load)}
+    for n in workers:
+        folder = out_dir / f"workers_{n}"
+        shutil.rmtree(folder, ignore_errors=True)
+        outcome = run_study(spec, folder, workers=int(n), progress=progress, summarise=False,
+                            run_fn=run_fn)
+        result["wall_s"][str(n)] = outcome.wall_s
+        result["failed"][str(n)] = len(outcome.failed)
+    base = result["wall_s"][str(workers[0])]
+    result["speedup"] = {k: base / v for k, v in result["wall_s"].items()}
+    load = os.getloadavg() if hasattr(os, "getloadavg") else None
+    result["loadavg_end"] = None if load is None else list(load)
+    write_json(out_dir / "speedup.json", result)
+    return result
+
+
 def _survived(rec: dict | None) -> bool:
     return bool(rec and rec.get("status") == "ok" and rec.get("metrics", {}).get("success"))
 

@@ -100,7 +100,7 @@ def test_load_study_names_the_file_and_unknown_names():
     with pytest.raises(sweep.StudyError, match="unknown study 'nope'"):
         sweep.load_study("nope")
     assert {"envelope", "envelope_ci", "impact_threshold", "impact_threshold_ci",
-            "robustness", "robustness_ci"} <= set(sweep.builtin_studies())
+            "robustness", "robustness_ci", "speedup"} <= set(sweep.builtin_studies())
 
 
 def test_shipped_specs_expand():
@@ -216,6 +216,37 @@ def test_failures_are_recorded_and_rerun_completes_only_the_missing(tmp_path, wo
     assert sorted(_executions(worker_env)) == sorted(
         results[r]["run_id"].split(".")[0] for r in (4, 6))
     assert sorted(_results(out)) == [1, 2, 3, 4, 5, 6]
+
+
+def sleep_run(run):
+    """A stand-in for a simulation that takes 1 s of one core's time, whatever the worker."""
+    end = time.process_time() + 1.0
+    while time.process_time() < end:
+        pass
+    return {"metrics": {"success": True}, "log": {}}
+
+
+def test_measure_speedup_times_each_worker_count_from_a_clean_folder(tmp_path, worker_env):
+    spec = sweep.study_from_yaml_text(FAULTY_SPEC.replace("[1, 2, 3, 4, 5, 6]", "[1, 4]"))
+    stale = tmp_path / "workers_1" / "runs"
+    stale.mkdir(parents=True)
+    (stale / "left_over.json").write_text("{}")
+    result = sweep.measure_speedup(spec, tmp_path, workers=(1, 2), run_fn=sleep_run)
+    assert json.loads((tmp_path / "speedup.json").read_text()) == result
+    assert result["runs"] == 2 and result["failed"] == {"1": 0, "2": 0}
+    # every run of each timing ran (the stale folder was removed, nothing skipped)
+    for n in (1, 2):
+        assert len(list((tmp_path / f"workers_{n}" / "runs").glob("*.json"))) == 2
+    wall = result["wall_s"]
+    assert wall["1"] > 2.0  # two runs of 1 s CPU each, one after the other
+    assert result["speedup"]["1"] == 1.0
+    assert math.isclose(result["speedup"]["2"], wall["1"] / wall["2"])
+
+
+def test_measure_speedup_refuses_bad_worker_counts(tmp_path):
+    spec = sweep.load_study("speedup")
+    with pytest.raises(sweep.StudyError, match="workers must be counts >= 1"):
+        sweep.measure_speedup(spec, tmp_path, workers=(0, 2))
 
 
 # ---- the shipped _ci specs, end to end on two workers --------------------------------------
