@@ -1295,7 +1295,7 @@ def _summarise_bisections(spec, rows, out_dir: Path) -> list[Path]:
     plt = plotting.plt
     table = bisection_summary(spec, rows)
     paths = [_write_csv(out_dir / "thresholds.csv", table)]
-    fig, ax = plt.subplots(figsize=(6, 3.6), layout="constrained")
+    fig, ax = plt.subplots(figsize=(6.5, 3.8), layout="constrained")
     labels = [f"{e['bisection']}\n{e['mode']}" for e in table]
     heights = [e["threshold"] if e["threshold"] is not None else 0.0 for e in table]
     bars = ax.bar(range(len(table)), heights, color=[f"C{i % 10}" for i in range(len(table))])
@@ -1303,10 +1303,14 @@ def _summarise_bisections(spec, rows, out_dir: Path) -> list[Path]:
         text = "< low" if e["threshold"] is None else (
             f">= {e['threshold']:.3g}" if e["status"] == "above_range"
             else f"{e['threshold']:.3g}")
+        if e.get("first_failure") is not None and e["threshold"] is not None:
+            text += f"\n(fails {e['first_failure']:.3g})"
         ax.text(bar_.get_x() + bar_.get_width() / 2, bar_.get_height(), text, ha="center",
                 va="bottom", fontsize=8)
+    ax.set_ylim(0.0, 1.2 * max([*heights, 1e-9]))  # room for the labels
     ax.set_xticks(range(len(table)), labels, fontsize=8)
-    ax.set_ylabel("largest value survived")
+    parameters = sorted({b.parameter for b in spec.bisection})
+    ax.set_ylabel(f"largest {' / '.join(parameters)} survived", fontsize=9)
     ax.set_title(f"{spec.name}: thresholds ({', '.join(b.parameter for b in spec.bisection)})")
     path = out_dir / "thresholds.png"
     plotting.save(fig, path)

@@ -12,18 +12,49 @@ from nbformat.v4 import new_code_cell, new_markdown_cell, new_notebook
 HERE = Path(__file__).resolve().parent.parent / "notebooks"
 
 PREAMBLE = """import os
-from pathlib import Path
 import tempfile
+from pathlib import Path
 
-import matplotlib.pyplot as plt
 from IPython.display import Image, display
 
-from slopebal_drake import plotting
 from slopebal_drake.experiments import comparison_rows, format_table, run_scenario
 from slopebal_drake.scenario import load_scenario
 
 TEST_MODE = os.environ.get("SLOPEBAL_TEST_MODE") == "1"
 OUT = Path(tempfile.mkdtemp(prefix="slopebal_nb_"))"""
+
+
+IMPACT_THRESHOLDS = """## Where the mechanism appears: impact thresholds
+
+At the paper's 1.15 m/s **both** variants fall in this simulation (the logic variant's estimate
+stays within 0.02 deg of flat: it falls because the push is too strong for the balance control,
+not because of the estimate). The impact-threshold study (`slopebal sweep impact_threshold`,
+bisection on the speed at impact to 0.02 m/s, 6 s runs, point contact) measured:
+
+| mode | largest speed survived | smallest speed that falls |
+|---|---|---|
+| logic (the paper) | 0.865 m/s | 0.883 m/s |
+| always_update (the paper's "without logic") | 0.739 m/s | 0.757 m/s |
+| none (flat assumption) | 0.865 m/s | 0.883 m/s |
+| imu_pi (ref. [8]) | 1.206 m/s | 1.224 m/s |
+| cop_integral (refs. [10], [11]) | 1.116 m/s | 1.134 m/s |
+
+So the paper's mechanism (without the logic the robot takes the tilting feet for a slope and
+falls; with it, it recovers) shows between 0.757 and 0.865 m/s. `experiment_I_0p8` (0.81 m/s,
+18 deg release) runs it below. The table below is read from the study's results when they are
+present (`results/studies/impact_threshold`, else the copy committed in `docs/studies/`)."""
+
+THRESHOLD_TABLE = """import csv
+
+for root in (Path("../results/studies"), Path("../docs/studies")):
+    table = root / "impact_threshold" / "thresholds.csv"
+    if table.is_file():
+        for row in csv.DictReader(open(table)):
+            print(f"{row['mode']:14s} survives {float(row['threshold']):.3f} m/s, "
+                  f"falls at {float(row['first_failure']):.3f} m/s ({row['runs']} runs)")
+        break
+else:
+    print("no impact_threshold results found")"""
 
 
 def notebook(title, intro, name, short_duration, extra_cells):
@@ -69,7 +100,20 @@ def main():
             [figures("fig8_impact.png"),
              new_markdown_cell("Per-mode numbers (recovery time, largest estimate error, "
                                "largest foot tilt):"),
-             new_code_cell("metrics['variants']")],
+             new_code_cell("metrics['variants']"),
+             new_markdown_cell(IMPACT_THRESHOLDS),
+             new_code_cell(THRESHOLD_TABLE),
+             new_code_cell(
+                 'low = load_scenario("experiment_I_0p8")\n'
+                 "if TEST_MODE:\n    low.duration_s = 2.5\n"
+                 'OUT_LOW = OUT / "experiment_I_0p8"\n'
+                 "metrics_low = run_scenario(low, OUT_LOW, progress=not TEST_MODE)\n"
+                 "print(format_table(comparison_rows(metrics_low)))\n"
+                 'path = OUT_LOW / "fig8_impact.png"\n'
+                 "if path.exists():\n"
+                 "    display(Image(filename=str(path)))\n"
+                 "metrics_low['variants']"),
+             ],
         ),
         "03_experiment_II_slope.ipynb": notebook(
             "Experiment II: a changing slope leaning the robot backward",
