@@ -29,7 +29,8 @@ def main(argv=None) -> int:
     for n in counts:
         k = str(n)
         print(f"{n} worker(s): {result['wall_s'][k]:.1f} s, speed-up "
-              f"{result['speedup'][k]:.2f}x, failed runs {result['failed'][k]}")
+              f"{result['speedup'][k]:.2f}x, one run {result['run_wall_s_mean'][k]:.1f} s, "
+              f"failed runs {result['failed'][k]}")
     print(f"load average {result['loadavg_start']} -> {result['loadavg_end']}")
     return 0
 

@@ -1045,7 +1045,8 @@ def measure_speedup(spec: StudySpec, out_dir: Path | str, *, workers: tuple[int,
 
     Returns (and writes to ``DIR/speedup.json``): ``study``, ``runs``, ``workers``,
     ``wall_s`` and ``speedup`` (keyed by the worker count as a string), ``failed`` runs per
-    count (a failed run makes the comparison meaningless) and ``loadavg_start`` /
+    count (a failed run makes the comparison meaningless), ``run_wall_s_mean`` (one run's
+    mean time inside its worker: how much the workers slow each other) and ``loadavg_start`` /
     ``loadavg_end``.  ``run_fn`` is passed to :func:`run_study` (default: the simulation).
     """
     import shutil
@@ -1058,7 +1059,7 @@ def measure_speedup(spec: StudySpec, out_dir: Path | str, *, workers: tuple[int,
     out_dir.mkdir(parents=True, exist_ok=True)
     load = os.getloadavg() if hasattr(os, "getloadavg") else None
     result = {"study": spec.name, "runs": len(expand_study(spec)), "workers": list(workers),
-              "wall_s": {}, "speedup": {}, "failed": {},
+              "wall_s": {}, "speedup": {}, "failed": {}, "run_wall_s_mean": {},
               "loadavg_start": None if load is None else list(load)}
     for n in workers:
         folder = out_dir / f"workers_{n}"
@@ -1067,6 +1068,11 @@ def measure_speedup(spec: StudySpec, out_dir: Path | str, *, workers: tuple[int,
                             run_fn=run_fn)
         result["wall_s"][str(n)] = outcome.wall_s
         result["failed"][str(n)] = len(outcome.failed)
+        # Mean time of one run inside its worker: with more workers than free cores, or
+        # processes slowing each other down (shared caches, memory bandwidth), this grows.
+        walls = [r.get("wall_s") for r in load_results(folder).values()]
+        walls = [w for w in walls if isinstance(w, (int, float))]
+        result["run_wall_s_mean"][str(n)] = float(np.mean(walls)) if walls else None
     base = result["wall_s"][str(workers[0])]
     result["speedup"] = {k: base / v for k, v in result["wall_s"].items()}
     load = os.getloadavg() if hasattr(os, "getloadavg") else None

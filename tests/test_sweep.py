@@ -241,6 +241,8 @@ def test_measure_speedup_times_each_worker_count_from_a_clean_folder(tmp_path, w
     assert wall["1"] > 2.0  # two runs of 1 s CPU each, one after the other
     assert result["speedup"]["1"] == 1.0
     assert math.isclose(result["speedup"]["2"], wall["1"] / wall["2"])
+    for n in ("1", "2"):  # each run burns 1 s of CPU, so it takes at least 1 s of wall time
+        assert result["run_wall_s_mean"][n] >= 1.0
 
 
 def test_measure_speedup_refuses_bad_worker_counts(tmp_path):
