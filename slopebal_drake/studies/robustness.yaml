@@ -5,7 +5,9 @@
 # which the experiments use, does not use K_s), and a sensing latency of 1 to 5 ms
 # (sensors.latency_s). The sensor noise streams are seeded with seed + i.
 # Result: monte_carlo_summary.csv (success rate, metric mean/std/percentiles per mode),
-# monte_carlo.png, runs.csv. Size: 50 samples x 5 modes, 15 simulated s each.
+# monte_carlo.png, runs.csv. Size: 50 samples x 5 modes, 15 simulated s each. Sample i does not
+# depend on the sample count: raise `samples` and re-run the sweep into the same folder to add
+# samples; the finished ones are kept.
 name: robustness
 description: "Experiment II under sensor noise/bias, model errors and latency (Monte Carlo)"
 base: experiment_II
