@@ -914,8 +914,12 @@ def run_study(spec: StudySpec, out_dir: Path | str, *, workers: int = 2,
 
     # A dead worker fails its tasks at once (no silent re-tries by the scheduler): the driver
     # re-submits such a run itself, up to crash_retries times, and records it after that.
+    # Dask's statistical profiler samples each worker's stack every 10 ms from a second thread,
+    # taking the GIL and a share of the core the run needs: off (the nannies pass this config
+    # on to the worker processes).
     config = {"distributed.scheduler.allowed-failures": 0,
-              "distributed.scheduler.worker-saturation": 1.0}
+              "distributed.scheduler.worker-saturation": 1.0,
+              "distributed.worker.profile.enabled": False}
     counts = {"done": 0, "failed": 0}
     deaths: dict[str, int] = {}
     state: dict = {}
