@@ -1354,7 +1354,7 @@ def _summarise_monte_carlo(spec, rows, out_dir: Path) -> list[Path]:
                             layout="constrained")
     axs[0].bar(range(len(modes)), [e["success_rate"] for e in table],
                color=[f"C{i}" for i in range(len(modes))])
-    axs[0].set_xticks(range(len(modes)), modes, fontsize=8)
+    axs[0].set_xticks(range(len(modes)), modes, fontsize=8, rotation=30, ha="right")
     axs[0].set_ylim(0, 1.05)
     axs[0].set_title("success rate")
     for ax, metric in zip(axs[1:], MC_METRICS, strict=True):
@@ -1363,6 +1363,7 @@ def _summarise_monte_carlo(spec, rows, out_dir: Path) -> list[Path]:
             vals = np.array([_metric(r, metric) for r in rows if r["mode"] == mode])
             data.append(vals[np.isfinite(vals)])
         ax.boxplot(data, tick_labels=modes)
+        ax.tick_params(axis="x", labelrotation=30, labelsize=8)
         ax.set_title(metric, fontsize=9)
         ax.tick_params(labelsize=8)
     fig.suptitle(f"{spec.name}: Monte Carlo ({spec.monte_carlo.samples} samples per mode)")
