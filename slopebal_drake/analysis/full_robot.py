@@ -1568,34 +1568,15 @@ def bode_figure(L: control.StateSpace, margins: FullMargins, *, title: str = "",
                 n: int = 2000):
     """Bode plot of ``L`` (as :func:`~slopebal_drake.analysis.margins.bode_figure`, with the
     response from :func:`frequency_response` and the margins of :func:`loop_margins`)."""
-    import matplotlib.pyplot as plt
-
     omega = np.geomspace(0.1, 0.999 * math.pi / L.dt, n)
     H = frequency_response(L, omega)[:, 0, 0]
-    mag, phase = np.abs(H), np.degrees(np.unwrap(np.angle(H)))
     mm = margins.margins
-    fig, axes = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
-    axes[0].semilogx(omega, 20 * np.log10(mag))
-    axes[0].axhline(0.0, color="k", lw=0.8)
-    axes[0].set_ylabel("|L| [dB]")
-    axes[1].semilogx(omega, phase)
-    lo, hi = float(phase.min()), float(phase.max())
-    for k in range(math.floor((lo + 180.0) / 360.0), math.ceil((hi + 180.0) / 360.0) + 1):
-        axes[1].axhline(-180.0 + 360.0 * k, color="k", lw=0.6, ls=":")
-    axes[1].set_ylabel("phase L [deg]")
-    axes[1].set_xlabel("frequency [rad/s]")
-    for w in margins.crossovers_rad_s:
-        for ax in axes:
-            ax.axvline(w, color="C1", lw=0.8, ls="--")
-    if math.isfinite(mm.phase_crossover_rad_s):
-        for ax in axes:
-            ax.axvline(mm.phase_crossover_rad_s, color="C2", lw=0.8, ls="--")
-    axes[0].set_title(
-        f"{title}\nGM {mm.gain_margin_db:.3g} dB, PM {mm.phase_margin_deg:.3g} deg "
-        f"(lag {margins.phase_margin_lag_deg:.3g} deg), DM {mm.delay_margin_ms:.3g} ms, "
-        f"max|z| {mm.max_abs_eig:.6f}", fontsize=9)
-    fig.tight_layout()
-    return fig
+    return mg.bode_figure_from_response(
+        omega, H, gain_crossovers=margins.crossovers_rad_s,
+        phase_crossover=mm.phase_crossover_rad_s,
+        title=f"{title}\nGM {mm.gain_margin_db:.3g} dB, PM {mm.phase_margin_deg:.3g} deg "
+              f"(lag {margins.phase_margin_lag_deg:.3g} deg), DM {mm.delay_margin_ms:.3g} ms, "
+              f"max|z| {mm.max_abs_eig:.6f}")
 
 
 def nyquist_figure(L: control.StateSpace, *, title: str = "", radius: float = 3.0,

@@ -182,9 +182,23 @@ def bode_figure(L: LoopLike, *, omega: np.ndarray | None = None, title: str = ""
     L = as_state_space(L)
     omega = _omega_grid(L) if omega is None else np.asarray(omega)
     resp = L.frequency_response(omega)
-    mag = np.abs(np.asarray(resp.complex).reshape(-1))
-    phase = np.degrees(np.unwrap(np.angle(np.asarray(resp.complex).reshape(-1))))
     m = compute_margins(L)
+    return bode_figure_from_response(
+        omega, np.asarray(resp.complex).reshape(-1),
+        gain_crossovers=[m.gain_crossover_rad_s], phase_crossover=m.phase_crossover_rad_s,
+        title=f"{title}\nGM {m.gain_margin_db:.3g} dB, PM {m.phase_margin_deg:.3g} deg, "
+              f"DM {m.delay_margin_ms:.3g} ms, max|z| {m.max_abs_eig:.6f}")
+
+
+def bode_figure_from_response(omega: np.ndarray, values: np.ndarray, *,
+                              gain_crossovers=(), phase_crossover: float = math.nan,
+                              title: str = "") -> plt.Figure:
+    """Bode plot of sampled loop values ``L(e^{j w T})`` at ``omega`` [rad/s]: magnitude [dB]
+    and unwrapped phase [deg] with the -180 + 360 k lines, the gain crossovers (where the
+    phase margin is read) and the phase crossover (gain margin) marked; non-finite ones are
+    skipped."""
+    mag = np.abs(values)
+    phase = np.degrees(np.unwrap(np.angle(values)))
     fig, axes = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
     axes[0].semilogx(omega, 20 * np.log10(mag))
     axes[0].axhline(0.0, color="k", lw=0.8)
@@ -196,19 +210,19 @@ def bode_figure(L: LoopLike, *, omega: np.ndarray | None = None, title: str = ""
     axes[1].set_ylim(lo - 20.0, hi + 20.0)
     axes[1].set_ylabel("phase L [deg]")
     axes[1].set_xlabel("frequency [rad/s]")
-    for ax in axes:
-        if math.isfinite(m.gain_crossover_rad_s):
-            ax.axvline(m.gain_crossover_rad_s, color="C1", lw=0.8, ls="--",
-                       label="gain crossover (PM)" if ax is axes[0] else None)
-        if math.isfinite(m.phase_crossover_rad_s):
-            ax.axvline(m.phase_crossover_rad_s, color="C2", lw=0.8, ls="--",
-                       label="phase crossover (GM)" if ax is axes[0] else None)
-    axes[0].legend(loc="upper left", fontsize=8)
-    axes[0].set_title(
-        f"{title}\nGM {m.gain_margin_db:.3g} dB, PM {m.phase_margin_deg:.3g} deg, "
-        f"DM {m.delay_margin_ms:.3g} ms, max|z| {m.max_abs_eig:.6f}",
-        fontsize=10,
-    )
+    lines = [(w, "C1", "gain crossover (PM)") for w in gain_crossovers]
+    lines.append((phase_crossover, "C2", "phase crossover (GM)"))
+    labelled = set()
+    for w, color, label in lines:
+        if not math.isfinite(w):
+            continue
+        for ax in axes:
+            first = ax is axes[0] and label not in labelled
+            ax.axvline(w, color=color, lw=0.8, ls="--", label=label if first else None)
+        labelled.add(label)
+    if labelled:
+        axes[0].legend(loc="upper left", fontsize=8)
+    axes[0].set_title(title, fontsize=9)
     fig.tight_layout()
     return fig
 
