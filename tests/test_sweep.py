@@ -219,9 +219,12 @@ def test_failures_are_recorded_and_rerun_completes_only_the_missing(tmp_path, wo
 
 
 def sleep_run(run):
-    """A stand-in for a simulation that takes 1 s of one core's time, whatever the worker."""
-    end = time.process_time() + 1.0
-    while time.process_time() < end:
+    """A stand-in for a simulation that takes 1 s of one core's time, whatever the worker.
+
+    Its own thread's CPU time (``process_time`` would count the worker's other threads too,
+    and the run could end in less than 1 s of wall time)."""
+    end = time.thread_time() + 1.0
+    while time.thread_time() < end:
         pass
     return {"metrics": {"success": True}, "log": {}}
 
