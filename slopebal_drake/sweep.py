@@ -1038,19 +1038,25 @@ def run_study(spec: StudySpec, out_dir: Path | str, *, workers: int = 2,
 
 
 def measure_speedup(spec: StudySpec, out_dir: Path | str, *, workers: tuple[int, ...] = (1, 2),
-                    progress: bool = False,
+                    repeats: int = 1, progress: bool = False,
                     run_fn: Callable[[RunSpec], dict] | None = None) -> dict:
     """Wall time of the whole ``spec`` with each worker count, each into a fresh folder.
 
     Each timing is one :func:`run_study` call from a clean ``DIR/workers_<N>`` (removed first),
-    cluster start-up and the workers' first model build included, tables not written; the
-    speed-up of ``N`` workers is ``wall(workers[0]) / wall(N)``.  Measure on a quiet machine:
-    other processes on the same cores change every figure (the load average is recorded).
+    cluster start-up and the workers' first model build included, tables not written.  With
+    ``repeats`` > 1 the counts are timed in turn, ``repeats`` rounds of ``workers`` (1, 2, 1,
+    2, ...): the timings of one round run back to back, so a change in the machine's speed
+    (this VM's host varies from minute to minute) slows both sides of a round's ratio alike.
+    The speed-up of ``N`` workers is, per round, ``wall(workers[0]) / wall(N)``, and the
+    reported figure is the median over the rounds.  Measure on a quiet machine: other
+    processes on the same cores change every figure (the load average is recorded).
 
     Returns (and writes to ``DIR/speedup.json``): ``study``, ``runs``, ``workers``,
-    ``wall_s`` and ``speedup`` (keyed by the worker count as a string), ``failed`` runs per
-    count (a failed run makes the comparison meaningless), ``run_wall_s_mean`` (one run's
-    mean time inside its worker: how much the workers slow each other) and ``loadavg_start`` /
+    ``repeats``; keyed by the worker count as a string: ``wall_s`` (median over the rounds),
+    ``speedup`` (median of the rounds' ratios), ``wall_s_repeats`` and ``speedup_repeats``
+    (every round's), ``failed`` runs (summed over the rounds: a failed run makes the
+    comparison meaningless) and ``run_wall_s_mean`` (one run's mean time inside its worker,
+    median over the rounds: how much the workers slow each other); ``loadavg_start`` /
     ``loadavg_end``.  ``run_fn`` is passed to :func:`run_study` (default: the simulation).
     """
     import shutil
@@ -1059,26 +1065,39 @@ def measure_speedup(spec: StudySpec, out_dir: Path | str, *, workers: tuple[int,
 
     if not workers or any(int(n) < 1 for n in workers):
         raise StudyError(f"workers must be counts >= 1 (got {list(workers)})")
+    if isinstance(repeats, bool) or not isinstance(repeats, int) or repeats < 1:
+        raise StudyError(f"repeats must be an integer >= 1 (got {repeats!r})")
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
+    keys = [str(n) for n in workers]
     load = os.getloadavg() if hasattr(os, "getloadavg") else None
     result = {"study": spec.name, "runs": len(expand_study(spec)), "workers": list(workers),
-              "wall_s": {}, "speedup": {}, "failed": {}, "run_wall_s_mean": {},
+              "repeats": repeats, "wall_s": {}, "speedup": {},
+              "wall_s_repeats": {k: [] for k in keys}, "speedup_repeats": {k: [] for k in keys},
+              "failed": dict.fromkeys(keys, 0), "run_wall_s_mean": {},
               "loadavg_start": None if load is None else list(load)}
-    for n in workers:
-        folder = out_dir / f"workers_{n}"
-        shutil.rmtree(folder, ignore_errors=True)
-        outcome = run_study(spec, folder, workers=int(n), progress=progress, summarise=False,
-                            run_fn=run_fn)
-        result["wall_s"][str(n)] = outcome.wall_s
-        result["failed"][str(n)] = len(outcome.failed)
-        # Mean time of one run inside its worker: with more workers than free cores, or
-        # processes slowing each other down (shared caches, memory bandwidth), this grows.
-        walls = [r.get("wall_s") for r in load_results(folder).values()]
-        walls = [w for w in walls if isinstance(w, (int, float))]
-        result["run_wall_s_mean"][str(n)] = float(np.mean(walls)) if walls else None
-    base = result["wall_s"][str(workers[0])]
-    result["speedup"] = {k: base / v for k, v in result["wall_s"].items()}
+    run_means: dict[str, list[float]] = {k: [] for k in keys}
+    for _ in range(repeats):
+        for n, k in zip(workers, keys, strict=True):
+            folder = out_dir / f"workers_{n}"
+            shutil.rmtree(folder, ignore_errors=True)
+            outcome = run_study(spec, folder, workers=int(n), progress=progress,
+                                summarise=False, run_fn=run_fn)
+            result["wall_s_repeats"][k].append(outcome.wall_s)
+            result["failed"][k] += len(outcome.failed)
+            # Mean time of one run inside its worker: with more workers than free cores, or
+            # processes slowing each other down (shared caches, memory bandwidth), this grows.
+            walls = [r.get("wall_s") for r in load_results(folder).values()]
+            walls = [w for w in walls if isinstance(w, (int, float))]
+            if walls:
+                run_means[k].append(float(np.mean(walls)))
+        base = result["wall_s_repeats"][keys[0]][-1]
+        for k in keys:
+            result["speedup_repeats"][k].append(base / result["wall_s_repeats"][k][-1])
+    for k in keys:
+        result["wall_s"][k] = float(np.median(result["wall_s_repeats"][k]))
+        result["speedup"][k] = float(np.median(result["speedup_repeats"][k]))
+        result["run_wall_s_mean"][k] = float(np.median(run_means[k])) if run_means[k] else None
     load = os.getloadavg() if hasattr(os, "getloadavg") else None
     result["loadavg_end"] = None if load is None else list(load)
     write_json(out_dir / "speedup.json", result)

@@ -248,6 +248,28 @@ def test_measure_speedup_times_each_worker_count_from_a_clean_folder(tmp_path, w
         assert result["run_wall_s_mean"][n] >= 1.0
 
 
+def test_measure_speedup_repeats_alternate_the_counts_and_report_medians(tmp_path, worker_env):
+    spec = sweep.study_from_yaml_text(FAULTY_SPEC.replace("[1, 2, 3, 4, 5, 6]", "[1, 4]"))
+    result = sweep.measure_speedup(spec, tmp_path, workers=(1, 2), repeats=3, run_fn=sleep_run)
+    assert result["repeats"] == 3 and result["failed"] == {"1": 0, "2": 0}
+    walls = result["wall_s_repeats"]
+    assert [len(walls[n]) for n in ("1", "2")] == [3, 3]
+    assert all(w > 2.0 for w in walls["1"])  # every round ran both runs from scratch
+    ratios = [a / b for a, b in zip(walls["1"], walls["2"], strict=True)]
+    for got, want in zip(result["speedup_repeats"]["2"], ratios, strict=True):
+        assert math.isclose(got, want)
+    assert math.isclose(result["speedup"]["2"], sorted(ratios)[1])  # median of three
+    assert math.isclose(result["wall_s"]["1"], sorted(walls["1"])[1])
+    assert result["speedup_repeats"]["1"] == [1.0, 1.0, 1.0]
+
+
+@pytest.mark.parametrize("repeats", [0, -1, 1.5, True])
+def test_measure_speedup_refuses_bad_repeats(tmp_path, repeats):
+    spec = sweep.load_study("speedup")
+    with pytest.raises(sweep.StudyError, match="repeats must be an integer >= 1"):
+        sweep.measure_speedup(spec, tmp_path, repeats=repeats)
+
+
 def test_measure_speedup_refuses_bad_worker_counts(tmp_path):
     spec = sweep.load_study("speedup")
     with pytest.raises(sweep.StudyError, match="workers must be counts >= 1"):
