@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from slopebal_drake import faults, plotting
+from slopebal_drake import faults
 from slopebal_drake import metrics as mt
 from slopebal_drake.diagram import build_diagram
 from slopebal_drake.run import RunResult, simulate
@@ -176,14 +176,25 @@ def summarise(kind: str, per_mode: dict, s: Scenario, results: dict) -> dict:
     else:
         data.update(per_mode[next(iter(per_mode))])
         data["estimator_mode"] = next(iter(per_mode))
+        if kind in ("slope", "surfboard") and "waist_pitch_range_deg" not in data:
+            # The run ended (or fell) before the window the metrics are taken over.
+            data["metrics_window_start_s"] = metrics_window_start(s)
     del first
     return data
 
 
 def comparison_rows(data: dict) -> list[tuple[str, str, str]]:
-    """Rows ``(quantity, this run, paper)`` for the printed table and the README."""
+    """Rows ``(quantity, this run, paper)`` for the printed table and the README.
+
+    A metric the run did not produce (it ended, or fell, before the metrics window) shows as
+    ``-``, with a row saying why.
+    """
     def rng(x, unit, fmt=".3f"):
         return f"({x[0]:{fmt}}, {x[1]:{fmt}}) {unit}" if x is not None else "-"
+
+    def num(d, key, unit, fmt=".2f"):
+        x = d.get(key)
+        return f"{x:{fmt}} {unit}" if x is not None else "-"
 
     kind = data["kind"]
     rows = []
@@ -193,33 +204,38 @@ def comparison_rows(data: dict) -> list[tuple[str, str, str]]:
             outcome = "falls" if v.get("fell") else (
                 f"recovers in {rec:.2f} s" if rec is not None else "stands, not recovered")
             rows.append((f"{mode}: outcome", outcome, data["paper"].get(mode, "-")))
-            err = f"{v['max_alpha_est_error_deg']:.2f} deg"
-            rows.append((f"{mode}: max |alpha_est| error", err, "-"))
-            rows.append((f"{mode}: max foot tilt", f"{v['max_foot_tilt_deg']:.2f} deg", "-"))
+            rows.append((f"{mode}: max |alpha_est| error",
+                         num(v, "max_alpha_est_error_deg", "deg"), "-"))
+            rows.append((f"{mode}: max foot tilt", num(v, "max_foot_tilt_deg", "deg"), "-"))
     elif kind == "slope":
         p = data["paper"]
         rows += [
             ("fell", str(data["fell"]), "False"),
-            ("mean |d alpha_y^filter/dt|", f"{data['mean_abs_alpha_rate_deg_s']:.2f} deg/s",
+            ("mean |d alpha_y^filter/dt|", num(data, "mean_abs_alpha_rate_deg_s", "deg/s"),
              f"{p['mean_abs_alpha_rate_deg_s']} deg/s"),
-            ("true mean |d board pitch/dt|", f"{data['true_mean_abs_board_rate_deg_s']:.2f} deg/s",
-             "10 deg/s (14 deg p-p, 2.8 s)"),
-            ("x_cop range (F/T)", rng(data["cop_x_range_m"], "m"), rng(p["cop_x_range_m"], "m",
-                                                                       ".2f")),
-            ("waist pitch range", rng(data["waist_pitch_range_deg"], "deg", ".2f"),
+            ("true mean |d board pitch/dt|",
+             num(data, "true_mean_abs_board_rate_deg_s", "deg/s"), "10 deg/s (14 deg p-p, 2.8 s)"),
+            ("x_cop range (F/T)", rng(data.get("cop_x_range_m"), "m"),
+             rng(p["cop_x_range_m"], "m", ".2f")),
+            ("waist pitch range", rng(data.get("waist_pitch_range_deg"), "deg", ".2f"),
              rng(p["waist_pitch_range_deg"], "deg", ".0f")),
-            ("alpha_y rms error", f"{data['alpha_rms_error_deg']:.2f} deg", "-"),
+            ("alpha_y rms error", num(data, "alpha_rms_error_deg", "deg"), "-"),
         ]
     elif kind == "surfboard":
+        upright = data.get("bottle_upright")
         rows += [
             ("fell", str(data["fell"]), "False"),
-            ("bottle upright", str(data["bottle_upright"]), "True"),
-            ("bottle max tilt", f"{data['bottle_max_tilt_deg']:.2f} deg", "-"),
-            ("waist roll range", rng(data["waist_roll_range_deg"], "deg", ".2f"), "level"),
-            ("waist pitch range", rng(data["waist_pitch_range_deg"], "deg", ".2f"), "level"),
+            ("bottle upright", "-" if upright is None else str(upright), "True"),
+            ("bottle max tilt", num(data, "bottle_max_tilt_deg", "deg"), "-"),
+            ("waist roll range", rng(data.get("waist_roll_range_deg"), "deg", ".2f"), "level"),
+            ("waist pitch range", rng(data.get("waist_pitch_range_deg"), "deg", ".2f"),
+             "level"),
         ]
     else:
         rows.append(("fell", str(data["fell"]), "-"))
+    window = data.get("metrics_window_start_s")
+    if window is not None:
+        rows.append(("metrics", f"none: the run ended before the window ({window:g} s on)", "-"))
     rows.append(("real-time factor", f"{data['realtime_factor']:.2f}", "-"))
     return rows
 
@@ -268,6 +284,10 @@ def run_scenario(s: Scenario, out_dir: Path | str, *, progress: bool = True,
 
 def make_plots(kind: str, logs_by_mode: dict, s: Scenario, out_dir: Path, per_mode: dict) -> list:
     """Write the experiment's figures; returns their paths."""
+    # Imported here, not at the top: matplotlib takes 1.3 s to import, and a sweep's worker
+    # processes run scenarios without plotting.
+    from slopebal_drake import plotting
+
     paths = []
     first = next(iter(logs_by_mode.values()))
     if not first["t"].size:

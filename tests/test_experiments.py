@@ -5,11 +5,13 @@ the impact's first seconds) and the tests check the properties the paper reports
 runs are ``slopebal reproduce``.
 """
 
+import json
 import math
 
 import numpy as np
 import pytest
 
+from slopebal_drake import cli
 from slopebal_drake import metrics as mt
 from slopebal_drake.controller import SENSOR_INPUTS
 from slopebal_drake.diagram import build_diagram
@@ -191,3 +193,16 @@ def _impact_time(s):
         phi += w * dt
         t += dt
     return im.release_time_s + t
+
+
+@pytest.mark.parametrize("name", ["experiment_II", "experiment_III"])
+def test_a_run_shorter_than_the_metrics_window_prints_its_table(tmp_path, capsys, name):
+    # --duration is valid at any value > 0; a run that ends before the window the slope and
+    # surfboard metrics are taken over has none of them: the table says so, no traceback.
+    status = cli.main(["run", name, "--out", str(tmp_path), "--duration", "0.05"])
+    out = capsys.readouterr().out
+    assert status == 0
+    data = json.loads((tmp_path / "metrics.json").read_text())
+    assert data["metrics_window_start_s"] > 0.05 and "waist_pitch_range_deg" not in data
+    assert "the run ended before the window" in out
+    assert "waist pitch range" in out and "real-time factor" in out
