@@ -6,6 +6,8 @@ import csv
 import json
 import math
 import os
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -268,6 +270,16 @@ def test_measure_speedup_refuses_bad_repeats(tmp_path, repeats):
     spec = sweep.load_study("speedup")
     with pytest.raises(sweep.StudyError, match="repeats must be an integer >= 1"):
         sweep.measure_speedup(spec, tmp_path, repeats=repeats)
+
+
+def test_a_worker_runs_scenarios_without_importing_matplotlib():
+    # What a sweep worker imports to run a scenario (sweep.execute_run -> experiments): no
+    # plotting library, which took 1.3 s of every worker's first run.
+    code = ("import sys; import slopebal_drake.sweep, slopebal_drake.experiments; "
+            "print('matplotlib' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=120, check=True).stdout
+    assert out.strip() == "False"
 
 
 def test_measure_speedup_refuses_bad_worker_counts(tmp_path):
