@@ -121,9 +121,12 @@ def _mode_metrics(kind: str, s: Scenario, result: RunResult, loop) -> dict:
         t_impact = impact_time(s)
         out = mt.impact_metrics(logs, t_impact, result.fell)
         out["impact_time_s"] = t_impact
-    elif kind == "slope" and logs["t"][-1] > t0:
+    elif kind in ("slope", "surfboard") and logs["t"][-1] <= t0:
+        # The run ended (or fell) before the window the metrics are taken over: none of them.
+        out = {"metrics_window_start_s": t0}
+    elif kind == "slope":
         out = mt.slope_metrics(logs, t0)
-    elif kind == "surfboard" and logs["t"][-1] > t0:
+    elif kind == "surfboard":
         out = mt.surfboard_metrics(logs, t0, tray_half_size=loop.bottle.tray_half_size)
     out["ik_failures"] = int(logs["ik_failures"][0][-1])
     out.update(faults.fault_metrics(logs))
@@ -176,9 +179,6 @@ def summarise(kind: str, per_mode: dict, s: Scenario, results: dict) -> dict:
     else:
         data.update(per_mode[next(iter(per_mode))])
         data["estimator_mode"] = next(iter(per_mode))
-        if kind in ("slope", "surfboard") and "waist_pitch_range_deg" not in data:
-            # The run ended (or fell) before the window the metrics are taken over.
-            data["metrics_window_start_s"] = metrics_window_start(s)
     del first
     return data
 

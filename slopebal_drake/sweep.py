@@ -1382,9 +1382,9 @@ def _summarise_monte_carlo(spec, rows, out_dir: Path) -> list[Path]:
             vals = np.array([_metric(r, metric) for r in rows if r["mode"] == mode])
             data.append(vals[np.isfinite(vals)])
         ax.boxplot(data, tick_labels=modes)
-        ax.tick_params(axis="x", labelrotation=30, labelsize=8)
-        ax.set_title(metric, fontsize=9)
         ax.tick_params(labelsize=8)
+        ax.tick_params(axis="x", labelrotation=30)
+        ax.set_title(metric, fontsize=9)
     fig.suptitle(f"{spec.name}: Monte Carlo ({spec.monte_carlo.samples} samples per mode)")
     path = out_dir / "monte_carlo.png"
     plotting.save(fig, path)
