@@ -14,7 +14,13 @@
   controller's six blocks, ``controller_tick_*_us`` their sum per tick, and the same for the other
   Python systems (sensors, ground truth, evaluation, board profile) under ``other_systems``;
 - ``ik``: per-solve wall time (median, p99, max), iterations (when the solver reports them),
-  failures, and the worst COM / foot / waist errors of the accepted solutions.
+  failures, and the worst COM / foot / waist errors of the accepted solutions;
+- ``python_callback_floor_us``: the fixed cost of one Python callback in this loop: the plant
+  alone plus a chain of :data:`FLOOR_BLOCKS` no-op Python blocks (:func:`build_callback_floor`),
+  timed against the plant alone, per callback; ``controller_callbacks_per_tick`` (counted in the
+  instrumented run, also per block as ``blocks.<name>.callbacks_per_tick``) times it is
+  ``controller_tick_floor_us``, what the controller's tick would cost if no callback did any
+  work.
 
 Every figure is the median over ``repeats`` runs.
 
@@ -163,6 +169,10 @@ class _Instrument:
     def name(self, key: int) -> str:
         return self.systems[key].get_name()
 
+    def calls_per_tick(self) -> dict[str, float]:
+        """System name -> mean number of its callbacks per tick."""
+        return {self.name(k): self.calls[k] / max(len(self.ticks[k]), 1) for k in self.ticks}
+
     def per_tick(self) -> dict[str, np.ndarray]:
         """System name -> exclusive cost per tick [s]."""
         return {self.name(k): np.asarray(v) for k, v in self.ticks.items()}
@@ -229,13 +239,8 @@ def _scenario(name: str, contact: str):
     return s
 
 
-def build_plant_only(scenario):
-    """The experiment's plant (robot, board, profile, contact, time step, initial state), with
-    the joint references held constant at the initial posture; no Python controller.
-
-    Returns:
-        (diagram, RobotOnBoard handles).
-    """
+def _plant_only_builder(scenario):
+    """(builder, handles): the plant of :func:`build_plant_only`, not yet built."""
     from slopebal_drake.diagram import balanced_posture, board_profile_from_scenario
     from slopebal_drake.robot.plant import PlantConfig, build_robot_on_board
 
@@ -250,6 +255,59 @@ def build_plant_only(scenario):
     hold = builder.AddNamedSystem("posture_hold", ConstantVectorSource(desired))
     builder.Connect(hold.get_output_port(), handles.plant.get_desired_state_input_port(
         handles.robot))
+    return builder, handles
+
+
+def build_plant_only(scenario):
+    """The experiment's plant (robot, board, profile, contact, time step, initial state), with
+    the joint references held constant at the initial posture; no Python controller.
+
+    Returns:
+        (diagram, RobotOnBoard handles).
+    """
+    builder, handles = _plant_only_builder(scenario)
+    return builder.Build(), handles
+
+
+class _NoopBlock(LeafSystem):
+    """The least a periodic Python block does: one 2-vector input read by a discrete update
+    every ``period`` s into a 2-vector state, which one output port copies out."""
+
+    def __init__(self, period: float):
+        super().__init__()
+        self._u = self.DeclareVectorInputPort("u", 2)
+        self.DeclareDiscreteState(2)
+        self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
+        self.DeclareVectorOutputPort("y", 2, self._calc,
+                                     prerequisites_of_calc={self.xd_ticket()})
+
+    def _update(self, context, discrete_state):
+        discrete_state.set_value(self._u.Eval(context))
+
+    def _calc(self, context, output):
+        output.SetFromVector(context.get_discrete_state_vector().value())
+
+
+#: No-op blocks in the callback-floor diagram.
+FLOOR_BLOCKS = 20
+
+
+def build_callback_floor(scenario, n_blocks: int = FLOOR_BLOCKS):
+    """:func:`build_plant_only` plus a chain of ``n_blocks`` :class:`_NoopBlock` s at the
+    controller's period: block k's update reads block k-1's output (the first reads a constant),
+    so each tick runs ``2 n_blocks - 1`` Python callbacks that do nothing.  Timed against the
+    plant alone, it gives the fixed cost of one Python callback in this loop.
+
+    Returns:
+        (diagram, RobotOnBoard handles).
+    """
+    builder, handles = _plant_only_builder(scenario)
+    source = builder.AddNamedSystem("floor_source", ConstantVectorSource(np.ones(2)))
+    upstream = source.get_output_port()
+    for k in range(n_blocks):
+        block = builder.AddNamedSystem(f"noop_{k}", _NoopBlock(scenario.controller.period_s))
+        builder.Connect(upstream, block.get_input_port())
+        upstream = block.get_output_port()
     return builder.Build(), handles
 
 
@@ -347,6 +405,7 @@ def bench_contact(contact: str, *, sim_seconds: float, repeats: int,
 
     s = _scenario(scenario, contact)
     plant_diagram, handles = build_plant_only(s)
+    floor_diagram, floor_handles = build_callback_floor(s)
     loop = build_diagram(s)
     instrument = _Instrument()
     with instrument.patch():
@@ -357,6 +416,8 @@ def bench_contact(contact: str, *, sim_seconds: float, repeats: int,
     runs = []
     for k in range(repeats):
         plant_run = _timed_run(plant_diagram, handles.plant, handles.robot, sim_seconds)
+        floor_run = _timed_run(floor_diagram, floor_handles.plant, floor_handles.robot,
+                               sim_seconds)
         loop.controller.ik.reset_stats()
         closed = _timed_run(loop.diagram, loop.plant, loop.robot_on_board.robot, sim_seconds)
         closed_ik = loop.controller.ik.timing_stats()
@@ -364,7 +425,13 @@ def bench_contact(contact: str, *, sim_seconds: float, repeats: int,
         inst = _timed_run(loop_i.diagram, loop_i.plant, loop_i.robot_on_board.robot,
                           sim_seconds, instrument)
         ticks = instrument.per_tick()
-        blocks = {block_names[n]: _stats_us(ticks[n]) for n in ticks if n in block_names}
+        calls = instrument.calls_per_tick()
+        blocks = {block_names[n]: {**_stats_us(ticks[n]), "callbacks_per_tick": calls[n]}
+                  for n in ticks if n in block_names}
+        n_ticks = round(floor_run["sim_s"] / s.controller.period_s)
+        floor_us = ((floor_run["wall_s"] - plant_run["wall_s"]) / (2 * FLOOR_BLOCKS - 1)
+                    / max(n_ticks, 1) * 1e6)
+        controller_calls = sum(calls[n] for n in calls if n in block_names)
         controller = sum(ticks[n] for n in ticks if n in block_names)
         python = sum(ticks.values())
         other = {n: _stats_us(t) for n, t in sorted(ticks.items()) if n not in block_names}
@@ -386,13 +453,19 @@ def bench_contact(contact: str, *, sim_seconds: float, repeats: int,
             "controller_tick_p99_us": _stats_us(controller)["p99_us"],
             "controller_tick_mean_us": _stats_us(controller)["mean_us"],
             "python_tick_median_us": _stats_us(python)["median_us"],
+            # The fixed cost of one Python callback in this loop (no-op blocks vs the plant
+            # alone), and what the controller's callbacks would cost if each did nothing.
+            "python_callback_floor_us": floor_us,
+            "controller_callbacks_per_tick": controller_calls,
+            "controller_tick_floor_us": controller_calls * floor_us,
             "python_tick_mean_us": _stats_us(python)["mean_us"],
             "other_systems": other,
             "ik": recorder.summary(),
             "ik_closed_loop_solve_median_us": closed_ik.get("wall_median", math.nan) * 1e6,
             "fell": bool(closed["fell"] or inst["fell"] or plant_run["fell"]),
-            "plant_only_fell": bool(plant_run["fell"]),
-            "errors": [e for e in (plant_run["error"], closed["error"], inst["error"]) if e],
+            "plant_only_fell": bool(plant_run["fell"] or floor_run["fell"]),
+            "errors": [e for e in (plant_run["error"], floor_run["error"], closed["error"],
+                                   inst["error"]) if e],
         }
         runs.append(run)
         log(f"  {contact} repeat {k + 1}/{repeats}: plant-only RTF {run['plant_only_rtf']:.3f}, "
@@ -431,6 +504,9 @@ ROWS = (
     ("controller_tick_median_us", "controller tick median [us]", ".0f"),
     ("controller_tick_p99_us", "controller tick p99 [us]", ".0f"),
     ("python_tick_median_us", "all Python systems, tick median [us]", ".0f"),
+    ("controller_callbacks_per_tick", "controller callbacks per tick", ".1f"),
+    ("python_callback_floor_us", "one no-op Python callback [us]", ".1f"),
+    ("controller_tick_floor_us", "controller callbacks x no-op cost [us]", ".0f"),
     ("instrumented_closed_loop_rtf", "closed-loop RTF, instrumented", ".3f"),
 )
 
@@ -529,5 +605,6 @@ def run_bench(out_dir, *, sim_seconds: float = 2.0, repeats: int = 3,
     return bench
 
 
-__all__ = ["BLOCKS", "CONTACTS", "TARGETS", "build_plant_only", "format_table", "run_bench",
+__all__ = ["BLOCKS", "CONTACTS", "FLOOR_BLOCKS", "TARGETS", "build_callback_floor",
+           "build_plant_only", "format_table", "run_bench",
            "timer_overhead_us"]

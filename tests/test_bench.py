@@ -23,6 +23,14 @@ def _check_contact(entry, sim_seconds, repeats):
     assert set(entry["blocks"]) == set(bench.BLOCKS)
     for name, stats in entry["blocks"].items():
         assert stats["median_us"] > 0 and stats["p99_us"] >= stats["median_us"], name
+        assert stats["callbacks_per_tick"] >= 1.0, name  # every block runs each tick
+    # The per-block counts add up to the controller's; the floor is finite (its sign is not
+    # asserted: over 10 ms of simulation the no-op blocks' cost is within the timing noise).
+    assert entry["controller_callbacks_per_tick"] == pytest.approx(
+        sum(b["callbacks_per_tick"] for b in entry["blocks"].values()))
+    assert np.isfinite(entry["python_callback_floor_us"])
+    assert entry["controller_tick_floor_us"] == pytest.approx(
+        entry["controller_callbacks_per_tick"] * entry["python_callback_floor_us"])
     for name in ("ft", "imu", "encoders", "ground_truth"):
         assert name in entry["other_systems"]
     for key in IK_KEYS:
@@ -104,3 +112,21 @@ def test_cli_bench_point_only(tmp_path, capsys):
 def test_cli_bench_bad_repeats(tmp_path, capsys):
     assert main(["bench", "--out", str(tmp_path), "--repeats", "0"]) == 2
     assert "--repeats" in capsys.readouterr().err
+
+
+def test_callback_floor_diagram_runs_two_callbacks_per_block_per_tick():
+    """n no-op blocks in a chain: n updates and n - 1 output evaluations per 1 ms tick."""
+    from pydrake.systems.analysis import Simulator
+
+    s = bench._scenario(bench.DEFAULT_SCENARIO, "point")
+    inst = bench._Instrument()
+    with inst.patch():
+        diagram, _ = bench.build_callback_floor(s, n_blocks=3)
+    simulator = Simulator(diagram)
+    simulator.Initialize()
+    inst.reset()
+    inst.attach(simulator)
+    simulator.AdvanceTo(0.005)
+    calls = {name: n for name, n in inst.calls_per_tick().items() if name.startswith("noop_")}
+    assert sorted(calls) == ["noop_0", "noop_1", "noop_2"]
+    assert sum(calls.values()) == pytest.approx(2 * 3 - 1)
