@@ -1324,7 +1324,9 @@ def _summarise_bisections(spec, rows, out_dir: Path) -> list[Path]:
     plt = plotting.plt
     table = bisection_summary(spec, rows)
     paths = [_write_csv(out_dir / "thresholds.csv", table)]
-    fig, ax = plt.subplots(figsize=(6.5, 3.8), layout="constrained")
+    # About an inch per bar, so that the two-line labels do not overlap.
+    fig, ax = plt.subplots(figsize=(max(6.5, 1.0 + 0.95 * len(table)), 3.8),
+                           layout="constrained")
     labels = [f"{e['bisection']}\n{e['mode']}" for e in table]
     heights = [e["threshold"] if e["threshold"] is not None else 0.0 for e in table]
     bars = ax.bar(range(len(table)), heights, color=[f"C{i % 10}" for i in range(len(table))])
@@ -1340,7 +1342,7 @@ def _summarise_bisections(spec, rows, out_dir: Path) -> list[Path]:
     ax.set_xticks(range(len(table)), labels, fontsize=8)
     parameters = sorted({b.parameter for b in spec.bisection})
     ax.set_ylabel(f"largest {' / '.join(parameters)} survived", fontsize=9)
-    ax.set_title(f"{spec.name}: thresholds ({', '.join(b.parameter for b in spec.bisection)})")
+    ax.set_title(f"{spec.name}: thresholds ({', '.join(parameters)})")
     path = out_dir / "thresholds.png"
     plotting.save(fig, path)
     return [*paths, path]

@@ -124,6 +124,28 @@ def test_shipped_specs_expand():
     assert sweep.load_study("impact_threshold").bisection[0].parameter == "impact_speed_m_s"
 
 
+
+def test_impact_gains_sets_only_the_sagittal_pair():
+    """Each bisection of impact_gains runs Experiment I with its name's K_d^y, B_d^y, the
+    experiments' lateral pair and stiff formula, and the impact speed it bisects on."""
+    import math
+    import re
+
+    spec = sweep.load_study("impact_gains")
+    base = load_scenario("experiment_I")
+    assert len(spec.bisection) == 4
+    for b in spec.bisection:
+        K, B = (float(v) for v in re.fullmatch(r"Kd(\d+)_Bd(\d+)", b.name).groups())
+        s = sweep.scenario_for_run(sweep.bisection_run(spec, b, "logic", 1.15))
+        assert s.controller.K_d == [base.controller.K_d[0], K]
+        assert s.controller.B_d == [base.controller.B_d[0], B]
+        assert s.controller.compliant == base.controller.compliant
+        # v = sqrt(2 g L (cos(impact angle) - cos(release angle))) at the strike
+        v = math.sqrt(2 * 9.81 * s.impact.length_m * (
+            math.cos(math.radians(s.impact.impact_angle_deg))
+            - math.cos(math.radians(s.impact.release_angle_deg))))
+        assert v == pytest.approx(1.15, rel=2e-3)
+
 def test_set_scenario_value_paths_and_derived_parameters():
     s = load_scenario("experiment_I")
     sweep.set_scenario_value(s, "board.roll.sinusoids[0].period_s", 3.0)  # appended
