@@ -86,3 +86,22 @@ def frozen(values) -> np.ndarray:
     arr = np.array(values, dtype=float).view(_Frozen)
     arr.flags.writeable = False
     return arr
+
+
+class _FrozenTuple(tuple):
+    """A tuple that ``copy.deepcopy`` shares instead of rebuilding (see :class:`_Frozen`)."""
+
+    __slots__ = ()
+
+    def __deepcopy__(self, memo):
+        return self
+
+
+def frozen_tuple(values) -> tuple:
+    """``values`` as a tuple of floats that deepcopy shares: the float paths' fault memories.
+
+    Cheaper than :func:`frozen` where it counts: in the 1 kHz loop each numpy call on a small
+    array (``np.array``, ``np.concatenate``) costs 10-18 us, its code having been evicted from
+    the CPU caches by the plant's step; building a tuple costs about 1 us.
+    """
+    return _FrozenTuple(values)

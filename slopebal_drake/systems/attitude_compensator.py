@@ -15,7 +15,7 @@ from pydrake.math import RotationMatrix_
 from pydrake.systems.framework import LeafSystem_, ValueProducer
 from pydrake.systems.scalar_conversion import TemplateSystem
 
-from ._faults import all_finite, constants, floats_finite, frozen, scalar_value
+from ._faults import all_finite, constants, floats_finite, frozen_tuple, scalar_value
 from ._params import check_positive, set_frozen
 
 _OWNER = "CompensatorParams"
@@ -45,7 +45,7 @@ class CompensatorParams:
         set_frozen(self, "T", check_positive(_OWNER, "T", self.T))
 
 
-def _paper_wxyz_float(q0_x: float, q0_y: float) -> np.ndarray:
+def _paper_wxyz_float(q0_x: float, q0_y: float) -> tuple[float, float, float, float]:
     """Eqs. (23)-(25) for floats: the quaternion ``[cos(phi/2), sin(phi/2) w_n]`` (w >= 0).
 
     The same rotation as the generic path's ``RotationMatrix(AngleAxis(phi, w_n))`` (to
@@ -59,11 +59,11 @@ def _paper_wxyz_float(q0_x: float, q0_y: float) -> np.ndarray:
         norm_v = math.sqrt(norm_v2)
         half = 0.5 * math.atan2(norm_v, r_z)  # (25)
         s = math.sin(half) / norm_v
-        return np.array([math.cos(half), -r_y * s, r_x * s, 0.0])  # (24), w_n = Rz(90) v_n
+        return (math.cos(half), -r_y * s, r_x * s, 0.0)  # (24), w_n = Rz(90) v_n
     # First order: rotation vector phi w_n ~ [-r_y, r_x, 0] / r_z.
     h1, h2 = -0.5 * r_y / r_z, 0.5 * r_x / r_z
     n = math.sqrt(1.0 + h1 * h1 + h2 * h2)
-    return np.array([1.0 / n, h1 / n, h2 / n, 0.0])
+    return (1.0 / n, h1 / n, h2 / n, 0.0)
 
 
 def _canonical_wxyz(q):
@@ -157,10 +157,12 @@ def AttitudeCompensator_(T):
                 raise TypeError("params must be a CompensatorParams")
             self._alpha = self.DeclareVectorInputPort("alpha_filter", 2)
             self._alpha_dot = self.DeclareVectorInputPort("alpha_filter_dot", 2)
-            # Fault memory: [q0 (2), q0_dot (2), R_body (4)] of the last valid ticks, count.
-            self._memory_index = self.DeclareAbstractState(
-                AbstractValue.Make(constants(T, [0, 0, 0, 0, 1, 0, 0, 0, 0]))
-            )
+            # Fault memory: [q0 (2), q0_dot (2), R_body (4)] of the last valid ticks, count;
+            # for floats a tuple, as the fresh values (no numpy call per tick, see _faults).
+            memory0 = [0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0]
+            self._memory_index = self.DeclareAbstractState(AbstractValue.Make(
+                frozen_tuple(memory0) if T is float else constants(T, memory0)
+            ))
             self.DeclarePeriodicUnrestrictedUpdateEvent(
                 self.params.T, 0.0, self._update_memory
             )
@@ -231,10 +233,16 @@ def AttitudeCompensator_(T):
             if not self._finite(alpha):
                 value.set_value((False, None))
                 return
+            if T is float:  # a tuple [q0 (2), R_body (4)]
+                a_x, a_y = alpha.tolist()
+                if self.params.tilt_model == "roll_pitch":
+                    wxyz = _canonical_wxyz(self._roll_pitch_wxyz(alpha)).tolist()
+                else:
+                    wxyz = _paper_wxyz_float(-a_x, -a_y)
+                value.set_value((True, (-a_x, -a_y, *wxyz)))  # (22), (23)-(25)
+                return
             if self.params.tilt_model == "roll_pitch":
                 wxyz = _canonical_wxyz(self._roll_pitch_wxyz(alpha))
-            elif T is float:
-                wxyz = _paper_wxyz_float(-float(alpha[0]), -float(alpha[1]))
             else:
                 wxyz = _canonical_wxyz(self._paper_wxyz(-alpha))
             value.set_value((True, np.concatenate([-alpha, wxyz])))  # (22), (23)-(25)
@@ -243,6 +251,10 @@ def AttitudeCompensator_(T):
             alpha_dot = self._alpha_dot.Eval(context)
             if not self._finite(alpha_dot):
                 value.set_value((False, None))
+                return
+            if T is float:
+                a_x, a_y = alpha_dot.tolist()
+                value.set_value((True, (-a_x, -a_y)))
                 return
             value.set_value((True, -alpha_dot))
 
@@ -264,15 +276,15 @@ def AttitudeCompensator_(T):
 
         def _update_memory(self, context, state):
             memory = self._memory(context)
-            if T is float:  # each cache entry read once
+            if T is float:  # each cache entry read once; tuples throughout
                 alpha_ok, alpha_out = self._fresh_alpha.Eval(context)
                 rate_ok, rate_out = self._fresh_alpha_dot.Eval(context)
-                held = memory.tolist()
-                new = (alpha_out[0:2].tolist() if alpha_ok else held[0:2]) + (
-                    rate_out.tolist() if rate_ok else held[2:4]) + (
-                    alpha_out[2:6].tolist() if alpha_ok else held[4:8])
-                new.append(held[8] + (0.0 if alpha_ok and rate_ok else 1.0))
-                state.get_mutable_abstract_state(self._memory_index).set_value(frozen(new))
+                new = (*(alpha_out[0:2] if alpha_ok else memory[0:2]),
+                       *(rate_out if rate_ok else memory[2:4]),
+                       *(alpha_out[2:6] if alpha_ok else memory[4:8]),
+                       memory[8] + (0.0 if alpha_ok and rate_ok else 1.0))
+                state.get_mutable_abstract_state(self._memory_index).set_value(
+                    frozen_tuple(new))
                 return
             count = scalar_value(memory[8]) + (1.0 if self._faulty(context) else 0.0)
             new = np.concatenate([

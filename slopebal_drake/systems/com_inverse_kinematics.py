@@ -26,10 +26,11 @@ the joint limits and the failure semantics are those of the SNOPT formulation.
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from pydrake.common.eigen_geometry import Quaternion
@@ -129,7 +130,7 @@ class ComIkResult:
         success: the solver converged and the solution passed the post-solve checks.
         q_ik: positions of the IK plant (``[qw qx qy qz x y z, joints]``, pelvis pose in B).
         q: link-side joint angles (23, :data:`~slopebal_drake.robot.model.JOINT_NAMES` order)
-            [rad].
+            [rad], computed from ``q_ik`` on first access (the closed loop never reads it).
         solution_result: Drake's ``SolutionResult`` name (e.g. ``kSolutionFound``).
         snopt_info: SNOPT's exit code (1 = optimality conditions satisfied).
         com_error: |COM - target| [m] of the returned ``q_ik``.
@@ -146,7 +147,6 @@ class ComIkResult:
 
     success: bool
     q_ik: np.ndarray
-    q: np.ndarray
     solution_result: str
     snopt_info: int
     com_error: float
@@ -158,6 +158,11 @@ class ComIkResult:
     solver: str = "snopt"
     iterations: int = -1
     fallback: bool = False
+    link_map: object = field(default=None, repr=False, compare=False)  # gives q from q_ik
+
+    @functools.cached_property
+    def q(self) -> np.ndarray:
+        return self.link_map.joint_positions(self.q_ik)
 
 
 # Newton: a step whose residual is above this fraction of the previous one makes the next step
@@ -298,6 +303,8 @@ class ComIkProgram:
         self._leg_q = self._free_q[3:]
         self._leg_lower = plant.GetPositionLowerLimits()[self._leg_q]
         self._leg_upper = plant.GetPositionUpperLimits()[self._leg_q]
+        self._leg_lower_list = self._leg_lower.tolist()
+        self._leg_upper_list = self._leg_upper.tolist()
         locked = [plant.GetJointByName(n, self.instance).position_start()
                   for n in self.locked_joints]
         self._locked_q = np.array(locked, dtype=int)
@@ -312,7 +319,7 @@ class ComIkProgram:
         """Fill ``self._r`` with the targets' errors at ``q``; returns its largest |entry|.
 
         Per foot: the rotation vector (to first order) that takes ``R_BF`` to the identity, and
-        ``p_target - p_BF``; then ``p_target - p_BCom``.
+        ``p_target - p_BF``; then ``p_target - p_BCom`` (``target``: 3 floats).
         """
         plant, ctx, W = self.plant, self._newton_context, self._W
         plant.SetPositions(ctx, q)
@@ -321,7 +328,9 @@ class ComIkProgram:
             for frame in self._feet
         )
         (pl_x, pl_y, pl_z), (pr_x, pr_y, pr_z) = self._p_BF_lists
-        c = (target - plant.CalcCenterOfMassPositionInWorld(ctx)).tolist()
+        (t_x, t_y, t_z) = target
+        c_x, c_y, c_z = plant.CalcCenterOfMassPositionInWorld(ctx).tolist()
+        c = (t_x - c_x, t_y - c_y, t_z - c_z)
         r = [
             0.5 * (l1[2] - l2[1]), 0.5 * (l2[0] - l0[2]), 0.5 * (l0[1] - l1[0]),
             pl_x - l0[3], pl_y - l1[3], pl_z - l2[3],
@@ -366,6 +375,7 @@ class ComIkProgram:
         q[self._locked_q] = self._locked_values
         q[0:4] = quat
         free, r = self._free_q, self._r
+        target = target.tolist()  # Python floats in the residual (no numpy call per use)
         e = self._residual(q, target)
         steps = 0
         while not e <= p.newton_tol:  # also stops on NaN
@@ -374,7 +384,7 @@ class ComIkProgram:
             if self._Jinv is None and not self._refresh_jacobian():
                 return None
             dq = self._Jinv @ r
-            largest = float(np.max(np.abs(dq)))
+            largest = max(map(abs, dq.tolist()))
             if largest > _NEWTON_MAX_STEP:
                 dq *= _NEWTON_MAX_STEP / largest
             q[free] += dq
@@ -383,8 +393,9 @@ class ComIkProgram:
             if not e_new <= _NEWTON_CONTRACTION * e:
                 self._Jinv = None  # evaluate it afresh at the new q for the next step
             e = e_new
-        legs = q[self._leg_q]
-        if (legs < self._leg_lower).any() or (legs > self._leg_upper).any():
+        if any(not lo <= x <= hi for x, lo, hi in  # also rejects NaN
+               zip(q[self._leg_q].tolist(), self._leg_lower_list, self._leg_upper_list,
+                   strict=True)):
             return None
         # The last residual is forward kinematics of q itself: its errors are the checks'.
         r = r.tolist()
@@ -472,7 +483,7 @@ class ComIkProgram:
                     return ComIkResult(
                         success=True,
                         q_ik=q_ik,
-                        q=self.link_map.joint_positions(q_ik),
+                        link_map=self.link_map,
                         solution_result="kSolutionFound",
                         snopt_info=-1,
                         com_error=e_com,
@@ -508,7 +519,7 @@ class ComIkProgram:
         return ComIkResult(
             success=ok,
             q_ik=q_ik,
-            q=self.link_map.joint_positions(q_ik),
+            link_map=self.link_map,
             solution_result=result.get_solution_result().name,
             snopt_info=int(details.info),
             com_error=e_com,

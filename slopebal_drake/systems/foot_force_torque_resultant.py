@@ -11,7 +11,7 @@ from pydrake.math import RollPitchYaw
 from pydrake.systems.framework import LeafSystem_, ValueProducer
 from pydrake.systems.scalar_conversion import TemplateSystem
 
-from ._faults import all_finite, constants, floats_finite, frozen, scalar_value
+from ._faults import all_finite, constants, floats_finite, frozen_tuple, scalar_value
 from ._params import as_vector, check_positive, set_frozen
 
 _OWNER = "FootForceTorqueParams"
@@ -144,10 +144,11 @@ def FootForceTorqueResultant_(T):
                               calc=self._calc_fresh),
                 {self.all_input_ports_ticket()},
             )
-            # Fault memory: [tau (2), f_z (1), p_cop (2)] of the last valid tick, fault count.
-            self._memory_index = self.DeclareAbstractState(
-                AbstractValue.Make(constants(T, np.zeros(6)))
-            )
+            # Fault memory: [tau (2), f_z (1), p_cop (2)] of the last valid tick, fault count;
+            # for floats a tuple (as the fresh outputs: no numpy call per tick, see _faults).
+            self._memory_index = self.DeclareAbstractState(AbstractValue.Make(
+                frozen_tuple([0.0] * 6) if T is float else constants(T, np.zeros(6))
+            ))
             self.DeclarePeriodicUnrestrictedUpdateEvent(p.T, 0.0, self._update_memory)
             memory = self.abstract_state_ticket(self._memory_index)
             inputs = {self.all_input_ports_ticket()}
@@ -209,7 +210,7 @@ def FootForceTorqueResultant_(T):
                 w = w_l.tolist() + w_r.tolist()
                 tau_x, tau_y, f_B_z = (sum(c * w[j] for j, c in terms) for terms in self._terms)
                 f_z = max(f_B_z, self.params.f_z_min)
-                value.set_value((True, np.array([tau_x, tau_y, f_B_z, -tau_y / f_z, tau_x / f_z])))
+                value.set_value((True, (tau_x, tau_y, f_B_z, -tau_y / f_z, tau_x / f_z)))
                 return
             out = self._M[0] @ w_l + self._M[1] @ w_r  # [tau_B; f_B], (16)
             if T is float:
@@ -233,14 +234,16 @@ def FootForceTorqueResultant_(T):
         def _update_memory(self, context, state):
             memory = context.get_abstract_state(self._memory_index).get_value()
             finite, out = self._fresh.Eval(context)
+            if T is float:  # tuples
+                new = (*out, memory[5]) if finite else (*memory[0:5], memory[5] + 1.0)
+                state.get_mutable_abstract_state(self._memory_index).set_value(frozen_tuple(new))
+                return
             if finite:
                 new = np.concatenate([out, memory[5:6]])
             else:
                 count = scalar_value(memory[5]) + 1.0
                 new = np.concatenate([memory[0:5], constants(T, [count])])
-            state.get_mutable_abstract_state(self._memory_index).set_value(
-                frozen(new) if T is float else new
-            )
+            state.get_mutable_abstract_state(self._memory_index).set_value(new)
 
         def _calc_tau(self, context, output):
             output.SetFromVector(self._outputs(context)[0:2])

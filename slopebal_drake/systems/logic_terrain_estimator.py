@@ -219,6 +219,11 @@ def LogicTerrainEstimator_(T):
                     raise ValueError(f"LogicTerrainEstimator: joint {name!r} is not 1-DOF")
                 index.append(joint.position_start())
             self._q_index = np.array(index, dtype=int)
+            # The joints are the plant's last positions in order (true of the controller plant:
+            # the free pelvis first): the float path then builds q_plant as a list.
+            n_q = plant.num_positions()
+            self._q_prefix = (self._q_plant[: n_q - len(index)].tolist()
+                              if index == list(range(n_q - len(index), n_q)) else None)
             self._frame_imu, self._frame_l, self._frame_r = (
                 plant.GetFrameByName(n) for n in self.frame_names
             )
@@ -308,7 +313,8 @@ def LogicTerrainEstimator_(T):
             Returns None if the quaternion is invalid (zero norm or not finite).
             """
             if T is float:
-                return self._calc_alpha_foot_float(imu_wxyz, q)
+                alpha_foot = self._calc_alpha_foot_float(imu_wxyz, q)
+                return None if alpha_foot is None else np.array(alpha_foot)
             imu_wxyz = np.asarray(imu_wxyz)
             norm2 = sum(v * v for v in imu_wxyz)
             norm2_value = norm2.value() if T is not float else norm2
@@ -333,12 +339,17 @@ def LogicTerrainEstimator_(T):
             ``R_W,Fl k + R_W,Fr k = R_W,IMU (R_IMU,Fl k + R_IMU,Fr k)`` and a rotation keeps
             the norm, so (18) normalises the sum of the two z axes in the IMU frame, rotated.
             """
-            w, x, y, z = np.asarray(imu_wxyz, dtype=float).tolist()
+            w, x, y, z = (imu_wxyz.tolist() if isinstance(imu_wxyz, np.ndarray)
+                          else [float(v) for v in imu_wxyz])
             norm2 = w * w + x * x + y * y + z * z
             if not (math.isfinite(norm2) and norm2 > 1e-12):
                 return None
-            q_plant = self._q_plant.copy()
-            q_plant[self._q_index] = q
+            if self._q_prefix is not None:  # lists: no numpy call (see _faults.frozen_tuple)
+                q_plant = self._q_prefix + (q.tolist() if isinstance(q, np.ndarray)
+                                            else [float(v) for v in q])
+            else:
+                q_plant = self._q_plant.copy()
+                q_plant[self._q_index] = q
             plant, ctx, frame_imu = self.plant, self._plant_context, self._frame_imu
             plant.SetPositions(ctx, q_plant)
             # (``RotationMatrix.col`` would return a view of a temporary: use ``matrix()``.)
@@ -354,12 +365,41 @@ def LogicTerrainEstimator_(T):
                 a * s * (x * z - w * y) + b * s * (y * z + w * x) + c * (1.0 - s * (x * x + y * y)),
             )
             n = math.sqrt(k[0] * k[0] + k[1] * k[1] + k[2] * k[2])  # (18)
-            return np.array([math.atan2(-k[1] / n, k[2] / n), math.atan2(k[0] / n, k[2] / n)])
+            return (math.atan2(-k[1] / n, k[2] / n), math.atan2(k[0] / n, k[2] / n))
 
         def _inputs_finite(self, imu, q, cop) -> bool:
             return floats_finite(imu, q, cop) if T is float else all_finite(imu, q, cop)
 
+        def _update_float(self, context, discrete_state):
+            """:meth:`_update` for floats, with Python floats and lists (same decisions)."""
+            p = self.params
+            alpha_est = context.get_discrete_state(self._state_index).get_value().tolist()[0:4]
+            imu, q, cop = self._imu.Eval(context), self._q.Eval(context), self._p_cop.Eval(context)
+            imu, q, cop = imu.tolist(), q.tolist(), cop.tolist()
+            new_foot = (self._calc_alpha_foot_float(imu, q) if floats_finite(imu, q, cop)
+                        else None)
+            faulty = new_foot is None
+            if faulty:
+                update = False  # hold alpha_est and alpha_foot
+            else:
+                alpha_est[2:4] = new_foot
+                if p.mode == "logic":
+                    update = p.in_region(cop[0], cop[1])  # (21)
+                else:
+                    update = p.mode == "always_update"
+            if update:
+                alpha_est[0:2] = new_foot  # (20)
+            alpha_est.append(1.0 if update else 0.0)  # [alpha_est, alpha_foot, gate]
+            discrete_state.get_mutable_vector(self._state_index).set_value(alpha_est)
+            if p.fault_monitor:
+                count = context.get_discrete_state(self._fault_index).get_value().tolist()[1]
+                discrete_state.get_mutable_vector(self._fault_index).set_value(
+                    [float(faulty), count + float(faulty)])
+
         def _update(self, context, discrete_state):
+            if T is float:
+                self._update_float(context, discrete_state)
+                return
             p = self.params
             x = context.get_discrete_state(self._state_index).CopyToVector()
             alpha_est, alpha_foot = x[0:2], x[2:4]
