@@ -184,6 +184,23 @@ def test_experiment_I_always_update_takes_tilt_for_slope_and_falls(impact_runs):
     assert r.fell
 
 
+
+@pytest.mark.xfail(strict=True, reason=(
+    "measured: at the paper's impact (1.15 m/s, experiment_I.yaml) the logic variant falls "
+    "backward 1.16 s after the strike (t = 2.54 s), its feet tilting 34 deg while the estimate "
+    "stays within 0.014 deg of flat (the gate closed 94 % of the time after the impact); it "
+    "survives up to 0.865-0.889 m/s, whatever the sagittal K_d (400-600) and B_d (120-240) "
+    "(README, impact threshold and impact_gains studies)"))
+def test_experiment_I_logic_recovers_at_the_papers_impact():
+    """Exp. I at the paper's 1.15 m/s: with the logic the robot recovers within 3 s."""
+    s = load_scenario("experiment_I")
+    t_imp = _impact_time(s)
+    s.duration_s = t_imp + 3.0
+    r = simulate(build_diagram(s, estimator_mode="logic"), s.duration_s, progress=False)
+    m = mt.impact_metrics(r.logs, t_imp, r.fell)
+    assert not r.fell
+    assert m["recovery_time_s"] is not None and m["recovery_time_s"] <= 3.0
+
 def _impact_time(s):
     """Release time plus the swing from the release angle to the impact angle (energy ODE)."""
     im = s.impact
