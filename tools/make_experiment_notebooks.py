@@ -4,6 +4,7 @@ The notebooks stay thin: they import the package, run a shipped scenario (shorte
 environment variable SLOPEBAL_TEST_MODE=1, as the test suite sets it) and plot the logs.
 """
 
+import hashlib
 from pathlib import Path
 
 import nbformat
@@ -41,20 +42,29 @@ bisection on the speed at impact to 0.02 m/s, 6 s runs, point contact) measured:
 
 So the paper's mechanism (without the logic the robot takes the tilting feet for a slope and
 falls; with it, it recovers) shows between 0.757 and 0.865 m/s. `experiment_I_0p8` (0.81 m/s,
-18 deg release) runs it below. The table below is read from the study's results when they are
-present (`results/studies/impact_threshold`, else the copy committed in `docs/studies/`)."""
+18 deg release) runs it below.
+
+Nor is it a matter of the admittance's sagittal gains: the `impact_gains` study repeats the
+bisection for logic and always_update at K_d^y = 400 / 600 N m/rad x B_d^y = 120 / 240
+N m s/rad; the logic variant's limit stays within 0.847-0.889 m/s, always_update's within
+0.650-0.734 m/s. The tables below are read from the studies' results when they are present
+(`results/studies/<study>`, else the copies committed in `docs/studies/`)."""
 
 THRESHOLD_TABLE = """import csv
 
-for root in (Path("../results/studies"), Path("../docs/studies")):
-    table = root / "impact_threshold" / "thresholds.csv"
-    if table.is_file():
-        for row in csv.DictReader(open(table)):
-            print(f"{row['mode']:14s} survives {float(row['threshold']):.3f} m/s, "
-                  f"falls at {float(row['first_failure']):.3f} m/s ({row['runs']} runs)")
-        break
-else:
-    print("no impact_threshold results found")"""
+for study in ("impact_threshold", "impact_gains"):
+    for root in (Path("../results/studies"), Path("../docs/studies")):
+        table = root / study / "thresholds.csv"
+        if table.is_file():
+            print(f"{study} ({root}):")
+            for row in csv.DictReader(open(table)):
+                label = row["mode"] if study == "impact_threshold" else (
+                    f"{row['bisection']} {row['mode']}")
+                print(f"  {label:26s} survives {float(row['threshold']):.3f} m/s, "
+                      f"falls at {float(row['first_failure']):.3f} m/s ({row['runs']} runs)")
+            break
+    else:
+        print(f"no {study} results found")"""
 
 
 def notebook(title, intro, name, short_duration, extra_cells):
@@ -72,6 +82,8 @@ def notebook(title, intro, name, short_duration, extra_cells):
         ),
     ]
     cells += extra_cells
+    for i, cell in enumerate(cells):  # stable ids: regenerating gives the same files
+        cell.id = hashlib.sha1(f"{name}/{i}".encode()).hexdigest()[:8]
     nb = new_notebook(cells=cells)
     nb.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3",
                                  "language": "python"}
