@@ -185,6 +185,33 @@ def test_experiment_I_always_update_takes_tilt_for_slope_and_falls(impact_runs):
 
 
 
+
+@pytest.fixture(scope="module")
+def rigid_impact_runs():
+    s = load_scenario("experiment_I_rigid")
+    s.duration_s = _impact_time(s) + 2.5
+    out = {mode: simulate(build_diagram(s, estimator_mode=mode), s.duration_s, progress=False)
+           for mode in ("logic", "always_update")}
+    return s, out
+
+
+def test_experiment_I_rigid_robot_shows_the_papers_contrast_at_the_papers_impact(
+        rigid_impact_runs):
+    """Exp. I at 1.15 m/s on the rigid robot: the logic variant recovers within 3 s with its
+    estimate held near flat; always_update follows the tilting feet and falls."""
+    s, runs = rigid_impact_runs
+    assert s.robot_variant == "rigid" and s.impact.release_angle_deg == 25.0
+    t_imp = _impact_time(s)
+    logic = runs["logic"]
+    m = mt.impact_metrics(logic.logs, t_imp, logic.fell)
+    assert not logic.fell
+    assert m["recovery_time_s"] is not None and m["recovery_time_s"] <= 3.0
+    assert np.max(np.abs(logic.logs["alpha_est"])) * DEG < 0.5
+    other = runs["always_update"]
+    tilt = np.max(other.logs["foot_tilt"]) * DEG
+    est = np.max(np.abs(other.logs["alpha_est"][1])) * DEG
+    assert other.fell and est > 5.0 and est == pytest.approx(tilt, rel=0.2)
+
 @pytest.mark.xfail(strict=True, reason=(
     "measured: at the paper's impact (1.15 m/s, experiment_I.yaml) the logic variant falls "
     "backward 1.16 s after the strike (t = 2.54 s), its feet tilting 34 deg while the estimate "

@@ -127,16 +127,19 @@ def test_shipped_specs_expand():
 
 def test_impact_gains_sets_only_the_sagittal_pair():
     """Each bisection of impact_gains runs Experiment I with its name's K_d^y, B_d^y, the
-    experiments' lateral pair and stiff formula, and the impact speed it bisects on."""
+    experiments' lateral pair and stiff formula, the impact speed it bisects on, and the rigid
+    robot variant where its name says so."""
     import math
     import re
 
     spec = sweep.load_study("impact_gains")
     base = load_scenario("experiment_I")
-    assert len(spec.bisection) == 4
+    assert len(spec.bisection) == 5
     for b in spec.bisection:
-        K, B = (float(v) for v in re.fullmatch(r"Kd(\d+)_Bd(\d+)", b.name).groups())
+        rigid, K, B = re.fullmatch(r"(rigid_)?Kd(\d+)_Bd(\d+)", b.name).groups()
+        K, B = float(K), float(B)
         s = sweep.scenario_for_run(sweep.bisection_run(spec, b, "logic", 1.15))
+        assert s.robot_variant == ("rigid" if rigid else base.robot_variant)
         assert s.controller.K_d == [base.controller.K_d[0], K]
         assert s.controller.B_d == [base.controller.B_d[0], B]
         assert s.controller.compliant == base.controller.compliant

@@ -27,10 +27,11 @@ OUT = Path(tempfile.mkdtemp(prefix="slopebal_nb_"))"""
 
 IMPACT_THRESHOLDS = """## Where the mechanism appears: impact thresholds
 
-At the paper's 1.15 m/s **both** variants fall in this simulation (the logic variant's estimate
-stays within 0.02 deg of flat: it falls because the push is too strong for the balance control,
-not because of the estimate). The impact-threshold study (`slopebal sweep impact_threshold`,
-bisection on the speed at impact to 0.02 m/s, 6 s runs, point contact) measured:
+At the paper's 1.15 m/s **both** variants fall on the default (series-elastic) robot (the
+logic variant's estimate stays within 0.02 deg of flat: it falls because the push is too strong
+for the balance control, not because of the estimate). The impact-threshold study
+(`slopebal sweep impact_threshold`, bisection on the speed at impact to 0.02 m/s, 6 s runs,
+point contact) measured:
 
 | mode | largest speed survived | smallest speed that falls |
 |---|---|---|
@@ -47,8 +48,18 @@ falls; with it, it recovers) shows between 0.757 and 0.865 m/s. `experiment_I_0p
 Nor is it a matter of the admittance's sagittal gains: the `impact_gains` study repeats the
 bisection for logic and always_update at K_d^y = 400 / 600 N m/rad x B_d^y = 120 / 240
 N m s/rad; the logic variant's limit stays within 0.847-0.889 m/s, always_update's within
-0.650-0.734 m/s. The tables below are read from the studies' results when they are present
-(`results/studies/<study>`, else the copies committed in `docs/studies/`)."""
+0.650-0.734 m/s.
+
+What sets the limit is where the robot stands when the bob arrives: the push drives the COM
+toward the heel edge, 6 cm behind the ankles, and the largest speed survived is about 18 s^-1
+times the distance from the resting COM to that edge for every mode but always_update
+(`python tools/impact_rest_margin.py`). The series-elastic robot rests with its COM 1.2 cm
+behind the ankles (its joints deflect under gravity; eq. (13) and the IK take it as rigid). On
+the rigid robot variant (`experiment_I_rigid`) the COM rests 0.1 cm behind them, and the paper's
+Experiment I is reproduced at the paper's 1.15 m/s: logic recovers, always_update falls
+(thresholds 1.494 and 1.114 m/s, the last rows below). The tables are read from the studies'
+results when they are present (`results/studies/<study>`, else the copies committed in
+`docs/studies/`)."""
 
 THRESHOLD_TABLE = """import csv
 

@@ -1,0 +1,44 @@
+"""Why the impact thresholds differ: each mode's resting COM against the heel edge.
+
+``python tools/impact_rest_margin.py [THRESHOLDS_CSV]`` simulates Experiment I's scenario up to
+just before the strike for every estimator mode of the impact-threshold study, takes the mean
+COM position along B's x axis over the last 0.2 s (ground truth: an evaluation, never a
+controller input), and prints it beside the mode's threshold from the study's ``thresholds.csv``
+(default: the copy committed in ``docs/studies/impact_threshold``).  The backward push (the bob
+strikes the front of the torso) has ``FOOT_HEEL + x_com`` to go before the COM is over the heel
+edge; ``threshold / margin`` compares the modes on that footing.
+"""
+
+import csv
+import sys
+from pathlib import Path
+
+from slopebal_drake.diagram import build_diagram
+from slopebal_drake.experiments import impact_time
+from slopebal_drake.robot.model import FOOT_HEEL
+from slopebal_drake.run import simulate
+from slopebal_drake.scenario import load_scenario
+
+DEFAULT_CSV = Path(__file__).resolve().parents[1] / "docs/studies/impact_threshold/thresholds.csv"
+
+
+def main(path: str | Path = DEFAULT_CSV) -> int:
+    rows = list(csv.DictReader(open(path)))
+    print(f"{'mode':14s} {'rest COM x':>11s} {'heel margin':>12s} {'threshold':>10s} "
+          f"{'threshold / margin':>19s}")
+    for row in rows:
+        mode, threshold = row["mode"], float(row["threshold"])
+        s = load_scenario("experiment_I")
+        t = impact_time(s)
+        s.duration_s = t - 0.01
+        logs = simulate(build_diagram(s, estimator_mode=mode), s.duration_s, progress=False).logs
+        window = logs["t"] > t - 0.2
+        x_com = float(logs["com_B"][0][window].mean())
+        margin = FOOT_HEEL + x_com
+        print(f"{mode:14s} {100 * x_com:+8.2f} cm {100 * margin:9.2f} cm {threshold:7.3f} m/s "
+              f"{threshold / margin:13.1f} 1/s")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(*sys.argv[1:2]))
