@@ -69,27 +69,13 @@ def floats_finite(*arrays) -> bool:
     return all(math.isfinite(x) for v in values for x in v)
 
 
-class _Frozen(np.ndarray):
-    """A read-only float array that ``copy.deepcopy`` shares instead of copying.
+class _FrozenTuple(tuple):
+    """A tuple of floats that ``copy.deepcopy`` shares instead of rebuilding.
 
     Drake clones a Python abstract state value with ``copy.deepcopy`` whenever it copies the
-    state (twice per tick for an unrestricted update); the blocks' fault memories are never
-    modified in place (each update sets a new array), so sharing them is safe and free.
+    state (twice per tick for an unrestricted update); a tuple of floats is immutable, so
+    sharing it is safe and free.
     """
-
-    def __deepcopy__(self, memo):
-        return self
-
-
-def frozen(values) -> np.ndarray:
-    """``values`` as a read-only float array that deepcopy shares (see :class:`_Frozen`)."""
-    arr = np.array(values, dtype=float).view(_Frozen)
-    arr.flags.writeable = False
-    return arr
-
-
-class _FrozenTuple(tuple):
-    """A tuple that ``copy.deepcopy`` shares instead of rebuilding (see :class:`_Frozen`)."""
 
     __slots__ = ()
 
@@ -100,8 +86,8 @@ class _FrozenTuple(tuple):
 def frozen_tuple(values) -> tuple:
     """``values`` as a tuple of floats that deepcopy shares: the float paths' fault memories.
 
-    Cheaper than :func:`frozen` where it counts: in the 1 kHz loop each numpy call on a small
-    array (``np.array``, ``np.concatenate``) costs 10-18 us, its code having been evicted from
-    the CPU caches by the plant's step; building a tuple costs about 1 us.
+    Not a numpy array on purpose: in the 1 kHz loop each numpy call on a small array
+    (``np.array``, ``np.concatenate``) costs 10-18 us, its code having been evicted from the CPU
+    caches by the plant's step; building a tuple costs about 1 us.
     """
     return _FrozenTuple(values)
