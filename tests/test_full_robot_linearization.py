@@ -165,7 +165,8 @@ def test_push_lateral_matches_the_virtual_spring_damper(pushes):
     "w_n 6.12 rad/s, zeta 0.92): the simulation gives w_n 4.03 rad/s, zeta 0.385 (errors 34 % "
     "and 58 %); the compliant robot with the stiff formula (13) is softer and far less damped "
     "than the virtual system; the compliant pendulum of Fig. 3 with the identified K_s = 668 "
-    "predicts 4.70 rad/s, 0.43 (test_push_matches_the_compliant_pendulum)"))
+    "predicts 4.70 rad/s, 0.43 (test_push_matches_the_compliant_pendulum); on the rigid "
+    "variant, where (13) is exact, eq. (4) holds within 6 % (test_push_rigid_robot_...)"))
 def test_push_sagittal_matches_the_virtual_spring_damper(pushes):
     e = pushes["sagittal"]["errors"]["plant_inertia"]
     assert e["omega_error"] < PUSH_TOL and e["zeta_error"] < PUSH_TOL, e
@@ -177,6 +178,28 @@ def test_push_matches_the_compliant_pendulum(pushes):
         e = r["errors"]["compliant_pendulum_eq13"]
         assert e["omega_error"] < PUSH_TOL and e["zeta_error"] < PUSH_TOL, (axis, e)
 
+
+
+@pytest.fixture(scope="module")
+def rigid_pushes():
+    lin = fr.linearize_setting(fr.FullRobotSetup(scenario="flat_balance_rigid"))
+    assert lin.closed.max_abs_eig() < 1.0
+    return {axis: fr.push_response(lin, axis) for axis in fr.AXES}
+
+
+def test_push_rigid_robot_matches_the_virtual_spring_damper(rigid_pushes):
+    """eq. (5) on the full robot it was derived for: on the rigid variant, where the stiff
+    formula (13) is exact, a pelvis push's COM angle has eq. (4)'s natural frequency and damping
+    ratio (K_d, B_d, the robot's inertia about B's axis) within 25 %, both axes."""
+    for axis, r in rigid_pushes.items():
+        assert not r["diverged"]
+        I = r["predicted"]["plant_inertia"]["I"]  # the robot's inertia about B's axis
+        assert 8.0 < I < 13.0, (axis, I)  # kg m^2: m l^2 + I_c of a 31.5 kg, 0.53 m robot
+        omega_n = math.sqrt(r["K_d"] / I)  # eq. (4): I q'' + B_d q' + K_d q = 0
+        zeta = r["B_d"] / (2.0 * math.sqrt(r["K_d"] * I))
+        sim = r["simulation"]
+        assert abs(sim["omega_n"] / omega_n - 1.0) < PUSH_TOL, (axis, sim, omega_n)
+        assert abs(sim["zeta"] / zeta - 1.0) < PUSH_TOL, (axis, sim, zeta)
 
 TILT_FREQS = (0.2, 0.5, 1.0, 2.0)
 TILT_WINDOWS = {"min_window_s": 0.5, "periods": 1, "settle_s": 0.5, "ramp_s": 0.5}
