@@ -373,7 +373,8 @@ def LogicTerrainEstimator_(T):
         def _update_float(self, context, discrete_state):
             """:meth:`_update` for floats, with Python floats and lists (same decisions)."""
             p = self.params
-            alpha_est = context.get_discrete_state(self._state_index).get_value().tolist()[0:4]
+            # x = [alpha_est (2), alpha_foot (2)], then the gate appended
+            x = context.get_discrete_state(self._state_index).get_value().tolist()[0:4]
             imu, q, cop = self._imu.Eval(context), self._q.Eval(context), self._p_cop.Eval(context)
             imu, q, cop = imu.tolist(), q.tolist(), cop.tolist()
             new_foot = (self._calc_alpha_foot_float(imu, q) if floats_finite(imu, q, cop)
@@ -382,15 +383,15 @@ def LogicTerrainEstimator_(T):
             if faulty:
                 update = False  # hold alpha_est and alpha_foot
             else:
-                alpha_est[2:4] = new_foot
+                x[2:4] = new_foot
                 if p.mode == "logic":
                     update = p.in_region(cop[0], cop[1])  # (21)
                 else:
                     update = p.mode == "always_update"
             if update:
-                alpha_est[0:2] = new_foot  # (20)
-            alpha_est.append(1.0 if update else 0.0)  # [alpha_est, alpha_foot, gate]
-            discrete_state.get_mutable_vector(self._state_index).set_value(alpha_est)
+                x[0:2] = new_foot  # (20)
+            x.append(1.0 if update else 0.0)
+            discrete_state.get_mutable_vector(self._state_index).set_value(x)
             if p.fault_monitor:
                 count = context.get_discrete_state(self._fault_index).get_value().tolist()[1]
                 discrete_state.get_mutable_vector(self._fault_index).set_value(
