@@ -149,6 +149,28 @@ def test_impact_gains_sets_only_the_sagittal_pair():
             - math.cos(math.radians(s.impact.release_angle_deg))))
         assert v == pytest.approx(1.15, rel=2e-3)
 
+
+def test_impact_threshold_hydroelastic_is_experiment_I_on_the_pads():
+    """The hydroelastic threshold study's runs are Experiment I with only the contact model
+    changed (and the impact speed it bisects on)."""
+    import dataclasses
+
+    spec = sweep.load_study("impact_threshold_hydroelastic")
+    (b,) = spec.bisection
+    assert b.parameter == "impact_speed_m_s" and spec.estimator_modes == ["logic", "always_update"]
+    s = sweep.scenario_for_run(sweep.bisection_run(spec, b, "logic", 1.15))
+    base = load_scenario("experiment_I")
+    assert s.contact == "hydroelastic" and base.contact == "point"
+    ignore = {"name", "description", "contact", "impact", "controller", "compare_estimator_modes"}
+    for f in dataclasses.fields(base):
+        if f.name not in ignore:
+            assert getattr(s, f.name) == getattr(base, f.name), f.name
+    assert s.controller == dataclasses.replace(base.controller, estimator_mode="logic")
+    release = dataclasses.replace(s.impact, release_angle_deg=base.impact.release_angle_deg)
+    assert release == base.impact
+    assert sweep.impact_speed(s) == pytest.approx(1.15, rel=1e-9)
+
+
 def test_set_scenario_value_paths_and_derived_parameters():
     s = load_scenario("experiment_I")
     sweep.set_scenario_value(s, "board.roll.sinusoids[0].period_s", 3.0)  # appended

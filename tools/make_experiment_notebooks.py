@@ -50,6 +50,10 @@ bisection for logic and always_update at K_d^y = 400 / 600 N m/rad x B_d^y = 120
 N m s/rad; the logic variant's limit stays within 0.847-0.889 m/s, always_update's within
 0.650-0.734 m/s.
 
+On the hydroelastic foot pads (`impact_threshold_hydroelastic`) both limits are lower, the
+contrast again between them: logic survives 0.692 m/s, always_update 0.608 m/s (falls at
+0.622), so at 0.65 m/s on those pads logic recovers and always_update falls.
+
 What sets the limit is where the robot stands when the bob arrives: the push drives the COM
 toward the heel edge, 6 cm behind the ankles, and the largest speed survived is about 18 s^-1
 times the distance from the resting COM to that edge for every mode but always_update
@@ -63,13 +67,13 @@ results when they are present (`results/studies/<study>`, else the copies commit
 
 THRESHOLD_TABLE = """import csv
 
-for study in ("impact_threshold", "impact_gains"):
+for study in ("impact_threshold", "impact_gains", "impact_threshold_hydroelastic"):
     for root in (Path("../results/studies"), Path("../docs/studies")):
         table = root / study / "thresholds.csv"
         if table.is_file():
             print(f"{study} ({root}):")
             for row in csv.DictReader(open(table)):
-                label = row["mode"] if study == "impact_threshold" else (
+                label = row["mode"] if study.startswith("impact_threshold") else (
                     f"{row['bisection']} {row['mode']}")
                 print(f"  {label:26s} survives {float(row['threshold']):.3f} m/s, "
                       f"falls at {float(row['first_failure']):.3f} m/s ({row['runs']} runs)")
