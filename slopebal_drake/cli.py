@@ -279,6 +279,12 @@ def _markdown_summary(summary: dict) -> str:
     return "\n".join(lines)
 
 
+def _num(value, digits: int = 2) -> str:
+    """A margin for the console: ``value`` rounded; ``-`` for None (absent, or not finite:
+    ``margins.json`` writes inf and nan as null)."""
+    return "-" if value is None else f"{value:.{digits}f}"
+
+
 def _configure_margins(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, metavar="DIR", help="output folder")
     parser.add_argument("--grid", type=int, default=61, help="stability-map grid size (61)")
@@ -312,8 +318,11 @@ def _main_margins(args: argparse.Namespace, rest: list[str]) -> int:
         for axis, m in section.items():
             if isinstance(m, dict) and "max_abs_eig" in m and "gain_margin_db" in m:
                 print(f"{name} {axis}: max|z| = {m['max_abs_eig']:.6f}, "
-                      f"GM = {m['gain_margin_db']} dB, PM = {m['phase_margin_deg']} deg, "
-                      f"delay margin = {m['delay_margin_ms']} ms")
+                      f"GM = {_num(m['gain_margin_db'])} dB, "
+                      f"PM = {_num(m['phase_margin_deg'])} deg, "
+                      f"delay margin = {_num(m['delay_margin_ms'])} ms, "
+                      f"disk margins = {_num(m.get('disk_gain_margin_db'))} dB "
+                      f"with +-{_num(m.get('disk_phase_margin_deg'))} deg")
     print(f"wrote {path}")
     return 0
 

@@ -90,10 +90,40 @@ def test_default_gains_stable_with_positive_margins(lin, margins):
     "experiments' gains although the loop is stable: measured -75.6 deg lateral (crossover "
     "10.2 rad/s, arg L = +104 deg) and -41.2 deg sagittal (3.92 rad/s, arg L = +139 deg); the "
     "phase leads there, the smallest destabilising lag over all crossovers is 138.8 deg and "
-    "120.8 deg, delay margins 22.8 ms and 46.8 ms, gain margins 5.7 dB and 29.1 dB"))
+    "120.8 deg, delay margins 22.8 ms and 46.8 ms, gain margins 5.7 dB and 29.1 dB; "
+    "python-control's disk margins are positive (34.3 deg / 5.5 dB and 38.9 deg / 6.4 dB)"))
 def test_python_control_phase_margin_positive(margins):
     for axis, fm in margins.items():
         assert fm.margins.phase_margin_deg > 0.0, (axis, fm.margins.phase_margin_deg)
+
+
+def test_disk_margins_positive_and_inside_the_classical_ones(margins):
+    """python-control's disk margins exist (the loop is stable) and bound the classical ones:
+    a gain-only change up to the disk gain margin and a phase rotation (lead or lag) up to the
+    disk phase margin are both inside the disk, so neither may reach -1, i.e. the disk gain
+    margin <= the gain margin and the disk phase margin <= |pm_k| at every gain crossover."""
+    for axis, fm in margins.items():
+        m = fm.margins
+        assert m.disk_margin > 0.0, axis
+        assert 0.0 < m.disk_gain_margin_db <= m.gain_margin_db, (axis, m)
+        smallest_rotation = min(abs(pm) for pm in fm.crossover_phase_margins_deg)
+        assert 0.0 < m.disk_phase_margin_deg <= smallest_rotation, (axis, m, smallest_rotation)
+
+
+def test_nyquist_count_agrees_with_the_eigenvalues(lin, margins):
+    """Stability by two methods: python-control's Nyquist encirclements N plus the open
+    loop's unstable poles P equals the number of closed-loop eigenvalues outside the unit
+    circle, at the experiments' gains (0) and with an added F/T delay 5 periods beyond the delay
+    margin (unstable)."""
+    red = lin.open.reduced()
+    for axis, fm in margins.items():
+        assert fm.nyquist_unstable_poles == 0, (axis, fm)
+        L = mg.with_delay(fr.axis_loop_transfer(red, axis),
+                          math.ceil(fm.margins.delay_margin_ms) + 5)
+        delayed = fr.loop_margins(L)
+        outside = int(np.sum(np.abs(mg.closed_loop_eigenvalues(L)) > 1.0))
+        assert outside > 0, axis
+        assert delayed.nyquist_unstable_poles == outside, (axis, delayed, outside)
 
 
 def test_delay_margin_agrees_with_the_delay_map(lin, margins):

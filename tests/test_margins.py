@@ -69,6 +69,33 @@ def test_margins_of_a_delayed_discrete_integrator_loop():
     assert m.stable
 
 
+def test_disk_margins_of_the_integrator_loop():
+    """Balanced disk margin of L = k / (z (z - 1)): alpha = 1 / max |(S - T) / 2| with
+    (S - T) / 2 = (z^2 - z - k) / (2 (z^2 - z + k)) on the unit circle (a dense grid here);
+    gain (2 + alpha) / (2 - alpha), phase 2 atan(alpha / 2); never beyond the classical
+    margins (a gain-only or phase-only change is one of the disk's simultaneous changes)."""
+    k = 0.5
+    L = control.ss(control.tf([k], [1.0, -1.0, 0.0], T))
+    theta = np.linspace(1e-9, math.pi, 2_000_001)
+    z = np.exp(1j * theta)
+    alpha = 1.0 / np.max(np.abs((z * z - z - k) / (2.0 * (z * z - z + k))))
+    m = compute_margins(L)  # on the default 3000-point grid
+    assert m.disk_margin == pytest.approx(alpha, rel=1e-4)
+    assert m.disk_gain_margin_db == pytest.approx(20 * math.log10((2 + alpha) / (2 - alpha)),
+                                                  rel=1e-4)
+    assert m.disk_phase_margin_deg == pytest.approx(math.degrees(2 * math.atan(alpha / 2)),
+                                                    rel=1e-4)
+    assert 0 < m.disk_gain_margin_db <= m.gain_margin_db
+    assert 0 < m.disk_phase_margin_deg <= m.phase_margin_deg
+
+
+def test_disk_margins_are_zero_on_an_unstable_loop():
+    """k = 1.2 puts the poles of z^2 - z + k outside the unit circle: no margin to report."""
+    m = compute_margins(control.ss(control.tf([1.2], [1.0, -1.0, 0.0], T)))
+    assert not m.stable
+    assert (m.disk_margin, m.disk_gain_margin_db, m.disk_phase_margin_deg) == (0.0, 0.0, 0.0)
+
+
 def test_loop_transfer_closes_as_a_wire():
     """With u = +y (a wire), feedback(L = -G, 1) has the state matrix A + B C (D = 0)."""
     rng = np.random.default_rng(RNG_SEED)

@@ -1107,9 +1107,7 @@ def frequency_response(sys: control.StateSpace, omega) -> np.ndarray:
     return out
 
 
-def margin_omega(dt: float, n: int = 3000) -> np.ndarray:
-    """Log-spaced frequencies [rad/s] from 1e-3 rad/s to just below Nyquist."""
-    return np.geomspace(1e-3, 0.9999 * math.pi / dt, n)
+margin_omega = mg.margin_omega
 
 
 @dataclass(frozen=True)
@@ -1122,6 +1120,13 @@ class FullMargins:
     there) then has a negative margin although a phase *lead* of that size, not a lag, would
     reach -1.  ``phase_margin_lag_deg`` = ``min_k (pm_k mod 360)`` over all gain crossovers is
     the lag a delay would have to add (what the delay margin divides by the frequency).
+    The disk margins in ``margins`` (python-control's ``disk_margins``) bound lead and lag alike.
+
+    A second, frequency-domain check of stability: ``nyquist_encirclements`` is python-control's
+    count ``N`` of the Nyquist curve's encirclements of -1 (``control.nyquist_response``) and
+    ``open_loop_unstable_poles`` the number ``P`` of ``L``'s poles outside the unit circle;
+    by the Nyquist criterion the closed loop has ``N + P`` poles outside it
+    (:attr:`nyquist_unstable_poles`), to compare with the eigenvalues.
     """
 
     margins: mg.Margins
@@ -1129,9 +1134,19 @@ class FullMargins:
     crossovers_rad_s: tuple[float, ...]
     crossover_phase_margins_deg: tuple[float, ...]
     stability_margin: float
+    nyquist_encirclements: int = 0
+    open_loop_unstable_poles: int = 0
+
+    @property
+    def nyquist_unstable_poles(self) -> int:
+        """Closed-loop poles outside the unit circle by the Nyquist criterion, ``N + P``."""
+        return self.nyquist_encirclements + self.open_loop_unstable_poles
 
     def as_dict(self) -> dict:
         out = self.margins.as_dict()
+        out.update(nyquist_encirclements=int(self.nyquist_encirclements),
+                   open_loop_unstable_poles=int(self.open_loop_unstable_poles),
+                   nyquist_unstable_poles=int(self.nyquist_unstable_poles))
         out.update(phase_margin_lag_deg=_finite_or_none(self.phase_margin_lag_deg),
                    gain_crossovers_rad_s=[float(w) for w in self.crossovers_rad_s],
                    crossover_phase_margins_deg=[float(p) for p in
@@ -1182,18 +1197,23 @@ def loop_margins(L: control.StateSpace, *, omega=None,
             delay_s, w_delay = math.radians(lag_k) / float(w_k), float(w_k)
     if not stable:
         delay_s = 0.0
+    dm, dgm, dpm = mg.disk_margins(L, omega=omega, stable=stable)
+    n_enc = int(control.nyquist_response(L, omega=omega, warn_encirclements=False).count)
+    n_ol = int(np.sum(np.abs(np.linalg.eigvals(L.A)) > 1.0))
     margins = mg.Margins(
         gain_margin_db=gain_margin_db,
         phase_margin_deg=float(pm) if math.isfinite(float(pm)) else math.inf,
         delay_margin_ms=1e3 * delay_s, max_abs_eig=rho, stable=bool(stable),
         gain_crossover_rad_s=float(wgc) if np.isfinite(wgc) else math.nan,
         phase_crossover_rad_s=float(wpc) if np.isfinite(wpc) else math.nan,
-        delay_crossover_rad_s=w_delay,
+        delay_crossover_rad_s=w_delay, disk_margin=dm, disk_gain_margin_db=dgm,
+        disk_phase_margin_deg=dpm,
     )
     return FullMargins(margins=margins, phase_margin_lag_deg=lag,
                        crossovers_rad_s=tuple(float(w) for w in wgcs),
                        crossover_phase_margins_deg=tuple(float(p) for p in pms),
-                       stability_margin=float(sm))
+                       stability_margin=float(sm), nyquist_encirclements=n_enc,
+                       open_loop_unstable_poles=n_ol)
 
 
 # ---- nonlinear simulations from the equilibrium ----------------------------------------------

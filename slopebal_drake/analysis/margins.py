@@ -3,7 +3,8 @@
 Everything here takes a discrete linear open loop: a Drake ``LinearSystem`` (e.g. from
 :func:`slopebal_drake.analysis.linearization.discrete_linearization`), a python-control
 ``StateSpace``, or a tuple ``(A, B, C, D, dt)``; the margins themselves come from
-python-control (``control.stability_margins``), not from code written here.
+python-control (``control.stability_margins`` for the classical margins, ``control.disk_margins``
+for the disk-based ones), not from code written here.
 
 Loop convention.  The open loop ``G`` is the system obtained by breaking the loop at one input
 (for the balance controller: the admittance's torque input, i.e. the F/T feedback): input
@@ -109,6 +110,16 @@ class Margins:
         gain_crossover_rad_s: frequency of the reported phase margin [rad/s] (nan if none).
         phase_crossover_rad_s: frequency of the reported gain margin [rad/s] (nan if none).
         delay_crossover_rad_s: frequency of the crossover that sets the delay margin [rad/s].
+        disk_margin: python-control's balanced disk margin ``alpha = 1 / max_w |(S - T) / 2|``
+            (``S = 1 / (1 + L)``, ``T = L / (1 + L)``, skew 0), on :func:`margin_omega`; 0 if
+            the closed loop is unstable (the disk margin presupposes a stable loop).  Unlike the
+            classical margins it does not depend on which crossover is read or on how a phase
+            is wrapped.
+        disk_gain_margin_db: the loop stays stable for any gain in ``[1/g, g]`` [dB of g],
+            ``g = (2 + alpha) / (2 - alpha)``, *together with* any phase change within
+            ``disk_phase_margin_deg``.
+        disk_phase_margin_deg: ``2 atan(alpha / 2)`` [deg]: any phase change (lead or lag) of
+            that size, together with a gain change within the disk gain margin, is tolerated.
     """
 
     gain_margin_db: float
@@ -119,6 +130,9 @@ class Margins:
     gain_crossover_rad_s: float
     phase_crossover_rad_s: float
     delay_crossover_rad_s: float
+    disk_margin: float = math.nan
+    disk_gain_margin_db: float = math.nan
+    disk_phase_margin_deg: float = math.nan
 
     def as_dict(self) -> dict:
         """JSON-safe dict (non-finite numbers become None)."""
@@ -130,6 +144,26 @@ class Margins:
                 value = float(value)
                 out[key] = value if math.isfinite(value) else None
         return out
+
+
+def margin_omega(dt: float, n: int = 3000) -> np.ndarray:
+    """Log-spaced frequencies [rad/s] from 1e-3 rad/s to just below Nyquist (``pi / dt``)."""
+    return np.geomspace(1e-3, 0.9999 * math.pi / dt, n)
+
+
+def disk_margins(L: LoopLike, *, omega=None, stable: bool | None = None) -> tuple[float, ...]:
+    """``(disk_margin, disk_gain_margin_db, disk_phase_margin_deg)`` of ``L`` from python-control
+    (``control.disk_margins``, balanced: skew 0), over ``omega`` [rad/s] (default
+    :func:`margin_omega`); all 0 if the closed loop is unstable (``stable`` False, or
+    ``max_abs_eig(L) >= 1`` when not given)."""
+    L = as_state_space(L)
+    if stable is None:
+        stable = max_abs_eig(L) < 1.0
+    if not stable:
+        return 0.0, 0.0, 0.0
+    omega = margin_omega(L.dt) if omega is None else np.asarray(omega, float)
+    dm, dgm, dpm = control.disk_margins(L, omega, skew=0.0)
+    return float(dm), float(dgm), float(dpm)
 
 
 def compute_margins(L: LoopLike) -> Margins:
@@ -158,6 +192,7 @@ def compute_margins(L: LoopLike) -> Margins:
             delay_margin_s, w_delay = delay_k, float(w_k)
     if not stable:
         delay_margin_s = 0.0
+    dm, dgm, dpm = disk_margins(L, stable=stable)
     return Margins(
         gain_margin_db=gain_margin_db,
         phase_margin_deg=float(pm) if math.isfinite(float(pm)) else math.inf,
@@ -167,6 +202,9 @@ def compute_margins(L: LoopLike) -> Margins:
         gain_crossover_rad_s=float(wgc) if np.isfinite(wgc) else math.nan,
         phase_crossover_rad_s=float(wpc) if np.isfinite(wpc) else math.nan,
         delay_crossover_rad_s=w_delay,
+        disk_margin=dm,
+        disk_gain_margin_db=dgm,
+        disk_phase_margin_deg=dpm,
     )
 
 
