@@ -263,7 +263,11 @@ def test_board_tilt_small_amplitude_matches_linear_model(lin):
     "(equilibrium -1.4 cm) crosses the firm-contact bound x_cop^- = -3 cm, the gate of eq. (20) "
     "closes (50 % and 32 % of the time) and the COP then swings over the whole support polygon "
     "(-6.1 to +13.3 cm); the same tilts with the gate always open (always_update) agree within "
-    "0.4 %, 0.2 deg, and at 0.2 deg all four frequencies agree"))
+    "0.4 %, 0.2 deg, and at 0.2 deg all four frequencies agree.  On the rigid variant "
+    "(flat_balance_rigid) 2 deg agrees at 0.2-1 Hz (2.9 %, 1.8 deg) but at 1.5 and 2 Hz the "
+    "robot rocks onto its heels (COP at the heel edge, -6.15 cm; gate closed 98-100 %), while "
+    "with the gate always open it agrees within 6.6 %, 2.0 deg at 1-2 Hz (COP +-5.5 cm, past "
+    "the -3 cm bound: the gate must switch)"))
 def test_board_tilt_2deg_matches_linear_model(lin):
     rows = fr.board_tilt_response(lin, (1.0, 2.0), amplitude_deg=2.0, **TILT_WINDOWS)
     assert _tilt_ok(rows), _tilt_errors(rows)
