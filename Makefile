@@ -20,10 +20,10 @@ reproduce: $(STAMP)
 	$(BIN)/slopebal reproduce --out results
 
 lint: $(STAMP)
-	$(BIN)/ruff check slopebal_drake tests benchmarks tools
+	$(BIN)/ruff check slopebal_drake tests benchmarks tools notebooks
 
 test: $(STAMP)
-	$(BIN)/ruff check slopebal_drake tests benchmarks tools
+	$(BIN)/ruff check slopebal_drake tests benchmarks tools notebooks
 	$(BIN)/python -m pytest
 
 clean:
