@@ -18,6 +18,7 @@ from slopebal_drake.diagram import build_diagram
 from slopebal_drake.experiments import metrics_window_start
 from slopebal_drake.run import simulate
 from slopebal_drake.scenario import load_scenario
+from slopebal_drake.sweep import set_scenario_value
 
 DEG = 180 / math.pi
 
@@ -211,6 +212,36 @@ def test_experiment_I_rigid_robot_shows_the_papers_contrast_at_the_papers_impact
     tilt = np.max(other.logs["foot_tilt"]) * DEG
     est = np.max(np.abs(other.logs["alpha_est"][1])) * DEG
     assert other.fell and est > 5.0 and est == pytest.approx(tilt, rel=0.2)
+
+@pytest.fixture(scope="module")
+def hydroelastic_impact_runs():
+    s = load_scenario("experiment_I_hydroelastic")
+    set_scenario_value(s, "impact_speed_m_s", 0.65)
+    s.duration_s = 5.0  # always_update falls at t = 4.75 s (3.4 s after the strike)
+    out = {mode: simulate(build_diagram(s, estimator_mode=mode), s.duration_s, progress=False)
+           for mode in ("logic", "always_update")}
+    return s, out
+
+
+@pytest.mark.slow
+def test_experiment_I_hydroelastic_pads_show_the_papers_contrast(hydroelastic_impact_runs):
+    """Exp. I on the hydroelastic pads at 0.65 m/s (between the two variants' limits, 0.608
+    and 0.692 m/s in the impact_threshold_hydroelastic study): the logic variant recovers
+    within 3 s with its estimate held near flat; always_update follows the tilting feet and
+    falls."""
+    s, runs = hydroelastic_impact_runs
+    assert s.contact == "hydroelastic"
+    t_imp = _impact_time(s)
+    logic = runs["logic"]
+    m = mt.impact_metrics(logic.logs, t_imp, logic.fell)
+    assert not logic.fell
+    assert m["recovery_time_s"] is not None and m["recovery_time_s"] <= 3.0
+    assert np.max(np.abs(logic.logs["alpha_est"])) * DEG < 0.5
+    other = runs["always_update"]
+    tilt = np.max(other.logs["foot_tilt"]) * DEG
+    est = np.max(np.abs(other.logs["alpha_est"][1])) * DEG
+    assert other.fell and est > 5.0 and est == pytest.approx(tilt, rel=0.2)
+
 
 @pytest.mark.xfail(strict=True, reason=(
     "measured: at the paper's impact (1.15 m/s, experiment_I.yaml) the logic variant falls "
