@@ -4,12 +4,15 @@
 just before the strike for every estimator mode of the impact-threshold study, takes the mean
 COM position along B's x axis over the last 0.2 s (ground truth: an evaluation, never a
 controller input), and prints it beside the mode's threshold from the study's ``thresholds.csv``
-(default: the copy committed in ``docs/studies/impact_threshold``).  The backward push (the bob
-strikes the front of the torso) has ``FOOT_HEEL + x_com`` to go before the COM is over the heel
-edge; ``threshold / margin`` compares the modes on that footing.
+(default: the copy committed in ``docs/studies/impact_threshold``), simulating the study's base
+scenario (``base`` in the ``study.json`` beside the CSV, e.g. ``experiment_I_hydroelastic`` for
+``docs/studies/impact_threshold_hydroelastic``; ``experiment_I`` without one).  The backward
+push (the bob strikes the front of the torso) has ``FOOT_HEEL + x_com`` to go before the COM is
+over the heel edge; ``threshold / margin`` compares the modes on that footing.
 """
 
 import csv
+import json
 import sys
 from pathlib import Path
 
@@ -24,11 +27,15 @@ DEFAULT_CSV = Path(__file__).resolve().parents[1] / "docs/studies/impact_thresho
 
 def main(path: str | Path = DEFAULT_CSV) -> int:
     rows = list(csv.DictReader(open(path)))
+    spec = Path(path).with_name("study.json")
+    base = json.loads(spec.read_text()).get("base", "experiment_I") if spec.is_file() else (
+        "experiment_I")
+    print(f"base scenario: {base}")
     print(f"{'mode':14s} {'rest COM x':>11s} {'heel margin':>12s} {'threshold':>10s} "
           f"{'threshold / margin':>19s}")
     for row in rows:
         mode, threshold = row["mode"], float(row["threshold"])
-        s = load_scenario("experiment_I")
+        s = load_scenario(base)
         t = impact_time(s)
         s.duration_s = t - 0.01
         logs = simulate(build_diagram(s, estimator_mode=mode), s.duration_s, progress=False).logs
