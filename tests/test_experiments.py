@@ -46,10 +46,7 @@ def surfboard_run():
 @pytest.fixture(scope="module")
 def impact_runs():
     s = _short("experiment_I_0p8", 3.8)
-    out = {}
-    for mode in ("logic", "always_update"):
-        out[mode] = simulate(build_diagram(s, estimator_mode=mode), s.duration_s, progress=False)
-    return s, out
+    return s, _both_variants(s)
 
 
 def test_controller_reads_only_sensors(slope_run):
@@ -185,26 +182,18 @@ def test_experiment_I_always_update_takes_tilt_for_slope_and_falls(impact_runs):
     assert r.fell
 
 
+def _both_variants(s):
+    """The scenario run once with the logic estimator and once with always_update."""
+    return {mode: simulate(build_diagram(s, estimator_mode=mode), s.duration_s, progress=False)
+            for mode in ("logic", "always_update")}
 
 
-@pytest.fixture(scope="module")
-def rigid_impact_runs():
-    s = load_scenario("experiment_I_rigid")
-    s.duration_s = _impact_time(s) + 2.5
-    out = {mode: simulate(build_diagram(s, estimator_mode=mode), s.duration_s, progress=False)
-           for mode in ("logic", "always_update")}
-    return s, out
-
-
-def test_experiment_I_rigid_robot_shows_the_papers_contrast_at_the_papers_impact(
-        rigid_impact_runs):
-    """Exp. I at 1.15 m/s on the rigid robot: the logic variant recovers within 3 s with its
-    estimate held near flat; always_update follows the tilting feet and falls."""
-    s, runs = rigid_impact_runs
-    assert s.robot_variant == "rigid" and s.impact.release_angle_deg == 25.0
-    t_imp = _impact_time(s)
+def _assert_the_papers_contrast(s, runs):
+    """Exp. I's contrast: the logic variant recovers within 3 s of the strike with its estimate
+    held near flat (< 0.5 deg); always_update's estimate follows the tilting feet (> 5 deg,
+    within 20 %) and it falls."""
     logic = runs["logic"]
-    m = mt.impact_metrics(logic.logs, t_imp, logic.fell)
+    m = mt.impact_metrics(logic.logs, _impact_time(s), logic.fell)
     assert not logic.fell
     assert m["recovery_time_s"] is not None and m["recovery_time_s"] <= 3.0
     assert np.max(np.abs(logic.logs["alpha_est"])) * DEG < 0.5
@@ -213,14 +202,29 @@ def test_experiment_I_rigid_robot_shows_the_papers_contrast_at_the_papers_impact
     est = np.max(np.abs(other.logs["alpha_est"][1])) * DEG
     assert other.fell and est > 5.0 and est == pytest.approx(tilt, rel=0.2)
 
+
+@pytest.fixture(scope="module")
+def rigid_impact_runs():
+    s = load_scenario("experiment_I_rigid")
+    s.duration_s = _impact_time(s) + 2.5
+    return s, _both_variants(s)
+
+
+def test_experiment_I_rigid_robot_shows_the_papers_contrast_at_the_papers_impact(
+        rigid_impact_runs):
+    """Exp. I at 1.15 m/s on the rigid robot: the logic variant recovers within 3 s with its
+    estimate held near flat; always_update follows the tilting feet and falls."""
+    s, runs = rigid_impact_runs
+    assert s.robot_variant == "rigid" and s.impact.release_angle_deg == 25.0
+    _assert_the_papers_contrast(s, runs)
+
+
 @pytest.fixture(scope="module")
 def hydroelastic_impact_runs():
     s = load_scenario("experiment_I_hydroelastic")
     set_scenario_value(s, "impact_speed_m_s", 0.65)
     s.duration_s = 5.0  # always_update falls at t = 4.75 s (3.4 s after the strike)
-    out = {mode: simulate(build_diagram(s, estimator_mode=mode), s.duration_s, progress=False)
-           for mode in ("logic", "always_update")}
-    return s, out
+    return s, _both_variants(s)
 
 
 @pytest.mark.slow
@@ -231,16 +235,7 @@ def test_experiment_I_hydroelastic_pads_show_the_papers_contrast(hydroelastic_im
     falls."""
     s, runs = hydroelastic_impact_runs
     assert s.contact == "hydroelastic"
-    t_imp = _impact_time(s)
-    logic = runs["logic"]
-    m = mt.impact_metrics(logic.logs, t_imp, logic.fell)
-    assert not logic.fell
-    assert m["recovery_time_s"] is not None and m["recovery_time_s"] <= 3.0
-    assert np.max(np.abs(logic.logs["alpha_est"])) * DEG < 0.5
-    other = runs["always_update"]
-    tilt = np.max(other.logs["foot_tilt"]) * DEG
-    est = np.max(np.abs(other.logs["alpha_est"][1])) * DEG
-    assert other.fell and est > 5.0 and est == pytest.approx(tilt, rel=0.2)
+    _assert_the_papers_contrast(s, runs)
 
 
 @pytest.mark.xfail(strict=True, reason=(
