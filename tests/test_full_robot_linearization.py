@@ -254,20 +254,85 @@ def test_board_tilt_small_amplitude_matches_linear_model(lin):
     assert _tilt_ok(rows), _tilt_errors(rows)
 
 
+# The issue's 2 deg tilts, 0.2-2 Hz: four frequencies below 1 Hz, three from 1 to 2 Hz.
+TILT_2DEG_FREQS = (0.2, 0.3, 0.45, 0.6, 1.0, 1.5, 2.0)
+X_COP_MINUS = -0.03  # the firm region's rear bound of eq. (21) [m] (the paper's value)
+COP_MARGIN_M = 5e-4  # frequencies whose predicted COP comes within this of the bound: unsorted
+
+
+@pytest.fixture(scope="module")
+def tilts_2deg(lin):
+    """2 deg board pitch at TILT_2DEG_FREQS, each row with the linear model's predicted lowest
+    x_cop: the equilibrium COP minus amplitude times the linear |x_cop / board pitch| gain."""
+    rows = fr.board_tilt_response(lin, TILT_2DEG_FREQS, amplitude_deg=2.0, **TILT_WINDOWS)
+    x_eq = lin.equilibrium.p_cop[0]
+    for r in rows:
+        r["x_cop_lin_min"] = x_eq - math.radians(2.0) * r["x_cop"]["gain_lin"]
+    return rows
+
+
+def _firm(r):
+    return r["x_cop_lin_min"] > X_COP_MINUS + COP_MARGIN_M
+
+
+def _outside(r):
+    return r["x_cop_lin_min"] < X_COP_MINUS - COP_MARGIN_M
+
+
+@pytest.mark.slow
+def test_firm_region_amplitude_limit_is_the_cop_room_over_the_linear_gain(lin, tilts_2deg):
+    x_eq = lin.equilibrium.p_cop[0]
+    assert -0.03 < x_eq < 0.0, x_eq  # at rest inside the firm region, behind the ankles
+    room = min(x_eq - X_COP_MINUS, 0.10 - x_eq)  # region (-0.03, 0.10) m
+    for r in tilts_2deg:
+        expected = math.degrees(room / r["x_cop"]["gain_lin"])
+        assert r["amplitude_limit_deg"] == pytest.approx(expected, rel=1e-9), r["f_hz"]
+
+
+@pytest.mark.slow
+def test_board_tilt_2deg_gate_closes_where_the_linear_model_leaves_the_firm_region(tilts_2deg):
+    """The linear model predicts its own validity bound: at 2 deg the gate of eq. (20) stays open
+    (all the window) at every frequency where the predicted COP stays inside the firm region,
+    and closes for part of the window at every one where it goes beyond the rear bound."""
+    firm = [r for r in tilts_2deg if _firm(r)]
+    outside = [r for r in tilts_2deg if _outside(r)]
+    assert len(firm) >= 2 and len(outside) >= 2, [(r["f_hz"], r["x_cop_lin_min"])
+                                                  for r in tilts_2deg]
+    for r in firm:
+        assert r["gate_closed_fraction"] == 0.0, (r["f_hz"], r["x_cop_range"])
+        assert r["x_cop_range"][0] > X_COP_MINUS, (r["f_hz"], r["x_cop_range"])
+    for r in outside:
+        assert r["gate_closed_fraction"] > 0.0, (r["f_hz"], r["x_cop_range"])
+        assert r["x_cop_range"][0] < X_COP_MINUS, (r["f_hz"], r["x_cop_range"])
+
+
+@pytest.mark.slow
+def test_board_tilt_2deg_matches_linear_model_while_the_cop_stays_firm(tilts_2deg):
+    """2 deg board pitch: waist pitch and x_cop within 20 %, 20 deg of the linear model at
+    every frequency of 0.2-2 Hz where the linear model keeps the COP in the firm region (at
+    least four on this robot)."""
+    firm = [r for r in tilts_2deg if _firm(r)]
+    assert len(firm) >= 4, [(r["f_hz"], r["x_cop_lin_min"]) for r in tilts_2deg]
+    assert all(0.2 <= r["f_hz"] <= 2.0 for r in firm)
+    assert not any(r["diverged"] for r in firm)
+    assert _tilt_ok(firm), _tilt_errors(firm)
+
+
 @pytest.mark.slow
 @pytest.mark.xfail(strict=True, reason=(
-    "2 deg board pitch with the logic estimator is not linear at 1 and 2 Hz: here (1-period "
+    "2 deg board pitch with the logic estimator is not linear from 1 to 2 Hz: here (1-period "
     "windows) 1 Hz x_cop gain +17 %, phase -32 deg; 2 Hz waist pitch phase +28 deg (x_cop "
     "+16 %, -16 deg); with 2 s windows (slopebal margins) 1 Hz waist pitch gain +356 %, "
-    "-38 deg and 2 Hz +26 %, -55 deg, while 0.2 and 0.5 Hz agree within 2 %, 1 deg.  The COP "
-    "(equilibrium -1.4 cm) crosses the firm-contact bound x_cop^- = -3 cm, the gate of eq. (20) "
-    "closes (50 % and 32 % of the time) and the COP then swings over the whole support polygon "
-    "(-6.1 to +13.3 cm); the same tilts with the gate always open (always_update) agree within "
-    "0.4 %, 0.2 deg, and at 0.2 deg all four frequencies agree.  On the rigid variant "
-    "(flat_balance_rigid) 2 deg agrees at 0.2-1 Hz (2.9 %, 1.8 deg) but at 1.5 and 2 Hz the "
-    "robot rocks onto its heels (COP at the heel edge, -6.15 cm; gate closed 98-100 %), while "
-    "with the gate always open it agrees within 6.6 %, 2.0 deg at 1-2 Hz (COP +-5.5 cm, past "
-    "the -3 cm bound: the gate must switch)"))
-def test_board_tilt_2deg_matches_linear_model(lin):
-    rows = fr.board_tilt_response(lin, (1.0, 2.0), amplitude_deg=2.0, **TILT_WINDOWS)
-    assert _tilt_ok(rows), _tilt_errors(rows)
+    "-38 deg and 2 Hz +26 %, -55 deg, while 0.2-0.7 Hz agree within 11 %, 9 deg.  The linear "
+    "model itself puts the COP (equilibrium -1.4 cm) past the firm-contact bound x_cop^- = "
+    "-3 cm above 0.74 Hz (its amplitude limit: 1.89 deg at 1 Hz, 1.62 deg at 2 Hz); there "
+    "the gate of eq. (20) closes (25 % of the window at 1 Hz) and the COP then swings over the "
+    "whole support polygon (-6.1 to +13.3 cm); the same tilts with the gate always open "
+    "(always_update) agree within 0.4 %, 0.2 deg, and at 0.2 deg all four frequencies agree.  "
+    "On the rigid variant (flat_balance_rigid: equilibrium COP -0.14 cm, limit below 2 deg above "
+    "1.47 Hz) 2 deg agrees up to 1.25 Hz (3.9 %, 2.2 deg) but at 1.5 and 2 Hz the robot rocks "
+    "onto its heels (COP at the heel edge, -6.15 cm; gate closed 98-100 %), while with the gate "
+    "always open it agrees within 6.6 %, 2.0 deg at 1-2 Hz (COP +-5.5 cm, past the -3 cm bound: "
+    "the gate must switch)"))
+def test_board_tilt_2deg_matches_linear_model_at_every_frequency(tilts_2deg):
+    assert _tilt_ok(tilts_2deg), _tilt_errors(tilts_2deg)

@@ -218,6 +218,7 @@ class Equilibrium:
             controller's states (the drift left) [rad, m, N m].
         tau: the measured torque there [N m] (``[x, y]``).
         wall_time_s: settling wall time [s].
+        p_cop: the F/T centre of pressure there, ``[x_cop, y_cop]`` in B [m].
     """
 
     context: object
@@ -227,6 +228,7 @@ class Equilibrium:
     step_residual: float
     tau: np.ndarray
     wall_time_s: float
+    p_cop: np.ndarray
 
 
 def settle(loop: ClosedLoop, setup: FullRobotSetup) -> Equilibrium:
@@ -254,12 +256,15 @@ def settle(loop: ClosedLoop, setup: FullRobotSetup) -> Equilibrium:
     nx = plant.num_multibody_states()
     dx[nq:nx] = 0.0  # velocities change by accelerations * T; the residual is about positions
     res = loop.controller.resultant
-    tau = np.array(res.GetOutputPort("tau").Eval(res.GetMyContextFromRoot(eq_ctx)))
+    res_ctx = res.GetMyContextFromRoot(eq_ctx)
+    tau = np.array(res.GetOutputPort("tau").Eval(res_ctx))
+    p_cop = np.array(res.GetOutputPort("p_cop").Eval(res_ctx))
     pe = plant.GetMyContextFromRoot(eq_ctx)
     return Equilibrium(
         context=eq_ctx, diagram=loop.diagram, time=t_end,
         max_velocity=float(np.abs(plant.GetVelocities(pe)).max()),
         step_residual=float(dx.max()), tau=tau, wall_time_s=time.perf_counter() - start,
+        p_cop=p_cop,
     )
 
 
@@ -1308,6 +1313,55 @@ def _phasor(t, y, omega):
     return complex(coef[0], coef[1])
 
 
+TILT_OUTPUTS = ("waist_pitch", "x_cop")
+
+#: Board-tilt frequencies of ``slopebal margins`` [Hz]: 0.2-2 Hz, denser below 1 Hz, where the
+#: firm-region limit of 2 deg tilts lies on the default robot.
+TILT_FREQS_HZ = (0.2, 0.35, 0.5, 0.7, 1.0, 1.5, 2.0)
+
+
+def board_tilt_linear(result: FullRobotLinearization, omega) -> np.ndarray:
+    """The linear model's board pitch to ``(waist_pitch, x_cop)`` response at ``omega`` [rad/s]:
+    ``H(w) = G_pitch + j w G_rate`` (the board input is the commanded pitch and its exact
+    rate), shape ``(len(omega), 2)``, [rad/rad] and [m/rad].  The logged ``x_cop`` at ``t`` is
+    the F/T of the step before, so its column carries ``e^{-j w T}``."""
+    G = result.closed.reduced().state_space(("board_pitch", "board_pitch_rate"), TILT_OUTPUTS)
+    w = np.asarray(omega, float)
+    Hr = frequency_response(G, w)
+    H = Hr[:, :, 0] + 1j * w[:, None] * Hr[:, :, 1]
+    H[:, 1] *= np.exp(-1j * w * G.dt)
+    return H
+
+
+def firm_region_amplitude_limit(result: FullRobotLinearization, freqs_hz) -> list[dict]:
+    r"""The largest board-pitch amplitude for which the linear model keeps the COP in the logic
+    estimator's firm-contact region, per frequency.
+
+    The estimator updates only while the F/T COP is inside the region of eq. (21),
+    ``x_cop^- <= x_cop <= x_cop^+`` (the scenario's ``controller.cop_region``); outside it the
+    estimate is held (eq. 20) and the loop is no longer the linearised one, whose gate is open
+    at the equilibrium.  A board pitch ``a sin(w t)`` moves ``x_cop`` by ``a |H_xcop(w)|`` about
+    its equilibrium value ``x_eq``, so the linear model keeps the gate open while::
+
+        a < a_max(w) = min(x_eq - x_cop^-, x_cop^+ - x_eq) / |H_xcop(w)|
+
+    (the pitch leaves ``y_cop`` at rest on this left-right symmetric robot).
+
+    Returns:
+        one dict per frequency: ``f_hz``, ``x_cop_gain_m_per_rad`` (``|H_xcop|``),
+        ``x_cop_eq_m``, ``region_m`` (``[x_cop^-, x_cop^+]``) and ``amplitude_limit_deg``.
+    """
+    x_minus, x_plus = result.closed.map.loop.scenario.controller.cop_region[:2]
+    x_eq = float(result.equilibrium.p_cop[0])
+    freqs = np.asarray(freqs_hz, float)
+    gain = np.abs(board_tilt_linear(result, 2 * np.pi * freqs)[:, 1])
+    room = min(x_eq - x_minus, x_plus - x_eq)
+    return [{"f_hz": float(f), "x_cop_gain_m_per_rad": float(g), "x_cop_eq_m": x_eq,
+             "region_m": [float(x_minus), float(x_plus)],
+             "amplitude_limit_deg": math.degrees(room / g)}
+            for f, g in zip(freqs, gain, strict=True)]
+
+
 def board_tilt_response(result: FullRobotLinearization, freqs_hz, *, amplitude_deg: float = 2.0,
                         ramp_s: float = 1.0, settle_s: float = 1.0, periods: int = 2,
                         min_window_s: float = 2.0, loop: ClosedLoop | None = None) -> list[dict]:
@@ -1316,10 +1370,8 @@ def board_tilt_response(result: FullRobotLinearization, freqs_hz, *, amplitude_d
     Each frequency is one run from the equilibrium: the board's commanded pitch is
     ``amplitude sin(w (t - t0))`` ramped in over ``ramp_s``; after ``settle_s`` more, a whole
     number of periods (at least ``periods`` and ``min_window_s``) is fitted (sine, cosine, offset,
-    trend) for the command, the waist (pelvis) pitch in W and the F/T ``x_cop``.  The linear
-    model's response is ``H(w) = G_pitch + j w G_rate`` (the command's rate is its exact
-    derivative); the logged ``x_cop`` at ``t`` is the F/T of the step before, so its linear
-    value carries ``e^{-j w T}``.
+    trend) for the command, the waist (pelvis) pitch in W and the F/T ``x_cop``, and compared
+    with the linear model's :func:`board_tilt_linear`.
 
     ``loop`` simulates another diagram of the same structure instead (e.g. the estimator in
     ``always_update`` mode, whose linearisation at the equilibrium is the same: the gate is open
@@ -1328,16 +1380,19 @@ def board_tilt_response(result: FullRobotLinearization, freqs_hz, *, amplitude_d
     Returns:
         one dict per frequency: ``f_hz``, and per output ``waist_pitch``/``x_cop``:
         ``gain_sim``, ``gain_lin`` [output unit per rad], ``phase_sim_deg``, ``phase_lin_deg``,
-        ``gain_error`` (``|g_sim / g_lin - 1|``), ``phase_error_deg`` (wrapped difference).
+        ``gain_error`` (``|g_sim / g_lin - 1|``), ``phase_error_deg`` (wrapped difference); and
+        ``gate_closed_fraction`` (of the window), ``x_cop_range`` (simulated, [m]),
+        ``amplitude_limit_deg`` (:func:`firm_region_amplitude_limit`: above it the linear
+        model itself puts the COP outside the firm region, where the gate closes).
     """
     loop = result.closed.map.loop if loop is None else loop
     eq = result.equilibrium
-    red = result.closed.reduced()
-    outputs = ("waist_pitch", "x_cop")
-    G = red.state_space(("board_pitch", "board_pitch_rate"), outputs)
+    outputs = TILT_OUTPUTS
     a = math.radians(amplitude_deg)
+    limits = firm_region_amplitude_limit(result, freqs_hz)
+    H_all = board_tilt_linear(result, [2 * math.pi * f for f in freqs_hz])
     rows = []
-    for f in freqs_hz:
+    for f, Hf, limit in zip(freqs_hz, H_all, limits, strict=True):
         w = 2 * math.pi * f
         period = 1.0 / f
         n_per = max(periods, math.ceil(min_window_s / period - 1e-9))
@@ -1353,14 +1408,14 @@ def board_tilt_response(result: FullRobotLinearization, freqs_hz, *, amplitude_d
         U = _phasor(ts, cmd, w)
         sim = {"waist_pitch": _phasor(ts, logs["pelvis_rpy"][1][sel], w) / U,
                "x_cop": _phasor(ts, logs["p_cop"][0][sel], w) / U}
-        Hr = frequency_response(G, [w])[0]
-        lin = {name: complex(Hr[i, 0] + 1j * w * Hr[i, 1]) for i, name in enumerate(outputs)}
-        lin["x_cop"] *= np.exp(-1j * w * G.dt)
+        lin = {name: complex(Hf[i]) for i, name in enumerate(outputs)}
         gate = logs["gate"][0][sel]
-        row = {"f_hz": float(f), "diverged": run["diverged"], "window_s": [t_a, t_b],
+        row = {"f_hz": float(f), "amplitude_deg": float(amplitude_deg),
+               "diverged": run["diverged"], "window_s": [t_a, t_b],
                "gate_closed_fraction": float(np.mean(gate < 0.5)),
                "x_cop_range": [float(logs["p_cop"][0][sel].min()),
-                               float(logs["p_cop"][0][sel].max())]}
+                               float(logs["p_cop"][0][sel].max())],
+               "amplitude_limit_deg": limit["amplitude_limit_deg"]}
         for name in outputs:
             gs, gl = abs(sim[name]), abs(lin[name])
             dphi = math.degrees(np.angle(sim[name] / lin[name]))
@@ -1708,13 +1763,8 @@ def tilt_figure(result: FullRobotLinearization, tables: dict):
     :func:`board_tilt_response`)."""
     import matplotlib.pyplot as plt
 
-    red = result.closed.reduced()
-    G = red.state_space(("board_pitch", "board_pitch_rate"), ("waist_pitch", "x_cop"))
     f = np.geomspace(0.1, 5.0, 300)
-    w = 2 * np.pi * f
-    Hr = frequency_response(G, w)
-    H = Hr[:, :, 0] + 1j * w[:, None] * Hr[:, :, 1]
-    H[:, 1] *= np.exp(-1j * w * G.dt)
+    H = board_tilt_linear(result, 2 * np.pi * f)
     fig, axes = plt.subplots(2, 2, figsize=(10, 6.5), sharex=True)
     for j, (name, unit) in enumerate((("waist_pitch", "rad/rad"), ("x_cop", "m/rad"))):
         axes[0, j].loglog(f, np.abs(H[:, j]), "k-", label="linear model")
@@ -1730,6 +1780,46 @@ def tilt_figure(result: FullRobotLinearization, tables: dict):
         axes[1, j].set_ylabel("phase [deg]")
         axes[1, j].set_xlabel("frequency [Hz]")
     axes[0, 0].legend(fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+def firm_band_figure(result: FullRobotLinearization, tables: dict, *, tol_gain: float = 0.2,
+                     tol_phase_deg: float = 20.0):
+    """Where the linear model holds for board tilts: its amplitude limit
+    (:func:`firm_region_amplitude_limit`) over frequency, and the simulated tilts (``tables``:
+    amplitude label -> rows of :func:`board_tilt_response`) marked by whether they matched the
+    linear model (gain within ``tol_gain``, phase within ``tol_phase_deg``, both outputs) and
+    by the fraction of the window the gate was closed."""
+    import matplotlib.pyplot as plt
+
+    f = np.geomspace(0.1, 5.0, 300)
+    lim = firm_region_amplitude_limit(result, f)
+    a_max = np.array([r["amplitude_limit_deg"] for r in lim])
+    x_eq = lim[0]["x_cop_eq_m"]
+    x_minus, x_plus = lim[0]["region_m"]
+    fig, ax = plt.subplots(figsize=(8, 4.8))
+    ax.loglog(f, a_max, "k-", label="linear model: COP reaches the firm region's bound")
+    ax.fill_between(f, a_max, a_max.min() * 1e-2, color="0.9")
+    for rows in tables.values():
+        for r in rows:
+            amp = r["amplitude_deg"]
+            ok = all(r[n]["gain_error"] < tol_gain and abs(r[n]["phase_error_deg"]) < tol_phase_deg
+                     for n in TILT_OUTPUTS)
+            ax.plot(r["f_hz"], amp, "o" if ok else "x", color="C2" if ok else "C3", ms=8,
+                    mfc="none", mew=1.5)
+            ax.annotate(f"{100 * r['gate_closed_fraction']:.0f} %", (r["f_hz"], amp),
+                        textcoords="offset points", xytext=(4, 6), fontsize=7)
+    ax.plot([], [], "o", color="C2", mfc="none", label=f"simulated: matches (< {100 * tol_gain:g} "
+            f"%, {tol_phase_deg:g} deg)")
+    ax.plot([], [], "x", color="C3", label="simulated: does not match")
+    ax.set_ylim(max(0.05, a_max.min() / 3), a_max.max() * 3)
+    ax.set_xlabel("board pitch frequency [Hz]")
+    ax.set_ylabel("board pitch amplitude [deg]")
+    ax.set_title(f"gate of eq. (20) open below the line (x_cop at rest {100 * x_eq:.2f} cm, "
+                 f"firm region [{100 * x_minus:g}, {100 * x_plus:g}] cm);\n"
+                 "labels: share of the window with the gate closed", fontsize=9)
+    ax.legend(fontsize=8, loc="lower left")
     fig.tight_layout()
     return fig
 
@@ -1782,7 +1872,7 @@ def closed_loop_eigenvalue_figure(spectra: dict):
 
 
 def run_full_margins(out_dir: str | Path, *, setup: FullRobotSetup = FullRobotSetup(),
-                     grid: int = 15, freqs_hz=(0.2, 0.5, 1.0, 2.0),
+                     grid: int = 15, freqs_hz=TILT_FREQS_HZ,
                      tilt_amplitudes_deg=(2.0, 0.2), tilt_kwargs: dict | None = None,
                      push: bool = True, maps: bool = True, progress=None) -> dict:
     """Margins of the full robot per axis, its checks and plots, written to ``out_dir``.
@@ -1792,7 +1882,8 @@ def run_full_margins(out_dir: str | Path, *, setup: FullRobotSetup = FullRobotSe
     ``full_<axis>_map_Kd_Bd.png`` (eq. 13, the experiments' formula),
     ``full_<axis>_map_Kd_Bd_eq12.png`` (eq. 12 with the identified ``K_s``, up to ``K_d =
     K_s``), ``full_<axis>_map_delay.png`` (``B_d`` x added F/T delay),
-    ``full_board_tilt.png``, ``full_push.png``.
+    ``full_board_tilt.png``, ``full_board_tilt_firm_band.png`` (:func:`firm_band_figure`),
+    ``full_push.png``.
 
     Args:
         out_dir: folder (created).
@@ -1877,9 +1968,11 @@ def run_full_margins(out_dir: str | Path, *, setup: FullRobotSetup = FullRobotSe
                                                  **(tilt_kwargs or {}))
     result["board_tilt"] = tables
     if tables:
-        fig = tilt_figure(lin, tables)
-        fig.savefig(out / "full_board_tilt.png", dpi=110)
-        plt.close(fig)
+        for name, fig in (("full_board_tilt.png", tilt_figure(lin, tables)),
+                          ("full_board_tilt_firm_band.png", firm_band_figure(lin, tables))):
+            fig.savefig(out / name, dpi=110)
+            plt.close(fig)
+        result["board_tilt_amplitude_limit"] = firm_region_amplitude_limit(lin, freqs_hz)
     if push:
         say("pushes at the pelvis (simulation)")
         pushes = {axis: push_response(lin, axis) for axis in AXES}
