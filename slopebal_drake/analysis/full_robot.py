@@ -1813,13 +1813,14 @@ def firm_band_figure(result: FullRobotLinearization, tables: dict, *, tol_gain: 
     ax.plot([], [], "o", color="C2", mfc="none", label=f"simulated: matches (< {100 * tol_gain:g} "
             f"%, {tol_phase_deg:g} deg)")
     ax.plot([], [], "x", color="C3", label="simulated: does not match")
-    ax.set_ylim(max(0.05, a_max.min() / 3), a_max.max() * 3)
+    amps = [r["amplitude_deg"] for rows in tables.values() for r in rows]
+    ax.set_ylim(min([a_max.min(), *amps]) / 3, max([a_max.max(), *amps]) * 3)
     ax.set_xlabel("board pitch frequency [Hz]")
     ax.set_ylabel("board pitch amplitude [deg]")
     ax.set_title(f"gate of eq. (20) open below the line (x_cop at rest {100 * x_eq:.2f} cm, "
                  f"firm region [{100 * x_minus:g}, {100 * x_plus:g}] cm);\n"
                  "labels: share of the window with the gate closed", fontsize=9)
-    ax.legend(fontsize=8, loc="lower left")
+    ax.legend(fontsize=8, loc="upper right")
     fig.tight_layout()
     return fig
 
