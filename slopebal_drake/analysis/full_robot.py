@@ -1349,16 +1349,18 @@ def firm_region_amplitude_limit(result: FullRobotLinearization, freqs_hz) -> lis
 
     Returns:
         one dict per frequency: ``f_hz``, ``x_cop_gain_m_per_rad`` (``|H_xcop|``),
-        ``x_cop_eq_m``, ``region_m`` (``[x_cop^-, x_cop^+]``) and ``amplitude_limit_deg``.
+        ``x_cop_eq_m``, ``region_m`` (``[x_cop^-, x_cop^+]``) and ``amplitude_limit_deg``
+        (0 if the COP rests outside the region, the gate closed already; inf if the board
+        does not move the COP at that frequency).
     """
     x_minus, x_plus = result.closed.map.loop.scenario.controller.cop_region[:2]
     x_eq = float(result.equilibrium.p_cop[0])
     freqs = np.asarray(freqs_hz, float)
     gain = np.abs(board_tilt_linear(result, 2 * np.pi * freqs)[:, 1])
-    room = min(x_eq - x_minus, x_plus - x_eq)
+    room = max(0.0, min(x_eq - x_minus, x_plus - x_eq))  # 0: the COP rests outside
     return [{"f_hz": float(f), "x_cop_gain_m_per_rad": float(g), "x_cop_eq_m": x_eq,
              "region_m": [float(x_minus), float(x_plus)],
-             "amplitude_limit_deg": math.degrees(room / g)}
+             "amplitude_limit_deg": math.degrees(room / g) if g > 0.0 else math.inf}
             for f, g in zip(freqs, gain, strict=True)]
 
 
