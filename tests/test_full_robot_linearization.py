@@ -279,6 +279,36 @@ def _outside(r):
     return r["x_cop_lin_min"] < X_COP_MINUS - COP_MARGIN_M
 
 
+def _static_tilt_result(x_cop_per_rad, x_eq, region=(-0.03, 0.10, -0.095, 0.095)):
+    """A stand-in linearisation whose board pitch moves x_cop by a static gain [m/rad]."""
+    from types import SimpleNamespace
+
+    import control
+
+    D = np.array([[0.0, 0.0], [x_cop_per_rad, 0.0]])  # (waist_pitch, x_cop) <- (pitch, rate)
+    G = control.ss(np.zeros((1, 1)), np.zeros((1, 2)), np.zeros((2, 1)), D, 1e-3)
+    reduced = SimpleNamespace(state_space=lambda inputs, outputs: G)
+    loop = SimpleNamespace(scenario=SimpleNamespace(
+        controller=SimpleNamespace(cop_region=list(region))))
+    return SimpleNamespace(closed=SimpleNamespace(reduced=lambda: reduced,
+                                                  map=SimpleNamespace(loop=loop)),
+                           equilibrium=SimpleNamespace(p_cop=np.array([x_eq, 0.0])))
+
+
+def test_firm_region_amplitude_limit_of_a_static_gain():
+    # COP 1.4 cm behind the ankles, 1.6 cm from the rear bound: 0.016 m / (0.01 m/rad) = 1.6 rad
+    (r,) = fr.firm_region_amplitude_limit(_static_tilt_result(0.01, -0.014), [0.5])
+    assert r["amplitude_limit_deg"] == pytest.approx(math.degrees(1.6), rel=1e-12)
+    # nearer the front bound (0.10 m): the front sets the limit
+    (r,) = fr.firm_region_amplitude_limit(_static_tilt_result(0.01, 0.095), [0.5])
+    assert r["amplitude_limit_deg"] == pytest.approx(math.degrees(0.5), rel=1e-12)
+    # resting outside the region: the gate is closed already
+    (r,) = fr.firm_region_amplitude_limit(_static_tilt_result(0.01, -0.04), [0.5])
+    assert r["amplitude_limit_deg"] == 0.0
+    (r,) = fr.firm_region_amplitude_limit(_static_tilt_result(0.0, -0.014), [0.5])
+    assert r["amplitude_limit_deg"] == math.inf
+
+
 @pytest.mark.slow
 def test_firm_region_amplitude_limit_is_the_cop_room_over_the_linear_gain(lin, tilts_2deg):
     x_eq = lin.equilibrium.p_cop[0]
