@@ -1802,7 +1802,7 @@ def firm_band_figure(result: FullRobotLinearization, tables: dict, *, tol_gain: 
     x_minus, x_plus = lim[0]["region_m"]
     fig, ax = plt.subplots(figsize=(8, 4.8))
     ax.loglog(f, a_max, "k-", label="linear model: COP reaches the firm region's bound")
-    ax.fill_between(f, a_max, a_max.min() * 1e-2, color="0.9")
+    ax.fill_between(f, a_max, 0.0, color="0.9")
     for rows in tables.values():
         for r in rows:
             amp = r["amplitude_deg"]
@@ -1816,7 +1816,9 @@ def firm_band_figure(result: FullRobotLinearization, tables: dict, *, tol_gain: 
             f"%, {tol_phase_deg:g} deg)")
     ax.plot([], [], "x", color="C3", label="simulated: does not match")
     amps = [r["amplitude_deg"] for rows in tables.values() for r in rows]
-    ax.set_ylim(min([a_max.min(), *amps]) / 3, max([a_max.max(), *amps]) * 3)
+    shown = [*a_max[np.isfinite(a_max) & (a_max > 0.0)], *amps]  # a log axis: 0 and inf out
+    if shown:
+        ax.set_ylim(min(shown) / 3, max(shown) * 3)
     ax.set_xlabel("board pitch frequency [Hz]")
     ax.set_ylabel("board pitch amplitude [deg]")
     ax.set_title(f"gate of eq. (20) open below the line (x_cop at rest {100 * x_eq:.2f} cm, "
