@@ -284,7 +284,17 @@ def _check_value(path: str, value, annotation, error) -> None:
     if origin in (typing.Union, types.UnionType):
         if value is None and type(None) in args:
             return
-        annotation = next(a for a in args if a is not type(None))
+        options = [a for a in args if a is not type(None)]
+        if len(options) > 1:  # e.g. a study's ``set`` values: float | str
+            for option in options:
+                try:
+                    _check_value(path, value, option, error)
+                    return
+                except error:
+                    pass
+            kinds = " or ".join(_TYPE_NAMES.get(a, str(a)) for a in options)
+            raise error(f"{path} must be {kinds} (got {value!r})")
+        annotation = options[0]
         origin, args = typing.get_origin(annotation), typing.get_args(annotation)
     if dataclasses.is_dataclass(annotation):
         if not isinstance(value, dict):
@@ -298,7 +308,7 @@ def _check_value(path: str, value, annotation, error) -> None:
             _check_value(f"{path}[{i}]", item, args[0], error)
     elif origin is dict:
         if not isinstance(value, dict):
-            raise error(f"{path} must be a mapping of path: number (got {value!r})")
+            raise error(f"{path} must be a mapping of key: value (got {value!r})")
         for k, v in value.items():
             _check_value(f"{path}.{k}", v, args[1], error)
     elif annotation is float:

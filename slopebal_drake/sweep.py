@@ -16,7 +16,9 @@ A study has a base scenario and, for each estimator mode in ``estimator_modes``:
 
 Parameters are dotted scenario paths (``board.pitch.sinusoids[0].amplitude_deg``; a list is
 grown by one default element when the index equals its length; a number set on a ``bool`` or
-``int`` field must be 0/1 or whole) or derived parameters (:data:`DERIVED`):
+``int`` field must be 0/1 or whole; a ``set:`` value may also be a string, for the text fields
+such as ``contact`` or ``robot_variant``; axes, bisections and draws are numbers) or derived
+parameters (:data:`DERIVED`):
 ``impact_speed_m_s`` (sets the pendulum's release angle), ``K_s_error_x`` / ``K_s_error_y``
 (the controller's ``K_s`` is the identified one times ``1 + e``).
 
@@ -28,7 +30,8 @@ path with ``[i]`` must be quoted inside a flow list ``[...]`` and written in blo
     description: "..."
     base: experiment_II                 # shipped scenario name, or a .yaml path (spec-relative)
     duration_s: 10.0                    # simulated seconds (default: the base's)
-    set:                                # settings of every run, path: number
+    set:                                # settings of every run, path: number or string
+      contact: hydroelastic
       board.start_s: 0.5
     estimator_modes: [logic, always_update, none, imu_pi, cop_integral]
     grid:                               # each family: 1 or 2 axes, cartesian product
@@ -131,7 +134,7 @@ class GridFamily:
     name: str = ""
     base: str = ""  # scenario name or path; empty = the study's
     duration_s: float | None = None  # None = the study's
-    set: dict[str, float] = field(default_factory=dict)  # fixed settings, path: value
+    set: dict[str, float | str] = field(default_factory=dict)  # fixed settings, path: value
     axes: list[Axis] = field(default_factory=list)
 
 
@@ -147,7 +150,7 @@ class Bisection:
     max_iterations: int = 8  # midpoints evaluated at most (after low and high)
     base: str = ""
     duration_s: float | None = None
-    set: dict[str, float] = field(default_factory=dict)
+    set: dict[str, float | str] = field(default_factory=dict)
 
 
 @dataclass
@@ -173,7 +176,7 @@ class MonteCarlo:
     vary_scenario_seed: bool = True  # scenario.seed = seed + i (sensor noise streams)
     base: str = ""
     duration_s: float | None = None
-    set: dict[str, float] = field(default_factory=dict)
+    set: dict[str, float | str] = field(default_factory=dict)
 
 
 @dataclass
@@ -184,7 +187,7 @@ class StudySpec:
     description: str = ""
     base: str = "experiment_II"  # shipped scenario name or a path (relative to the spec file)
     duration_s: float | None = None  # None = the base scenario's
-    set: dict[str, float] = field(default_factory=dict)  # settings of every run
+    set: dict[str, float | str] = field(default_factory=dict)  # settings of every run
     estimator_modes: list[str] = field(default_factory=lambda: ["logic"])
     grid: list[GridFamily] = field(default_factory=list)
     bisection: list[Bisection] = field(default_factory=list)
@@ -413,14 +416,19 @@ def _parse_path(path: str) -> list:
     return tokens
 
 
-def set_scenario_value(s: Scenario, path: str, value: float) -> None:
-    """Set the scenario field at dotted ``path`` to the number ``value`` (in place).
+def set_scenario_value(s: Scenario, path: str, value: float | str) -> None:
+    """Set the scenario field at dotted ``path`` to ``value`` (in place).
 
     A list index equal to the list's length appends a default element (a default
     :class:`~slopebal_drake.scenario.Sinusoid`, for example); ``bool`` fields take 0 or 1,
-    ``int`` fields whole numbers.  Raises :class:`ScenarioError` naming the path.
+    ``int`` fields whole numbers, ``str`` fields (``contact``, ``robot_variant``, ...) strings,
+    whose allowed values the scenario's validation checks.  Raises :class:`ScenarioError`
+    naming the path.
     """
     if path in DERIVED:
+        if isinstance(value, str):
+            raise ScenarioError(f"setting {path!r}: a derived parameter takes a number "
+                                f"(got {value!r})")
         DERIVED[path](s, value)
         return
     tokens = _parse_path(path)
@@ -466,19 +474,26 @@ def _strip_optional(hint):
     return hint
 
 
-def _coerce(path: str, value: float, hint):
+def _coerce(path: str, value: float | str, hint):
+    if hint is str:
+        if not isinstance(value, str):
+            raise ScenarioError(f"setting {path!r}: a text field takes a string (got {value})")
+        return value
     if hint is bool:
-        if value not in (0, 1):
+        if isinstance(value, str) or value not in (0, 1):
             raise ScenarioError(f"setting {path!r}: a true/false field takes 0 or 1 "
-                                f"(got {value})")
+                                f"(got {value!r})")
         return bool(value)
+    if isinstance(value, str):
+        raise ScenarioError(f"setting {path!r}: a number field (got the string {value!r})")
     if hint is int:
         if value != round(value):
             raise ScenarioError(f"setting {path!r}: an integer field (got {value})")
         return int(round(value))
     if hint is float:
         return float(value)
-    raise ScenarioError(f"setting {path!r}: the field is not a number (it is {hint})")
+    raise ScenarioError(f"setting {path!r}: the field is neither a number nor a string "
+                        f"(it is {hint})")
 
 
 def impact_speed(s: Scenario) -> float:
@@ -559,6 +574,12 @@ def _fmt(v: float) -> str:
     return f"{v:.6g}"
 
 
+def _setting_value(v: float | str) -> float | str:
+    """A setting's value as a run stores it: a number as a float, a string as it is (the
+    run id's hash over numbers is the same as before strings were allowed)."""
+    return v if isinstance(v, str) else float(v)
+
+
 def _params_text(params) -> str:
     return ", ".join(f"{k}={_fmt(v)}" for k, v in params) or "-"
 
@@ -568,16 +589,16 @@ def make_run(spec: StudySpec, group: str, mode: str, params: list, settings: lis
     """A :class:`RunSpec` with its deterministic id."""
     base = base or spec.base
     duration_s = duration_s if duration_s is not None else spec.duration_s
-    settings = [*spec.set.items(), *settings]
+    settings = [(p, _setting_value(v)) for p, v in [*spec.set.items(), *settings]]
     key = json.dumps([Path(base).name if Path(base).suffix else base,
-                      [[p, float(v)] for p, v in settings], duration_s, seed, mode])
+                      [[p, v] for p, v in settings], duration_s, seed, mode])
     digest = hashlib.sha1(key.encode()).hexdigest()[:8]
     readable = "_".join(f"{k}={_fmt(v)}" for k, v in params)
     readable = re.sub(r"[^A-Za-z0-9_.=+-]", "", readable)[:80]
     run_id = f"{group}-{mode}-{readable}-{digest}" if readable else f"{group}-{mode}-{digest}"
     return RunSpec(run_id=run_id, study=spec.name, group=group, mode=mode,
                    params=tuple((k, float(v)) for k, v in params),
-                   settings=tuple((p, float(v)) for p, v in settings), base=base,
+                   settings=tuple(settings), base=base,
                    duration_s=duration_s, seed=seed)
 
 

@@ -221,7 +221,8 @@ def test_experiment_I_rigid_robot_shows_the_papers_contrast_at_the_papers_impact
 
 @pytest.fixture(scope="module")
 def hydroelastic_impact_runs():
-    s = load_scenario("experiment_I_hydroelastic")
+    s = load_scenario("experiment_I")
+    set_scenario_value(s, "contact", "hydroelastic")
     set_scenario_value(s, "impact_speed_m_s", 0.65)
     s.duration_s = 5.0  # always_update falls at t = 4.75 s (3.4 s after the strike)
     return s, _both_variants(s)

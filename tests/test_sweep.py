@@ -6,6 +6,7 @@ import csv
 import json
 import math
 import os
+import re
 import subprocess
 import sys
 import time
@@ -19,6 +20,7 @@ from slopebal_drake.cli import main as cli_main
 from slopebal_drake.scenario import ScenarioError, load_scenario
 
 TESTS_DIR = Path(__file__).resolve().parent
+DOCS_STUDIES = TESTS_DIR.parent / "docs" / "studies"
 MARKERS_ENV = "SLOPEBAL_TEST_SWEEP_MARKERS"
 
 FAULTY_SPEC = """
@@ -189,6 +191,54 @@ def test_set_scenario_value_paths_and_derived_parameters():
 
     assert s.controller.K_s == pytest.approx([K_S_IDENTIFIED["series_elastic"][0],
                                               0.7 * K_S_IDENTIFIED["series_elastic"][1]])
+
+
+def test_set_scenario_value_takes_strings_for_text_fields_only():
+    s = load_scenario("experiment_I")
+    sweep.set_scenario_value(s, "contact", "hydroelastic")
+    sweep.set_scenario_value(s, "controller.estimator_mode", "none")
+    assert s.contact == "hydroelastic" and s.controller.estimator_mode == "none"
+    with pytest.raises(ScenarioError, match="'contact': a text field takes a string"):
+        sweep.set_scenario_value(s, "contact", 1.0)
+    with pytest.raises(ScenarioError, match="'duration_s': a number field"):
+        sweep.set_scenario_value(s, "duration_s", "long")
+    with pytest.raises(ScenarioError, match="0 or 1"):
+        sweep.set_scenario_value(s, "bottle.enabled", "yes")
+    with pytest.raises(ScenarioError, match="derived parameter takes a number"):
+        sweep.set_scenario_value(s, "impact_speed_m_s", "fast")
+
+
+def test_study_set_with_strings_reaches_the_runs_and_bad_values_are_named():
+    spec_text = """
+name: pads
+base: experiment_I
+set: {contact: hydroelastic, robot_variant: rigid}
+estimator_modes: [logic]
+bisection:
+  - {name: speed, parameter: impact_speed_m_s, low: 0.5, high: 1.5}
+"""
+    spec = sweep.study_from_yaml_text(spec_text)
+    run = sweep.bisection_run(spec, spec.bisection[0], "logic", 1.0)
+    assert ("contact", "hydroelastic") in run.settings
+    s = sweep.scenario_for_run(run)
+    assert (s.contact, s.robot_variant) == ("hydroelastic", "rigid")
+    for bad, message in (("contact: soft", "contact must be one of point, hydroelastic"),
+                         ("contact: [1]", "set.contact must be a number or a string"),
+                         ("duration_s: long", "'duration_s': a number field")):
+        text = spec_text.replace("contact: hydroelastic", bad)
+        with pytest.raises(sweep.StudyError, match=re.escape(message)):
+            sweep.study_from_yaml_text(text)
+
+
+def test_run_ids_of_a_committed_study_are_unchanged():
+    """A rerun resumes: the committed impact_threshold runs' ids come out of the spec again."""
+    spec = sweep.load_study("impact_threshold")
+    (b,) = spec.bisection
+    rows = list(csv.DictReader(open(DOCS_STUDIES / "impact_threshold" / "runs.csv")))
+    assert len(rows) > 10
+    for row in rows:
+        run = sweep.bisection_run(spec, b, row["mode"], float(row["impact_speed_m_s"]))
+        assert run.run_id == row["run_id"]
 
 
 def test_monte_carlo_draws_are_seeded_per_sample():

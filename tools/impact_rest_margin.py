@@ -5,7 +5,8 @@ just before the strike for every estimator mode of the impact-threshold study, t
 COM position along B's x axis over the last 0.2 s (ground truth: an evaluation, never a
 controller input), and prints it beside the mode's threshold from the study's ``thresholds.csv``
 (default: the copy committed in ``docs/studies/impact_threshold``), simulating the study's base
-scenario (``base`` in the ``study.json`` beside the CSV, e.g. ``experiment_I_hydroelastic`` for
+scenario with the study's settings (``base`` and ``set`` in the ``study.json`` beside the CSV,
+e.g. ``experiment_I`` with ``contact: hydroelastic`` for
 ``docs/studies/impact_threshold_hydroelastic``; ``experiment_I`` without one).  The backward
 push (the bob strikes the front of the torso) has ``FOOT_HEEL + x_com`` to go before the COM is
 over the heel edge; ``threshold / margin`` compares the modes on that footing.
@@ -21,21 +22,24 @@ from slopebal_drake.experiments import impact_time
 from slopebal_drake.robot.model import FOOT_HEEL
 from slopebal_drake.run import simulate
 from slopebal_drake.scenario import load_scenario
+from slopebal_drake.sweep import set_scenario_value
 
 DEFAULT_CSV = Path(__file__).resolve().parents[1] / "docs/studies/impact_threshold/thresholds.csv"
 
 
 def main(path: str | Path = DEFAULT_CSV) -> int:
     rows = list(csv.DictReader(open(path)))
-    spec = Path(path).with_name("study.json")
-    base = json.loads(spec.read_text()).get("base", "experiment_I") if spec.is_file() else (
-        "experiment_I")
-    print(f"base scenario: {base}")
+    spec_path = Path(path).with_name("study.json")
+    spec = json.loads(spec_path.read_text()) if spec_path.is_file() else {}
+    base, settings = spec.get("base", "experiment_I"), spec.get("set", {})
+    print(f"base scenario: {base}, settings: {settings or 'none'}")
     print(f"{'mode':14s} {'rest COM x':>11s} {'heel margin':>12s} {'threshold':>10s} "
           f"{'threshold / margin':>19s}")
     for row in rows:
         mode, threshold = row["mode"], float(row["threshold"])
         s = load_scenario(base)
+        for setting, value in settings.items():
+            set_scenario_value(s, setting, value)
         t = impact_time(s)
         s.duration_s = t - 0.01
         logs = simulate(build_diagram(s, estimator_mode=mode), s.duration_s, progress=False).logs

@@ -6,8 +6,10 @@
 # (the hydroelastic closed loop runs at about a third of real time).
 name: impact_threshold_hydroelastic
 description: "Largest impact speed survived on hydroelastic pads (logic, always_update)"
-base: experiment_I_hydroelastic
+base: experiment_I
 duration_s: 6.0
+set:
+  contact: hydroelastic
 estimator_modes: [logic, always_update]
 bisection:
   - name: impact_speed_hydroelastic
