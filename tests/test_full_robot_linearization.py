@@ -279,6 +279,21 @@ def _outside(r):
     return r["x_cop_lin_min"] < X_COP_MINUS - COP_MARGIN_M
 
 
+def test_delay_sweep_windows_are_the_runs_of_stable_delays():
+    from types import SimpleNamespace
+
+    unstable = set(range(5, 10)) | {20}  # a made-up stability pattern over added delay
+
+    def max_abs_eig(delay=0, delay_axes=()):
+        return 1.001 if delay in unstable else 0.999
+
+    swap = SimpleNamespace(max_abs_eig=max_abs_eig, base_params=SimpleNamespace(T=1e-3))
+    sw = fr.delay_sweep(swap, "sagittal", range(0, 22))
+    assert sw["stable_windows"] == [[0, 4], [10, 19], [21, 21]]
+    assert sw["delay_ms"][3] == pytest.approx(3.0)
+    assert fr.delay_sweep(swap, "sagittal", range(5, 10))["stable_windows"] == []
+
+
 def _static_tilt_result(x_cop_per_rad, x_eq, region=(-0.03, 0.10, -0.095, 0.095)):
     """A stand-in linearisation whose board pitch moves x_cop by a static gain [m/rad]."""
     from types import SimpleNamespace

@@ -1315,6 +1315,10 @@ def _phasor(t, y, omega):
 
 TILT_OUTPUTS = ("waist_pitch", "x_cop")
 
+#: Added F/T delays of ``slopebal margins``' delay sweep [periods]: every other period to 250
+#: (the loop's stability switches several times over this range).
+DELAY_SWEEP_PERIODS = tuple(range(0, 251, 2))
+
 #: Board-tilt frequencies of ``slopebal margins`` [Hz]: 0.2-2 Hz, denser below 1 Hz, where the
 #: firm-region limit of 2 deg tilts lies on the default robot.
 TILT_FREQS_HZ = (0.2, 0.35, 0.5, 0.7, 1.0, 1.5, 2.0)
@@ -1612,6 +1616,52 @@ def delay_map(swap: GainSwap, axis: str, B_d_values, delays) -> np.ndarray:
     return rho
 
 
+def delay_sweep(swap: GainSwap, axis: str, delays) -> dict:
+    """``max |z|`` at the linearised gains against added F/T delay on one axis [periods], and
+    the runs of consecutive delays on which the loop is stable.
+
+    Returns:
+        ``{"delay_periods", "delay_ms", "max_abs_eig", "stable_windows"}``; a window is
+        ``[first, last]`` delay [periods] of a run of stable points of ``delays`` (so its ends
+        are known to the grid's spacing).
+    """
+    delays = [int(d) for d in delays]
+    rho = [swap.max_abs_eig(delay=d, delay_axes=(axis,)) for d in delays]
+    windows, start = [], None
+    for k, (d, r) in enumerate(zip(delays, rho, strict=True)):
+        if r < 1.0 and start is None:
+            start = d
+        if start is not None and (r >= 1.0 or k == len(delays) - 1):
+            windows.append([start, d if r < 1.0 else delays[k - 1]])
+            start = None
+    return {"delay_periods": delays, "delay_ms": [1e3 * d * swap.base_params.T for d in delays],
+            "max_abs_eig": rho, "stable_windows": windows}
+
+
+def delay_sweep_figure(sweeps: dict):
+    """``max |z| - 1`` against added F/T delay per axis (``sweeps``: axis -> :func:`delay_sweep`),
+    the unstable stretches shaded."""
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(len(sweeps), 1, figsize=(8, 2.6 * len(sweeps) + 0.6), sharex=True,
+                             squeeze=False)
+    for ax, (axis, sw) in zip(axes[:, 0], sweeps.items(), strict=True):
+        d = np.asarray(sw["delay_ms"])
+        excess = np.asarray(sw["max_abs_eig"]) - 1.0
+        ax.plot(d, excess, "k.-", ms=3, lw=0.8)
+        ax.axhline(0.0, color="0.5", lw=0.8)
+        ax.fill_between(d, 0, 1, where=excess >= 0.0, color="C3", alpha=0.15,
+                        transform=ax.get_xaxis_transform(), label="unstable")
+        ax.set_yscale("symlog", linthresh=1e-5)
+        windows = ", ".join(f"{a}-{b}" for a, b in sw["stable_windows"])
+        ax.set_title(f"{axis}: stable for added delays of {windows} periods", fontsize=9)
+        ax.set_ylabel("max|z| - 1")
+        ax.legend(fontsize=8, loc="lower right")
+    axes[-1, 0].set_xlabel("added F/T delay [ms]")
+    fig.tight_layout()
+    return fig
+
+
 def first_unstable_delay(swap: GainSwap, axis: str, max_delay: int = 200) -> int | None:
     """Smallest added F/T delay on ``axis`` [periods] with ``max |z| > 1`` (bisection on the
     first crossing found by doubling; None if stable up to ``max_delay``)."""
@@ -1888,7 +1938,7 @@ def run_full_margins(out_dir: str | Path, *, setup: FullRobotSetup = FullRobotSe
     ``full_<axis>_map_Kd_Bd_eq12.png`` (eq. 12 with the identified ``K_s``, up to ``K_d =
     K_s``), ``full_<axis>_map_delay.png`` (``B_d`` x added F/T delay),
     ``full_board_tilt.png``, ``full_board_tilt_firm_band.png`` (:func:`firm_band_figure`),
-    ``full_push.png``.
+    ``full_push.png``, ``full_delay_sweep.png`` (:func:`delay_sweep`, with the maps).
 
     Args:
         out_dir: folder (created).
@@ -1989,6 +2039,12 @@ def run_full_margins(out_dir: str | Path, *, setup: FullRobotSetup = FullRobotSe
     if maps:
         say(f"stability maps ({grid} x {grid})")
         result["maps"] = draw_stability_maps(swap, out, grid)
+        say(f"added F/T delay, 0 to {DELAY_SWEEP_PERIODS[-1]} periods")
+        sweeps = {axis: delay_sweep(swap, axis, DELAY_SWEEP_PERIODS) for axis in AXES}
+        fig = delay_sweep_figure(sweeps)
+        fig.savefig(out / "full_delay_sweep.png", dpi=110)
+        plt.close(fig)
+        result["delay_sweep"] = sweeps
     result["wall_time_s"] = time.perf_counter() - start
     return _jsonable(result)
 
