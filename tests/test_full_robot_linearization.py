@@ -53,6 +53,19 @@ def test_ik_converged_far_below_the_perturbation(lin):
         assert model.ik_residual < 1e-3 * model.h, (model.ik_residual, model.h)
 
 
+@pytest.mark.slow
+def test_linearisation_refused_where_the_map_is_not_smooth(tmp_path):
+    """On the hydroelastic pads the one-period map is not smooth at the finite differences'
+    scale (measured one-step prediction error 0.10, against 5.5e-6 on point contact): the
+    linearisation is refused with a message naming the cause, not returned."""
+    from slopebal_drake.scenario import SCENARIO_DIR
+
+    path = tmp_path / "flat_balance_hydroelastic.yaml"
+    path.write_text((SCENARIO_DIR / "flat_balance.yaml").read_text() + "\ncontact: hydroelastic\n")
+    with pytest.raises(fr.LinearizationError, match="hydroelastic contact is not smooth"):
+        fr.linearize_setting(fr.FullRobotSetup(scenario=str(path)), open_loop=False)
+
+
 def test_neutral_modes_are_the_robots_position_on_the_board(lin):
     neutral = lin.closed.neutral_eigenvalues()
     assert neutral.size == 3

@@ -129,6 +129,10 @@ class FullRobotSetup:
         h: finite-difference step for angles [rad], lengths [m] and rates; torques and forces
             use 100 h [N m, N].
         log_period: period of the diagram's loggers [s].
+        max_one_step_error: largest relative error of the linear model's prediction of one
+            period (:func:`prediction_check` at the step ``h``) that :func:`linearize_setting`
+            accepts; beyond it the one-period map is not smooth at the scale of the finite
+            differences and the linearisation is refused (:class:`LinearizationError`).
     """
 
     scenario: str = "flat_balance"
@@ -140,6 +144,7 @@ class FullRobotSetup:
     ik_max_iterations: int = 30
     h: float = 1e-6
     log_period: float = 2e-3
+    max_one_step_error: float = 1e-2
 
     def replace(self, **changes) -> FullRobotSetup:
         """A copy with some fields changed."""
@@ -838,6 +843,10 @@ def _admittance_slice(pmap: OnePeriodMap) -> slice:
 # ---- the analysis at one setting -------------------------------------------------------------
 
 
+class LinearizationError(ValueError):
+    """The finite-difference linear model does not predict the diagram's one-period map."""
+
+
 @dataclass
 class FullRobotLinearization:
     """Closed- and open-loop linearisations at one controller setting.
@@ -872,6 +881,7 @@ def linearize_setting(setup: FullRobotSetup = FullRobotSetup(), *, open_loop: bo
     loop = build_analysis_loop(setup)
     eq = settle(loop, setup) if equilibrium is None else equilibrium
     closed = linearize_full(loop, eq, h=setup.h)
+    _check_one_step(closed, setup, loop.scenario.contact)
     opened = None
     mismatch = math.nan
     if open_loop:
@@ -881,6 +891,20 @@ def linearize_setting(setup: FullRobotSetup = FullRobotSetup(), *, open_loop: bo
         mismatch = float(np.abs(A_cl - closed.A).max() / np.abs(closed.A).max())
     return FullRobotLinearization(setup=setup, equilibrium=eq, closed=closed, open=opened,
                                   closure_mismatch=mismatch)
+
+
+def _check_one_step(closed: FullLinearModel, setup: FullRobotSetup, contact: str) -> None:
+    """Refuse a linearisation that does not predict one period of its own map (measured: point
+    contact 5.5e-6; hydroelastic 0.10-0.14 at steps of 1e-6 and 1e-5, its contact surfaces
+    changing shape between the perturbed evaluations)."""
+    error = prediction_check(closed, steps=1, scale=setup.h)["one_step"]
+    if not error <= setup.max_one_step_error:
+        hint = ("; hydroelastic contact is not smooth at this scale, linearise on point contact"
+                if contact == "hydroelastic" else "")
+        raise LinearizationError(
+            f"the linear model of {setup.scenario!r} does not predict its one-period map: "
+            f"relative one-step error {error:.2g} for a {setup.h:g} perturbation, "
+            f"FullRobotSetup.max_one_step_error = {setup.max_one_step_error:g}{hint}")
 
 
 def axis_loop_transfer(opened: FullLinearModel | ReducedModel, axis: str) -> control.StateSpace:
