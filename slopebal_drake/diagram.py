@@ -43,7 +43,8 @@ from slopebal_drake.robot.board import (
     Sinusoid,
 )
 from slopebal_drake.robot.plant import PlantConfig, RobotOnBoard, build_robot_on_board
-from slopebal_drake.scenario import Scenario
+from slopebal_drake.robot.urdf_writer import TORSO_SHELL_CENTER, TORSO_SHELL_SIZE
+from slopebal_drake.scenario import Scenario, ScenarioError
 from slopebal_drake.sensors import SensorConfig, Sensors, add_sensors
 from slopebal_drake.sensors.ground_truth import SUMMARY_FIELDS
 from slopebal_drake.sensors.noise import SensorNoise
@@ -53,9 +54,10 @@ from slopebal_drake.systems.inclination_filter import FilterParams
 from slopebal_drake.systems.logic_terrain_estimator import EstimatorParams
 
 TORSO_BODY = "torso"
-# Collision box of the torso shell, in the torso frame [m] (only added for the impact).
-TORSO_BOX_SIZE = (0.14, 0.22, 0.30)
-TORSO_BOX_CENTER = (0.0, 0.0, -0.06)
+# Collision box of the torso shell, in the torso frame [m] (only added for the impact): the
+# shell the model draws (urdf_writer.TORSO_SHELL_*), so the bob strikes what the replay shows.
+TORSO_BOX_SIZE = TORSO_SHELL_SIZE
+TORSO_BOX_CENTER = TORSO_SHELL_CENTER
 # The tray on the waist, in the pelvis frame: in front of the torso, 0.11 m above the pelvis
 # origin. (Behind the torso, at x = -0.15 m, the bottle's weight moves the robot's resting COP to
 # x = -0.035 m, outside the firm-contact region (x- = -0.03 m): the estimator then stays gated and
@@ -257,10 +259,22 @@ def _add_torso_collision(plant, robot) -> None:
 
 
 def torso_strike_point(plant, robot, context, height: float, direction: str) -> np.ndarray:
-    """Point of the torso shell's front (or back) face at ``height`` above W's origin [m]."""
+    """Point of the torso shell's front (or back) face at ``height`` above W's origin [m].
+
+    Raises:
+        ScenarioError: ``height`` is not on the shell's face in this posture (the bob would
+            strike an edge, or nothing).
+    """
     X_WT = plant.EvalBodyPoseInWorld(context, plant.GetBodyByName(TORSO_BODY, robot))
     sign = 1.0 if direction == "front" else -1.0
-    face = X_WT.multiply(np.array(TORSO_BOX_CENTER) + [sign * TORSO_BOX_SIZE[0] / 2, 0, 0])
+    centre = np.array(TORSO_BOX_CENTER) + [sign * TORSO_BOX_SIZE[0] / 2, 0, 0]
+    face = X_WT.multiply(centre)
+    half = TORSO_BOX_SIZE[2] / 2
+    low, high = (X_WT.multiply(centre + [0, 0, dz])[2] for dz in (-half, half))
+    if not low <= height <= high:
+        raise ScenarioError(
+            f"impact.target_height_m = {height:g} m is off the torso shell's {direction} face, "
+            f"which spans {low:.3f} to {high:.3f} m above the soles in the standing posture")
     return np.array([face[0], face[1], height])
 
 

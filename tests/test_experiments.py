@@ -49,6 +49,46 @@ def impact_runs():
     return s, _both_variants(s)
 
 
+def test_the_bob_strikes_the_torso_shells_face_at_the_target_height():
+    """Experiment I's geometry: the bob's first contact is with the torso shell's front face, at
+    the scenario's target height, pushing horizontally (a vertical face, not an edge)."""
+    from pydrake.systems.analysis import Simulator
+
+    from slopebal_drake.experiments import impact_time
+
+    s = load_scenario("experiment_I")
+    loop = build_diagram(s)
+    plant = loop.plant
+    simulator = Simulator(loop.diagram)
+    simulator.Initialize()
+    context = plant.GetMyContextFromRoot(simulator.get_mutable_context())
+    t, contact = impact_time(s) - 0.005, None
+    while contact is None and t < impact_time(s) + 0.03:
+        t += 1e-3
+        simulator.AdvanceTo(t)
+        results = plant.get_contact_results_output_port().Eval(context)
+        for i in range(results.num_point_pair_contacts()):
+            info = results.point_pair_contact_info(i)
+            bodies = {plant.get_body(info.bodyA_index()).name(),
+                      plant.get_body(info.bodyB_index()).name()}
+            if bodies == {"torso", "impact_pendulum_bob"}:
+                contact = info
+    assert contact is not None, "the bob never touched the torso"
+    assert abs(contact.contact_point()[2] - s.impact.target_height_m) < 0.005, \
+        contact.contact_point()
+    n = contact.point_pair().nhat_BA_W
+    assert math.degrees(math.acos(abs(n[0]) / np.linalg.norm(n))) < 5.0, n  # along x
+
+
+def test_impact_off_the_torso_shell_is_a_named_error():
+    from slopebal_drake.scenario import ScenarioError
+
+    s = load_scenario("experiment_I")
+    s.impact.target_height_m = 0.94  # above the shell's top (0.92 m standing)
+    with pytest.raises(ScenarioError, match="impact.target_height_m = 0.94 m is off the torso"):
+        build_diagram(s)
+
+
 def test_controller_reads_only_sensors(slope_run):
     """The controller sub-diagram's inputs are the F/T, IMU and encoder outputs, nothing else."""
     _, loop, _ = slope_run

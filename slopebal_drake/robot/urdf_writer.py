@@ -118,6 +118,11 @@ WAIST_PITCH_LINK = Inertial(
     0.75398, (-0.0021, 0.0034, -0.0010), _diag(3.409e-4, 3.958e-4, 3.745e-4)
 )
 TORSO = Inertial(6.36172, (-0.0359, 0.0, 0.1176), _diag(3.409e-2, 3.012e-2, 2.530e-2, ixz=-7.56e-4))
+# The torso shell, a box in the torso frame (at the waist yaw joint) [m]: its visual, and the
+# collision geometry the impact pendulum strikes (slopebal_drake.diagram); 0.67-0.92 m above
+# the soles in the standing posture (the data sheet's shell top: 0.927 m at the zero pose).
+TORSO_SHELL_SIZE = (0.16, 0.22, 0.26)
+TORSO_SHELL_CENTER = (-0.03, 0.0, 0.12)
 
 SHOULDER_PITCH_LINK = Inertial(
     0.56782, (0.0100, -0.0387, 0.0002), _diag(7.834e-4, 6.340e-4, 1.008e-3, ixy=1.90e-4)
@@ -394,7 +399,7 @@ def build_tree(variant: str) -> _Tree:
     t.actuated("waist_roll", "pelvis", "waist_roll_link", ORIGIN["waist_roll"])
     t.link("waist_pitch_link", WAIST_PITCH_LINK, [Visual("sphere", (0.03,), rgba=_DARK)])
     t.actuated("waist_pitch", "waist_roll_link", "waist_pitch_link", ORIGIN["waist_pitch"])
-    t.link("torso", TORSO, [Visual("box", (0.16, 0.22, 0.26), (-0.03, 0.0, 0.12))])
+    t.link("torso", TORSO, [Visual("box", TORSO_SHELL_SIZE, TORSO_SHELL_CENTER)])
     t.actuated("waist_yaw", "waist_pitch_link", "torso", ORIGIN["waist_yaw"])
 
     for s in "lr":
