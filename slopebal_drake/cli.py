@@ -227,7 +227,7 @@ def _check_writable(out: Path) -> None:
         raise UsageError(f"argument --out: cannot write to {str(out)!r} ({e.strerror})") from None
 
 
-REPRODUCE = ("experiment_I", "experiment_I_0p8", "experiment_I_rigid", "experiment_II",
+REPRODUCE = ("experiment_I", "experiment_I_slow", "experiment_I_rigid", "experiment_II",
              "experiment_III")
 
 

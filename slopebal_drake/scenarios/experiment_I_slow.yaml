@@ -1,9 +1,10 @@
-# Experiment I with a slower impact: released at 18 deg, the bob arrives at 0.81 m/s.
-# At the paper's 1.15 m/s both variants fall on this robot (README); at 0.81 m/s the logic
-# variant recovers and always_update falls, the paper's contrast. Otherwise as experiment_I.yaml.
-# The same impact is run once per estimator mode.
-name: experiment_I_0p8
-description: "Experiment I at 0.81 m/s (release 18 deg): the speed at which the paper's contrast appears here"
+# Experiment I with a slower impact: released at 14.5 deg, the bob arrives at 0.64 m/s.
+# At the paper's 1.15 m/s both variants fall on this robot (README); at 0.64 m/s, between the
+# two variants' limits (impact_threshold study: always_update survives 0.577 m/s and falls at
+# 0.595, logic survives 0.703), the logic variant recovers and always_update falls, the paper's
+# contrast. Otherwise as experiment_I.yaml. The same impact is run once per estimator mode.
+name: experiment_I_slow
+description: "Experiment I at 0.64 m/s (release 14.5 deg): the speed at which the paper's contrast appears here"
 duration_s: 6.0
 seed: 1
 compare_estimator_modes: [logic, always_update]
@@ -11,7 +12,7 @@ impact:
   enabled: true
   mass_kg: 5.0
   length_m: 0.75
-  release_angle_deg: 18.0
+  release_angle_deg: 14.5
   impact_angle_deg: 5.0
   target_height_m: 0.80
   direction: front
