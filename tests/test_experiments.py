@@ -299,10 +299,11 @@ def test_experiment_I_hydroelastic_pads_show_the_papers_contrast(hydroelastic_im
 
 @pytest.mark.xfail(strict=True, reason=(
     "measured: at the paper's impact (1.15 m/s, experiment_I.yaml) the logic variant falls "
-    "backward 1.16 s after the strike (t = 2.54 s), its feet tilting 34 deg while the estimate "
-    "stays within 0.014 deg of flat (the gate closed 94 % of the time after the impact); it "
-    "survives up to 0.865-0.889 m/s, whatever the sagittal K_d (400-600) and B_d (120-240) "
-    "(README, impact threshold and impact_gains studies)"))
+    "backward 1.0 s after the strike (t = 2.39 s), its feet tilting 35 deg while the estimate "
+    "stays within 0.014 deg of flat (the gate closed 96 % of the time after the impact); it "
+    "survives up to 0.692-0.734 m/s, whatever the sagittal K_d (400-600) and B_d (120-240) "
+    "(README, impact threshold and impact_gains studies); the rigid robot variant recovers "
+    "at 1.15 m/s on point contact"))
 def test_experiment_I_logic_recovers_at_the_papers_impact():
     """Exp. I at the paper's 1.15 m/s: with the logic the robot recovers within 3 s."""
     s = load_scenario("experiment_I")

@@ -31,39 +31,40 @@ At the paper's 1.15 m/s **both** variants fall on the default (series-elastic) r
 logic variant's estimate stays within 0.02 deg of flat: it falls because the push is too strong
 for the balance control, not because of the estimate). The impact-threshold study
 (`slopebal sweep impact_threshold`, bisection on the speed at impact to 0.02 m/s, 6 s runs,
-point contact) measured:
+point contact; the bob strikes the torso shell's front face at 0.80 m) measured:
 
 | mode | largest speed survived | smallest speed that falls |
 |---|---|---|
-| logic (the paper) | 0.865 m/s | 0.883 m/s |
-| always_update (the paper's "without logic") | 0.739 m/s | 0.757 m/s |
-| none (flat assumption) | 0.865 m/s | 0.883 m/s |
-| imu_pi (ref. [8]) | 1.206 m/s | 1.224 m/s |
-| cop_integral (refs. [10], [11]) | 1.116 m/s | 1.134 m/s |
+| logic (the paper) | 0.703 m/s | 0.721 m/s |
+| always_update (the paper's "without logic") | 0.577 m/s | 0.595 m/s |
+| none (flat assumption) | 0.703 m/s | 0.721 m/s |
+| imu_pi (ref. [8]) | 0.973 m/s | 0.991 m/s |
+| cop_integral (refs. [10], [11]) | 0.883 m/s | 0.901 m/s |
 
 So the paper's mechanism (without the logic the robot takes the tilting feet for a slope and
-falls; with it, it recovers) shows between 0.757 and 0.865 m/s. `experiment_I_0p8` (0.81 m/s,
-18 deg release) runs it below.
+falls; with it, it recovers) shows between 0.595 and 0.703 m/s. `experiment_I_slow` (0.64 m/s,
+14.5 deg release) runs it below.
 
 Nor is it a matter of the admittance's sagittal gains: the `impact_gains` study repeats the
 bisection for logic and always_update at K_d^y = 400 / 600 N m/rad x B_d^y = 120 / 240
-N m s/rad; the logic variant's limit stays within 0.847-0.889 m/s, always_update's within
-0.650-0.734 m/s.
+N m s/rad; the logic variant's limit stays within 0.692-0.734 m/s, always_update's within
+0.509-0.580 m/s.
 
-On the hydroelastic foot pads (`impact_threshold_hydroelastic`) both limits are lower, the
-contrast again between them: logic survives 0.692 m/s, always_update 0.608 m/s (falls at
-0.622), so at 0.65 m/s on those pads logic recovers and always_update falls.
+On the hydroelastic foot pads (`impact_threshold_hydroelastic`) both limits are lower: logic
+survives 0.509 m/s, always_update 0.453 m/s (falls at 0.467), so between them on those pads
+the logic variant stands and always_update falls, though the logic variant takes 3.1-3.2 s to
+come back within 1 deg of its initial waist pitch (over the 3 s the issue asks).
 
 What sets the limit is where the robot stands when the bob arrives: the push drives the COM
-toward the heel edge, 6 cm behind the ankles, and the largest speed survived is about 18 s^-1
-times the distance from the resting COM to that edge for every mode but always_update
-(`python tools/impact_rest_margin.py`). The series-elastic robot rests with its COM 1.2 cm
-behind the ankles (its joints deflect under gravity; eq. (13) and the IK take it as rigid). On
-the rigid robot variant (`experiment_I_rigid`) the COM rests 0.1 cm behind them, and the paper's
-Experiment I is reproduced at the paper's 1.15 m/s: logic recovers, always_update falls
-(thresholds 1.494 and 1.114 m/s, the last rows below). The tables are read from the studies'
-results when they are present (`results/studies/<study>`, else the copies committed in
-`docs/studies/`)."""
+toward the heel edge, 6 cm behind the ankles, and the largest speed survived is about
+14.5 s^-1 times the distance from the resting COM to that edge for every mode but
+always_update (`python tools/impact_rest_margin.py`). The series-elastic robot rests with its
+COM 1.2 cm behind the ankles (its joints deflect under gravity; eq. (13) and the IK take it as
+rigid). On the rigid robot variant (`experiment_I_rigid`) the COM rests 0.1 cm behind them, and
+the paper's Experiment I is reproduced at the paper's 1.15 m/s on point contact: logic
+recovers, always_update falls (thresholds 1.241 and 0.917 m/s, the last rows below; on the
+hydroelastic pads both fall at 1.15 m/s). The tables are read from the studies' results when
+they are present (`results/studies/<study>`, else the copies committed in `docs/studies/`)."""
 
 THRESHOLD_TABLE = """import csv
 
@@ -131,9 +132,9 @@ def main():
              new_markdown_cell(IMPACT_THRESHOLDS),
              new_code_cell(THRESHOLD_TABLE),
              new_code_cell(
-                 'low = load_scenario("experiment_I_0p8")\n'
+                 'low = load_scenario("experiment_I_slow")\n'
                  "if TEST_MODE:\n    low.duration_s = 2.5\n"
-                 'OUT_LOW = OUT / "experiment_I_0p8"\n'
+                 'OUT_LOW = OUT / "experiment_I_slow"\n'
                  "metrics_low = run_scenario(low, OUT_LOW, progress=not TEST_MODE)\n"
                  "print(format_table(comparison_rows(metrics_low)))\n"
                  'path = OUT_LOW / "fig8_impact.png"\n'

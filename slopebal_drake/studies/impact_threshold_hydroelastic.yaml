@@ -1,7 +1,7 @@
 # Impact threshold on the hydroelastic foot pads (issue 4's "both contact models"): the
 # bisection of impact_threshold.yaml for logic and always_update, with the compliant pads
 # meeting the board instead of the sole-corner spheres. Experiment I is 1.15 m/s,
-# Experiment I_0p8 0.81 m/s (the logic variant falls there on these pads).
+# experiment_I_slow 0.64 m/s (the logic variant falls there on these pads).
 # Size: per mode 2 bracket runs + at most 7 midpoints (to 0.02 m/s), 6 simulated s each
 # (the hydroelastic closed loop runs at about a third of real time).
 name: impact_threshold_hydroelastic
