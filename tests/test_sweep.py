@@ -89,7 +89,9 @@ def worker_env(tmp_path, monkeypatch):
     ("name: x\nmonte_carlo: {parameters: [{path: seed, kind: uniform, low: 0.5, high: 0.5}]}",
      "integer field"),
     ("name: x\nset: {duration_s: abc}\nmonte_carlo: {parameters: [{path: seed}]}",
-     "set.duration_s must be a number"),
+     "setting 'duration_s': a number field (got the string 'abc')"),
+    ("name: x\nset: {duration_s: [1]}\nmonte_carlo: {parameters: [{path: seed}]}",
+     "set.duration_s must be a number or a string"),
     ("name: [1\n", "not valid YAML"),
 ])
 def test_bad_specs_are_one_line_errors_naming_the_field(text, field):
