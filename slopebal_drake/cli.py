@@ -127,6 +127,10 @@ def _apply_overrides(scenario, args):
         scenario.contact = args.contact
     try:
         validate(scenario)
+        if scenario.impact.enabled:  # the strike point needs the model: checked before a run
+            from slopebal_drake.diagram import impact_target_point
+
+            impact_target_point(scenario)
     except ScenarioError as e:
         raise UsageError(str(e)) from None
     return scenario

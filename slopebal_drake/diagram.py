@@ -278,6 +278,29 @@ def torso_strike_point(plant, robot, context, height: float, direction: str) -> 
     return np.array([face[0], face[1], height])
 
 
+def _plant_config(scenario: Scenario) -> PlantConfig:
+    return PlantConfig(
+        variant=scenario.robot_variant, contact=scenario.contact,
+        time_step=scenario.time_step_s, board_profile=board_profile_from_scenario(scenario),
+        posture=balanced_posture(),
+    )
+
+
+def impact_target_point(scenario: Scenario) -> np.ndarray:
+    """Where the impact's bob strikes the torso, in W [m]: the shell's face at the scenario's
+    target height, the robot in its standing posture.  The pendulum's pivot depends on it, so
+    the plant is built twice for an impact: once here to measure the torso, once with the
+    pendulum in place.  Also a check before a run (the CLI calls it).
+
+    Raises:
+        ScenarioError: the target height is off the shell's face.
+    """
+    im = scenario.impact
+    probe = build_robot_on_board(DiagramBuilder(), _plant_config(scenario))
+    ctx = probe.plant.CreateDefaultContext()
+    return torso_strike_point(probe.plant, probe.robot, ctx, im.target_height_m, im.direction)
+
+
 def build_diagram(scenario: Scenario, *, estimator_mode: str | None = None,
                   log_period: float = 5e-3, replay: bool = False,
                   break_admittance_tau: bool = False) -> ClosedLoop:
@@ -314,20 +337,11 @@ def build_diagram(scenario: Scenario, *, estimator_mode: str | None = None,
                 X_PelvisTray=X_PELVIS_TRAY,
             )
 
-    # The pendulum's pivot depends on where the torso is, so the plant is built twice when
-    # there is an impact: once to measure the torso, once with the pendulum at the right place.
-    config = PlantConfig(
-        variant=scenario.robot_variant, contact=scenario.contact,
-        time_step=scenario.time_step_s, board_profile=board_profile_from_scenario(scenario),
-        posture=balanced_posture(),
-    )
+    config = _plant_config(scenario)
     pendulum = None
     if scenario.impact.enabled:
         im = scenario.impact
-        probe = build_robot_on_board(DiagramBuilder(), config)
-        ctx = probe.plant.CreateDefaultContext()
-        target = torso_strike_point(probe.plant, probe.robot, ctx, im.target_height_m,
-                                    im.direction)
+        target = impact_target_point(scenario)
 
         def prefinalize_with_pendulum(plant, robot):
             prefinalize(plant, robot)

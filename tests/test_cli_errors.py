@@ -101,6 +101,15 @@ def test_bad_scenario_file(tmp_path, capsys, text, expected):
     assert not (tmp_path / "out").exists()
 
 
+def test_impact_off_the_torso_shell_is_one_line(tmp_path, capsys):
+    """A strike height inside the scenario's range but off the torso shell's face is found when
+    the diagram is built; it is still a one-line usage error naming the field."""
+    path = tmp_path / "high.yaml"
+    path.write_text("impact: {enabled: true, target_height_m: 0.94}\nduration_s: 1.5\n")
+    line = _usage_error(["run", path, "--out", tmp_path / "out", "--quiet"], capsys)
+    assert "impact.target_height_m = 0.94 m is off the torso shell's front face" in line
+
+
 def test_scenario_file_that_is_not_text(tmp_path, capsys):
     path = tmp_path / "binary.yaml"
     path.write_bytes(b"\xff\xfe\x00\x01")
