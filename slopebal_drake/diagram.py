@@ -54,10 +54,6 @@ from slopebal_drake.systems.inclination_filter import FilterParams
 from slopebal_drake.systems.logic_terrain_estimator import EstimatorParams
 
 TORSO_BODY = "torso"
-# Collision box of the torso shell, in the torso frame [m] (only added for the impact): the
-# shell the model draws (urdf_writer.TORSO_SHELL_*), so the bob strikes what the replay shows.
-TORSO_BOX_SIZE = TORSO_SHELL_SIZE
-TORSO_BOX_CENTER = TORSO_SHELL_CENTER
 # The tray on the waist, in the pelvis frame: in front of the torso, 0.11 m above the pelvis
 # origin. (Behind the torso, at x = -0.15 m, the bottle's weight moves the robot's resting COP to
 # x = -0.035 m, outside the firm-contact region (x- = -0.03 m): the estimator then stays gated and
@@ -249,13 +245,14 @@ CONTROLLER_CHANNELS = {
 
 
 def _add_torso_collision(plant, robot) -> None:
+    """The torso shell (the box the model draws) as collision geometry, for the impact."""
     torso = plant.GetBodyByName(TORSO_BODY, robot)
     proximity = ProximityProperties()
     proximity.AddProperty("material", "coulomb_friction", CoulombFriction(0.3, 0.3))
     proximity.AddProperty("material", "hunt_crossley_dissipation", 5.0)
     proximity.AddProperty("material", "relaxation_time", 0.01)
-    plant.RegisterCollisionGeometry(torso, RigidTransform(TORSO_BOX_CENTER), Box(*TORSO_BOX_SIZE),
-                                    "torso_shell", proximity)
+    plant.RegisterCollisionGeometry(torso, RigidTransform(TORSO_SHELL_CENTER),
+                                    Box(*TORSO_SHELL_SIZE), "torso_shell", proximity)
 
 
 def torso_strike_point(plant, robot, context, height: float, direction: str) -> np.ndarray:
@@ -267,9 +264,9 @@ def torso_strike_point(plant, robot, context, height: float, direction: str) -> 
     """
     X_WT = plant.EvalBodyPoseInWorld(context, plant.GetBodyByName(TORSO_BODY, robot))
     sign = 1.0 if direction == "front" else -1.0
-    centre = np.array(TORSO_BOX_CENTER) + [sign * TORSO_BOX_SIZE[0] / 2, 0, 0]
+    centre = np.array(TORSO_SHELL_CENTER) + [sign * TORSO_SHELL_SIZE[0] / 2, 0, 0]
     face = X_WT.multiply(centre)
-    half = TORSO_BOX_SIZE[2] / 2
+    half = TORSO_SHELL_SIZE[2] / 2
     low, high = (X_WT.multiply(centre + [0, 0, dz])[2] for dz in (-half, half))
     if not low <= height <= high:
         raise ScenarioError(

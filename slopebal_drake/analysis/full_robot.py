@@ -1381,10 +1381,16 @@ def firm_region_amplitude_limit(result: FullRobotLinearization, freqs_hz) -> lis
         (0 if the COP rests outside the region, the gate closed already; inf if the board
         does not move the COP at that frequency).
     """
+    freqs = np.asarray(freqs_hz, float)
+    return _amplitude_limits(result, freqs, board_tilt_linear(result, 2 * np.pi * freqs))
+
+
+def _amplitude_limits(result: FullRobotLinearization, freqs, H) -> list[dict]:
+    """:func:`firm_region_amplitude_limit` from the already computed :func:`board_tilt_linear`
+    ``H`` at ``freqs`` [Hz]."""
     x_minus, x_plus = result.closed.map.loop.scenario.controller.cop_region[:2]
     x_eq = float(result.equilibrium.p_cop[0])
-    freqs = np.asarray(freqs_hz, float)
-    gain = np.abs(board_tilt_linear(result, 2 * np.pi * freqs)[:, 1])
+    gain = np.abs(np.asarray(H)[:, 1])
     room = max(0.0, min(x_eq - x_minus, x_plus - x_eq))  # 0: the COP rests outside
     return [{"f_hz": float(f), "x_cop_gain_m_per_rad": float(g), "x_cop_eq_m": x_eq,
              "region_m": [float(x_minus), float(x_plus)],
@@ -1419,8 +1425,8 @@ def board_tilt_response(result: FullRobotLinearization, freqs_hz, *, amplitude_d
     eq = result.equilibrium
     outputs = TILT_OUTPUTS
     a = math.radians(amplitude_deg)
-    limits = firm_region_amplitude_limit(result, freqs_hz)
     H_all = board_tilt_linear(result, [2 * math.pi * f for f in freqs_hz])
+    limits = _amplitude_limits(result, freqs_hz, H_all)
     rows = []
     for f, Hf, limit in zip(freqs_hz, H_all, limits, strict=True):
         w = 2 * math.pi * f
