@@ -101,9 +101,8 @@ def resolve_experiment(name: str) -> Experiment:
             raise UsageError(f"argument NAME: {e}") from None
         return Experiment(scenario.name, scenario.description or "a scenario",
                           _scenario_arguments, lambda args: _run_scenario(scenario, args))
-    choices = ", ".join([*EXPERIMENTS, *builtin_scenarios()])
     raise UsageError(
-        f"argument NAME: unknown experiment {name!r} (choose from {choices}, or give a "
+        f"argument NAME: unknown experiment {name!r} (choose from {_run_names()}, or give a "
         "scenario .yaml path)"
     )
 
@@ -197,13 +196,38 @@ def command(name: str, help: str, configure: Callable[[argparse.ArgumentParser],
 
 
 def _configure_run(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("name", metavar="NAME_OR_YAML",
+    # NAME is optional and -h is our own flag so that `run --help` prints this parser's help and
+    # `run NAME --help` the experiment's (whose options only exist once NAME is known).
+    parser.add_argument("name", metavar="NAME_OR_YAML", nargs="?",
                         help="stand, a shipped scenario (experiment_I, experiment_II, "
                              "experiment_III, ...) or a scenario .yaml path")
+    parser.add_argument("-h", "--help", action="store_true",
+                        help="show this help (with NAME: that experiment's options) and exit")
+    # --out is declared here too, so that `run --out DIR NAME` does not take DIR for NAME.
+    parser.add_argument("--out", metavar="DIR", help="output folder (required with NAME)")
+    parser.usage = "%(prog)s [-h] NAME_OR_YAML --out DIR [NAME's options]"
+    parser.set_defaults(run_parser=parser)
+
+
+def _run_names() -> str:
+    from slopebal_drake.scenario import builtin_scenarios
+
+    return ", ".join([*EXPERIMENTS, *builtin_scenarios()])
 
 
 @command("run", "run one experiment by name and write its outputs into --out", _configure_run)
 def _main_run(args: argparse.Namespace, rest: list[str]) -> int:
+    if args.name is None:
+        if not args.help:
+            raise UsageError("the following arguments are required: NAME_OR_YAML")
+        args.run_parser.print_help()
+        print(f"\nNAME_OR_YAML is one of: {_run_names()}; or a scenario .yaml path.\n"
+              "`slopebal run NAME --help` lists NAME's options.")
+        return 0
+    if args.out is not None:
+        rest = ["--out", args.out, *rest]
+    if args.help:
+        rest = [*rest, "--help"]
     exp = resolve_experiment(args.name)
     parser = _Parser(prog=f"slopebal run {exp.name}", description=exp.help)
     parser.add_argument("--out", required=True, metavar="DIR", help="output folder")
@@ -359,10 +383,15 @@ def _main_bench(args: argparse.Namespace, rest: list[str]) -> int:
     return 1 if errors else 0
 
 
+def _study_names() -> str:
+    from slopebal_drake.sweep import builtin_studies
+
+    return ", ".join(builtin_studies())
+
+
 def _configure_sweep(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("spec", metavar="SPEC",
-                        help="a study spec .yaml, or a shipped one (envelope, impact_threshold, "
-                             "robustness and their *_ci versions)")
+                        help="a study spec .yaml, or a shipped one (" + _study_names() + ")")
     parser.add_argument("--out", required=True, metavar="DIR", help="output folder")
     parser.add_argument("--workers", type=int, default=2,
                         help="local worker processes (2); ignored with --scheduler")
@@ -405,7 +434,9 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
     for cmd in COMMANDS.values():
-        cmd.configure(sub.add_parser(cmd.name, help=cmd.help, add_help=False))
+        # `run` declares its own -h (see _configure_run); the others get argparse's.
+        cmd.configure(sub.add_parser(cmd.name, help=cmd.help, description=cmd.help,
+                                     add_help=cmd.name != "run"))
     return parser
 
 

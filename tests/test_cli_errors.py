@@ -151,6 +151,7 @@ BAD_ARGUMENTS = [
     ("unknown_option", lambda d: ["run", "flat_balance", "--out", d / "o", "--bogus"],
      ["--bogus"]),
     ("no_command", lambda d: [], ["COMMAND"]),
+    ("run_without_name", lambda d: ["run", "--out", d / "o"], ["NAME_OR_YAML"]),
     ("unknown_command", lambda d: ["fly"], ["fly"]),
     ("reproduce_scale_zero",
      lambda d: ["reproduce", "--out", d / "o", "--duration-scale", "0"],

@@ -1,0 +1,55 @@
+"""The command line's help: every command answers ``--help`` with its options and exit 0.
+
+(Bad input through the command line is ``tests/test_cli_errors.py``.)
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from slopebal_drake import cli
+from slopebal_drake.scenario import builtin_scenarios
+from slopebal_drake.sweep import builtin_studies
+
+
+def _help(argv, capsys) -> str:
+    """The text ``slopebal ARGV`` prints, asserting it exits with status 0."""
+    try:
+        status = cli.main(argv)
+    except SystemExit as e:  # argparse's own -h exits
+        status = e.code
+    out = capsys.readouterr()
+    assert status == 0, out.err
+    assert out.err == ""
+    return out.out
+
+
+@pytest.mark.parametrize("name", ["reproduce", "margins", "bench", "sweep"])
+@pytest.mark.parametrize("flag", ["-h", "--help"])
+def test_command_help_lists_its_options(name, flag, capsys):
+    text = _help([name, flag], capsys)
+    assert text.startswith(f"usage: slopebal {name}")
+    assert "--out DIR" in text
+
+
+def test_run_help_without_a_name_lists_every_runnable_name(capsys):
+    text = _help(["run", "--help"], capsys)
+    assert text.startswith("usage: slopebal run")
+    for name in ["stand", *builtin_scenarios()]:
+        assert name in text, name
+
+
+@pytest.mark.parametrize("argv", [["run", "experiment_I", "--help"],
+                                  ["run", "--help", "experiment_I"],
+                                  ["run", "experiment_I", "--out", "somewhere", "-h"]])
+def test_run_help_with_a_name_lists_that_experiments_options(argv, capsys):
+    text = _help(argv, capsys)
+    assert text.startswith("usage: slopebal run experiment_I")
+    for option in ("--out DIR", "--duration", "--contact", "--html"):
+        assert option in text, option
+
+
+def test_sweep_help_names_every_shipped_study(capsys):
+    text = " ".join(_help(["sweep", "--help"], capsys).split())  # argparse wraps lines
+    for name in builtin_studies():
+        assert name in text, name
