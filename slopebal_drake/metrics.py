@@ -137,7 +137,12 @@ def impact_metrics(log: dict, t_impact: float, fell: bool) -> dict:
     ``max_alpha_est_error_deg`` is the largest |alpha_est| (the truth is the flat board, 0),
     ``max_foot_tilt_deg`` the largest true sole tilt relative to the board, and
     ``recovery_time_s`` the time after the impact from which the waist pitch stays within 1 deg
-    of its value just before the impact (``None`` if never, or if the robot fell).
+    of its value just before the impact (``None`` if never, or if the robot fell), and
+    ``final_waist_pitch_offset_deg`` the waist pitch over the log's last 0.2 s minus that value
+    (``None`` if the robot fell or the log ends before the impact): where the robot settled.
+    After the strike the bob hangs against the torso (it touches the standing robot 5 deg from
+    its vertical) and the compliant robot yields to that lean, so the offset is not 0, and the
+    1 deg band of ``recovery_time_s`` is measured from a posture the robot no longer returns to.
     """
     t = log["t"]
     pitch = log["pelvis_rpy"][1]
@@ -147,11 +152,15 @@ def impact_metrics(log: dict, t_impact: float, fell: bool) -> dict:
     reference = float(np.mean(pitch[before]))
     rec = None if fell else recovery_time(t, pitch, t_impact, reference, math.radians(1.0))
     error = log["alpha_est"] - log["board_angles"]
+    offset = None
+    if not fell and t[-1] >= t_impact:
+        offset = float((np.mean(pitch[t >= t[-1] - 0.2]) - reference) * DEG)
     return {
         "fell": bool(fell),
         "max_foot_tilt_deg": float(np.max(np.abs(log["foot_tilt"])) * DEG),
         "max_alpha_est_error_deg": float(np.max(np.abs(error)) * DEG),
         "recovery_time_s": rec,
+        "final_waist_pitch_offset_deg": offset,
         "gate_closed_fraction_after_impact": (
             float(1.0 - np.mean(log["gate"][0][t >= t_impact])) if (t >= t_impact).any()
             else None

@@ -1,20 +1,48 @@
-"""How plastic Experiment I's strike is: the bob's speed and the robot's COM velocity around it.
+"""How Experiment I's bob pushes the robot: the strike, the follow-through, and the lean after.
 
 ``python tools/impact_momentum.py [SCENARIO]`` (default ``experiment_I``) simulates the
-scenario's closed loop (logic estimator, point contact) from 20 ms before the computed impact
-time to 80 ms after it and prints, every 6 ms, the bob's speed (pendulum rate times length) and
-the robot's COM velocity along x, then the impulse the bob received and the momentum the robot
-gained.  Ground truth from the simulator: an evaluation, never a controller input.
+scenario's closed loop (logic estimator, its contact model) from 20 ms before the computed
+impact time to the end of the scenario (or until the robot falls) and prints:
+
+* the strike, every 6 ms for 80 ms: the bob's speed (pendulum rate times length) and the robot's
+  COM velocity along x;
+* the follow-through: the impulse the bob has delivered to the robot (the bob-torso contact
+  force, integrated at 1 ms), and whether the two still touch, at a few times after the impact;
+* the lean: if the bob still rests against the torso at the end, the force it presses with,
+  beside the static value ``m g sin(phi)``. The bob hangs 5 deg from the vertical when it
+  touches the standing robot, so once it has stopped it leans on the torso until it is removed.
+
+Ground truth from the simulator: an evaluation, never a controller input.
 """
 
+import math
 import sys
 
-import numpy as np
 from pydrake.systems.analysis import Simulator
 
 from slopebal_drake.diagram import build_diagram
 from slopebal_drake.experiments import impact_time
+from slopebal_drake.run import FALL_DROP_M, FALL_TILT_RAD
 from slopebal_drake.scenario import load_scenario
+
+GRAVITY = 9.81
+STRIKE_WINDOW_S = 0.08
+REPORT_AFTER_S = (0.015, 0.05, 0.1, 0.2, 0.3, 0.5, 1.0, 2.0, 3.0, 4.0)
+
+
+def bob_force_on_robot_x(plant, context, bob_index) -> tuple[float, bool]:
+    """The x force [N] (W) the bob exerts on the robot, and whether they touch."""
+    results = plant.get_contact_results_output_port().Eval(context)
+    fx, touching = 0.0, False
+    for i in range(results.num_point_pair_contacts()):
+        info = results.point_pair_contact_info(i)
+        if bob_index in (info.bodyA_index(), info.bodyB_index()):
+            f_Bc = info.contact_force()  # on body B, in W
+            fx += -f_Bc[0] if info.bodyB_index() == bob_index else f_Bc[0]
+            touching = True
+    # Only point pairs: the bob's sphere and the torso's shell have no hydroelastic properties,
+    # so even in a hydroelastic scenario their contact is a point pair.
+    return fx, touching
 
 
 def main(name: str = "experiment_I") -> int:
@@ -25,20 +53,55 @@ def main(name: str = "experiment_I") -> int:
     simulator.Initialize()
     context = plant.GetMyContextFromRoot(simulator.get_mutable_context())
     joint = plant.GetJointByName("impact_pendulum_joint")
+    bob = plant.GetBodyByName("impact_pendulum_bob").index()
     t_impact = impact_time(s)
-    rows = []
-    for t in np.arange(t_impact - 0.02, t_impact + 0.08, 0.002):
+    dt = 0.001
+    strike, marks = [], []
+    impulse, t, first_touch, separated = 0.0, t_impact - 0.02, None, None
+    simulator.AdvanceTo(t)
+    pelvis = plant.GetBodyByName("pelvis", robot)
+    z0 = plant.EvalBodyPoseInWorld(context, pelvis).translation()[2]
+    pending = list(REPORT_AFTER_S)
+    while t < s.duration_s - 1e-9:
+        t += dt
         simulator.AdvanceTo(t)
-        v_com = plant.CalcCenterOfMassTranslationalVelocityInWorld(context, [robot])
-        rows.append((t, joint.get_angular_rate(context) * s.impact.length_m, v_com[0]))
-    for t, v_bob, v_x in rows[::3]:
-        print(f"t = {t:.3f} s  bob speed {abs(v_bob):.3f} m/s  robot COM v_x {v_x:+.4f} m/s")
-    mass = plant.CalcTotalMass(context, [robot])
-    (_, v0, c0), (_, v1, c1) = rows[0], rows[-1]
-    v_contact = max(abs(v) for _, v, _ in rows)  # the bob is fastest at the contact
-    print(f"bob speed at contact {v_contact:.3f} m/s (m v = {s.impact.mass_kg * v_contact:.2f} "
-          f"N s); impulse on the bob over the window {s.impact.mass_kg * (abs(v0) - abs(v1)):.2f}"
-          f" N s; robot ({mass:.1f} kg) momentum change {mass * (c1 - c0):+.2f} N s")
+        fx, touching = bob_force_on_robot_x(plant, context, bob)
+        impulse += fx * dt
+        if touching and first_touch is None:
+            first_touch = t
+        if first_touch is not None and not touching and separated is None:
+            separated = t
+        if touching:
+            separated = None  # it touched again
+        v_com = plant.CalcCenterOfMassTranslationalVelocityInWorld(context, [robot])[0]
+        if t <= t_impact + STRIKE_WINDOW_S:
+            strike.append((t, joint.get_angular_rate(context) * s.impact.length_m, v_com))
+        if pending and first_touch is not None and t >= first_touch + pending[0]:
+            marks.append((t - first_touch, impulse, touching, v_com))
+            pending.pop(0)
+        X_WP = plant.EvalBodyPoseInWorld(context, pelvis)
+        if (X_WP.translation()[2] < z0 - FALL_DROP_M
+                or math.acos(min(1.0, X_WP.rotation().matrix()[2, 2])) > FALL_TILT_RAD):
+            print(f"(the robot fell; stopped at t = {t:.2f} s)")
+            break
+    print(f"{name}: strike (bob speed from the pendulum's rate, robot COM velocity)")
+    for tk, v_bob, v_x in strike[::6]:
+        print(f"  t = {tk:.3f} s  bob speed {abs(v_bob):.3f} m/s  robot COM v_x {v_x:+.4f} m/s")
+    v_contact = max(abs(v) for _, v, _ in strike)  # the bob is fastest at the contact
+    print(f"bob's momentum at contact {s.impact.mass_kg * v_contact:.2f} N s "
+          f"({v_contact:.3f} m/s); first contact at t = {first_touch:.4f} s")
+    print("follow-through (impulse on the robot from the contact force, W x):")
+    for after, j, touching, v_x in marks:
+        print(f"  {after:5.3f} s after contact: {j:+.2f} N s, "
+              f"{'touching' if touching else 'apart   '}  robot COM v_x {v_x:+.3f} m/s")
+    fx, touching = bob_force_on_robot_x(plant, context, bob)
+    phi = joint.get_angle(context)
+    if touching:
+        print(f"at t = {t:.2f} s the bob leans on the torso: {abs(fx):.2f} N "
+              f"(static m g sin(phi) = {s.impact.mass_kg * GRAVITY * math.sin(phi):.2f} N at "
+              f"phi = {math.degrees(phi):.2f} deg)")
+    else:
+        print(f"at t = {t:.2f} s the bob is off the torso (phi = {math.degrees(phi):.2f} deg)")
     return 0
 
 

@@ -1,0 +1,58 @@
+"""Experiment I's recovery metrics on synthetic logs whose answers follow from their definitions
+(``slopebal_drake.metrics``): the recovery band is 1 deg around the pitch before the impact, and
+the settled offset is the last 0.2 s's mean minus that pitch."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from slopebal_drake import metrics as mt
+
+T_IMPACT = 1.0
+
+
+def _log(pitch_deg: np.ndarray, t: np.ndarray) -> dict:
+    n = t.size
+    pitch = np.radians(pitch_deg)
+    return {"t": t, "pelvis_rpy": np.vstack([np.zeros(n), pitch, np.zeros(n)]),
+            "foot_tilt": np.zeros((2, n)), "alpha_est": np.zeros((2, n)),
+            "board_angles": np.zeros((2, n)), "gate": np.ones((1, n))}
+
+
+def _step_response(offset_deg: float, tau_s: float = 0.3) -> tuple[np.ndarray, np.ndarray]:
+    """Pitch -1.4 deg, then a 3 deg kick at the impact decaying to ``-1.4 + offset``."""
+    t = np.arange(0.0, 6.0, 0.005)
+    after = t > T_IMPACT + 1e-9  # the samples up to the impact are the reference's
+    decay = np.exp(-(t - T_IMPACT) / tau_s)
+    pitch = -1.4 + np.where(after, offset_deg * (1.0 - decay) - 3.0 * decay, 0.0)
+    return t, pitch
+
+
+def test_recovery_time_is_when_the_pitch_last_enters_the_1_deg_band():
+    t, pitch = _step_response(0.0, tau_s=0.3)
+    m = mt.impact_metrics(_log(pitch, t), T_IMPACT, fell=False)
+    # 3 exp(-s / 0.3) = 1  =>  s = 0.3 ln 3, to the 5 ms sample after it
+    assert m["recovery_time_s"] == pytest.approx(0.3 * math.log(3.0), abs=0.006)
+
+
+def test_settled_offset_is_where_the_pitch_ends_relative_to_before_the_impact():
+    t, pitch = _step_response(-0.9)
+    m = mt.impact_metrics(_log(pitch, t), T_IMPACT, fell=False)
+    assert m["final_waist_pitch_offset_deg"] == pytest.approx(-0.9, abs=1e-6)
+
+
+def test_an_offset_near_the_band_edge_delays_the_recovery():
+    """Settling 0.9 deg away, the deviation is -0.9 - 2.1 exp(-s / tau): it stays within 1 deg
+    after tau ln(2.1 / 0.1), against tau ln 3 when the pitch settles where it started."""
+    t, pitch = _step_response(-0.9, tau_s=0.3)
+    m = mt.impact_metrics(_log(pitch, t), T_IMPACT, fell=False)
+    assert m["recovery_time_s"] == pytest.approx(0.3 * math.log(2.1 / 0.1), abs=0.006)
+
+
+def test_a_fall_has_no_recovery_and_no_settled_offset():
+    t, pitch = _step_response(-0.9)
+    m = mt.impact_metrics(_log(pitch, t), T_IMPACT, fell=True)
+    assert m["recovery_time_s"] is None and m["final_waist_pitch_offset_deg"] is None
