@@ -275,6 +275,15 @@ def torso_strike_point(plant, robot, context, height: float, direction: str) -> 
     return np.array([face[0], face[1], height])
 
 
+def _catch_time(im) -> float:
+    """When the bob is taken back [s]: ``catch_delay_s`` after the computed impact, or never."""
+    if not im.catch:
+        return math.inf
+    return (im.release_time_s + props.pendulum_swing_time(im.length_m, im.release_angle_deg,
+                                                          im.impact_angle_deg)
+            + im.catch_delay_s)
+
+
 def _plant_config(scenario: Scenario) -> PlantConfig:
     return PlantConfig(
         variant=scenario.robot_variant, contact=scenario.contact,
@@ -368,7 +377,8 @@ def build_diagram(scenario: Scenario, *, estimator_mode: str | None = None,
         joint.set_default_angle(math.radians(im.release_angle_deg))
         hold = builder.AddNamedSystem(
             "pendulum_hold",
-            props.PendulumHold(im.mass_kg, im.length_m, im.release_angle_deg, im.release_time_s),
+            props.PendulumHold(im.mass_kg, im.length_m, im.release_angle_deg, im.release_time_s,
+                               catch_time=_catch_time(im)),
         )
         instance = plant.GetModelInstanceByName("impact_pendulum")
         builder.Connect(plant.get_state_output_port(instance), hold.get_input_port())

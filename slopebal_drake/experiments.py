@@ -134,23 +134,13 @@ def _mode_metrics(kind: str, s: Scenario, result: RunResult, loop) -> dict:
 
 
 def impact_time(s: Scenario) -> float:
-    """Time [s] the bob reaches the impact angle: the release time plus the swing time.
-
-    The swing of the frictionless pendulum from the release to the impact angle is integrated
-    numerically (semi-implicit Euler, 0.1 ms).
-    """
-    import math
-
-    from slopebal_drake.props import GRAVITY
+    """Time [s] the bob reaches the impact angle: the release time plus the swing time
+    (:func:`slopebal_drake.props.pendulum_swing_time`)."""
+    from slopebal_drake.props import pendulum_swing_time
 
     im = s.impact
-    # Time for the bob to swing from the release angle to the impact angle (numerically).
-    phi, w, t, dt = math.radians(im.release_angle_deg), 0.0, 0.0, 1e-4
-    while phi > math.radians(im.impact_angle_deg) and t < 5.0:
-        w += -GRAVITY / im.length_m * math.sin(phi) * dt
-        phi += w * dt
-        t += dt
-    return im.release_time_s + t
+    return im.release_time_s + pendulum_swing_time(im.length_m, im.release_angle_deg,
+                                                   im.impact_angle_deg)
 
 
 def summarise(kind: str, per_mode: dict, s: Scenario, results: dict) -> dict:

@@ -144,8 +144,22 @@ def _fixed_frame(plant, name, parent_frame, X_PF):
     return FixedOffsetFrame(name, parent_frame, X_PF)
 
 
+def pendulum_swing_time(length: float, release_angle_deg: float, impact_angle_deg: float) -> float:
+    """Time [s] a frictionless pendulum of ``length`` [m] released from rest at
+    ``release_angle_deg`` takes to reach ``impact_angle_deg`` (both from the vertical).
+
+    Integrated numerically (semi-implicit Euler, 0.1 ms; at most 5 s).
+    """
+    phi, w, t, dt = math.radians(release_angle_deg), 0.0, 0.0, 1e-4
+    while phi > math.radians(impact_angle_deg) and t < 5.0:
+        w += -GRAVITY / length * math.sin(phi) * dt
+        phi += w * dt
+        t += dt
+    return t
+
+
 class PendulumHold(LeafSystem):
-    """Holds the impact pendulum at its release angle, then lets it go.
+    """Holds the impact pendulum at its release angle, lets it go, and optionally takes it back.
 
     .. pydrake_system::
 
@@ -158,21 +172,24 @@ class PendulumHold(LeafSystem):
     Ports:
         pendulum_state: ``[phi, phi_dot]`` (2,) [rad, rad/s] of the pendulum joint.
         tau: joint torque (1,) [N m]: ``m g L sin(phi) + k_p (phi_0 - phi) - k_d phi_dot``
-            before ``release_time``, exactly 0 afterwards.
+            before ``release_time`` and from ``catch_time`` on (the experimenter takes the bob
+            back to its release angle, off the robot), exactly 0 in between.
     """
 
     def __init__(self, mass: float, length: float, release_angle_deg: float,
-                 release_time: float, kp: float = 400.0, kd: float = 40.0):
+                 release_time: float, kp: float = 400.0, kd: float = 40.0,
+                 catch_time: float = math.inf):
         super().__init__()
         self._m, self._L = mass, length
         self._phi0 = math.radians(release_angle_deg)
         self._t_release = release_time
+        self._t_catch = catch_time
         self._kp, self._kd = kp, kd
         self._state = self.DeclareVectorInputPort("pendulum_state", 2)
         self.DeclareVectorOutputPort("tau", BasicVector(1), self._calc)
 
     def _calc(self, context, output):
-        if context.get_time() >= self._t_release:
+        if self._t_release <= context.get_time() < self._t_catch:
             output.SetAtIndex(0, 0.0)
             return
         phi, phidot = self._state.Eval(context)

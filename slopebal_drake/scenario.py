@@ -90,6 +90,11 @@ class ImpactScenario:
     target_height_m: float = 0.80  # strike point above the sole plane [m]
     direction: str = "front"  # "front": pushes the robot backward; "back": forward
     release_time_s: float = 1.0  # [s]
+    # The bob touches the standing robot impact_angle_deg from its vertical, so after the strike
+    # it hangs against the torso.  catch: the experimenter takes it back to the release angle
+    # catch_delay_s after the (computed) impact time, so it no longer leans on the robot.
+    catch: bool = False
+    catch_delay_s: float = 0.5  # [s]
 
 
 @dataclass
@@ -424,6 +429,7 @@ def validate(s: Scenario) -> None:
         )
     _choice("impact.direction", im.direction, ("front", "back"))
     _non_negative("impact.release_time_s", im.release_time_s)
+    _positive("impact.catch_delay_s", im.catch_delay_s)
 
     bo = s.bottle
     _positive("bottle.mass_kg", bo.mass_kg)

@@ -30,6 +30,8 @@ BAD_SCENARIOS = [
     ("zero_period", "controller: {period_s: 0}\n", ["controller.period_s", "> 0"]),
     ("zero_time_step", "time_step_s: 0\n", ["time_step_s", "> 0"]),
     ("zero_impact_mass", "impact: {mass_kg: 0}\n", ["impact.mass_kg", "> 0"]),
+    ("zero_catch_delay", "impact: {catch: true, catch_delay_s: 0}\n",
+     ["impact.catch_delay_s", "> 0"]),
     ("negative_bottle_mass", "bottle: {mass_kg: -0.5}\n", ["bottle.mass_kg", "> 0"]),
     ("Kd_ge_Ks_given", "controller: {K_s: [300, 300], K_d: [300, 200]}\n",
      ["controller.K_d[0]", "< controller.K_s[0] = 300"]),

@@ -222,6 +222,28 @@ def test_experiment_I_always_update_takes_tilt_for_slope_and_falls(impact_runs):
     assert r.fell
 
 
+@pytest.fixture(scope="module")
+def caught_impact_run():
+    s = _short("experiment_I_slow", 4.2)
+    s.impact.catch = True  # the bob is taken back 0.5 s after the strike
+    return s, simulate(build_diagram(s, estimator_mode="logic"), s.duration_s, progress=False)
+
+
+def test_experiment_I_robot_yields_to_the_bob_leaning_on_it(impact_runs, caught_impact_run):
+    """Exp. I (0.64 m/s): the bob touches the standing robot 5 deg from its vertical, so after
+    the strike it hangs against the torso (m g sin 3-5 deg ~ 2.6-4.3 N at 0.8 m: 2-3.4 N m) and
+    the compliant robot leans back under it (through K_d^y - m g l ~ 236 N m/rad: 0.5-0.8 deg);
+    taken away 0.5 s after the strike, the robot returns to where it stood (within 0.3 deg)."""
+    s, runs = impact_runs
+    hanging = mt.impact_metrics(runs["logic"].logs, _impact_time(s), runs["logic"].fell)
+    s_c, caught = caught_impact_run
+    assert s_c.impact.catch and not s.impact.catch
+    freed = mt.impact_metrics(caught.logs, _impact_time(s_c), caught.fell)
+    assert not caught.fell
+    assert hanging["final_waist_pitch_offset_deg"] < -0.5
+    assert abs(freed["final_waist_pitch_offset_deg"]) < 0.3
+
+
 def _both_variants(s):
     """The scenario run once with the logic estimator and once with always_update."""
     return {mode: simulate(build_diagram(s, estimator_mode=mode), s.duration_s, progress=False)
