@@ -321,6 +321,20 @@ def test_experiment_I_hydroelastic_pads_show_the_papers_contrast(hydroelastic_im
     _assert_the_papers_contrast(s, runs)
 
 
+@pytest.mark.slow
+def test_experiment_I_hydroelastic_pads_show_the_papers_contrast_with_the_bob_taken_away():
+    """Exp. I on the pads at 0.525 m/s with the bob taken back 0.5 s after the strike (between
+    the variants' limits with the catch, 0.509 and 0.538 m/s in impact_threshold_caught): the
+    full contrast, recovery within 3 s included; with the bob left hanging it is the xfail
+    above."""
+    s = load_scenario("experiment_I")
+    set_scenario_value(s, "contact", "hydroelastic")
+    set_scenario_value(s, "impact_speed_m_s", 0.525)
+    s.impact.catch = True
+    s.duration_s = 5.0
+    _assert_the_papers_contrast(s, _both_variants(s))
+
+
 @pytest.mark.xfail(strict=True, reason=(
     "measured: at the paper's impact (1.15 m/s, experiment_I.yaml) the logic variant falls "
     "backward 1.0 s after the strike (t = 2.39 s), its feet tilting 35 deg while the estimate "
