@@ -55,6 +55,14 @@ survives 0.509 m/s, always_update 0.453 m/s (falls at 0.467), so between them on
 the logic variant stands and always_update falls, though the logic variant takes 3.1-3.2 s to
 come back within 1 deg of its initial waist pitch (over the 3 s the issue asks).
 
+After the strike the bob hangs against the torso (it touches the standing robot 5 deg from its
+vertical) and the compliant robot yields to it: it settles about 0.9 deg behind its initial waist
+pitch (`final_waist_pitch_offset_deg`), which is why the recoveries above take so long. With the
+bob taken back 0.5 s after the strike (`impact: {catch: true}`; the `impact_threshold_caught`
+study) the logic's limit on point contact is unchanged (0.703 m/s), always_update's rises to
+0.613 m/s, the pads' limits to 0.538 (logic) and 0.495 m/s (always_update), and every logic
+recovery takes less than 3 s (on the pads at 0.525 m/s: 1.54 s, while always_update falls).
+
 What sets the limit is where the robot stands when the bob arrives: the push drives the COM
 toward the heel edge, 6 cm behind the ankles, and the largest speed survived is about
 14.5 s^-1 times the distance from the resting COM to that edge for every mode but
@@ -68,7 +76,8 @@ they are present (`results/studies/<study>`, else the copies committed in `docs/
 
 THRESHOLD_TABLE = """import csv
 
-for study in ("impact_threshold", "impact_gains", "impact_threshold_hydroelastic"):
+for study in ("impact_threshold", "impact_gains", "impact_threshold_hydroelastic",
+              "impact_threshold_caught"):
     for root in (Path("../results/studies"), Path("../docs/studies")):
         table = root / study / "thresholds.csv"
         if table.is_file():
