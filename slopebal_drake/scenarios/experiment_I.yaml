@@ -15,6 +15,10 @@ impact:
   target_height_m: 0.80
   direction: front
   release_time_s: 1.0
+  # The bob touches the standing robot 5 deg from its vertical, so after the strike it hangs
+  # against the torso (and the robot yields to it). catch: true takes it back to its release
+  # angle catch_delay_s after the strike (the impact_threshold_caught study).
+  catch: false
 # Controller: the paper's stiff-robot admittance (eq. 13) with a stiffer sagittal virtual spring
 # and damper (K_d^y = 400 N m/rad, B_d^y = 120 N m s/rad, damping ratio about 0.96 with
 # I = 9.8 kg m^2, the paper's being 0.76). With the paper's printed combination (eq. 12,

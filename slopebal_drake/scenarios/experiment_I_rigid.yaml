@@ -19,6 +19,10 @@ impact:
   target_height_m: 0.80
   direction: front
   release_time_s: 1.0
+  # The bob touches the standing robot 5 deg from its vertical, so after the strike it hangs
+  # against the torso (and the robot yields to it). catch: true takes it back to its release
+  # angle catch_delay_s after the strike (the impact_threshold_caught study).
+  catch: false
 # Controller: the experiments' configuration (eq. 13, see experiment_I.yaml).
 controller:
   compliant: false
