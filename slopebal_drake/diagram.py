@@ -418,6 +418,14 @@ def build_diagram(scenario: Scenario, *, estimator_mode: str | None = None,
     loggers["ground_truth"] = LogVectorOutput(
         sensors.ground_truth.GetOutputPort("summary"), builder, log_period)
     loggers["evaluation"] = LogVectorOutput(evaluation.get_output_port(), builder, log_period)
+    if pendulum is not None:  # how hard the bob pushes (evaluation only)
+        push = builder.AddNamedSystem("bob_push", props.BobPushMonitor(
+            plant, "impact_pendulum_bob", scenario.time_step_s))
+        builder.Connect(plant.get_contact_results_output_port(),
+                        push.GetInputPort("contact_results"))
+        builder.Connect(plant.get_state_output_port(plant.GetModelInstanceByName("impact_pendulum")),
+                        push.GetInputPort("pendulum_state"))
+        loggers["bob_push"] = LogVectorOutput(push.get_output_port(), builder, log_period)
     for name, logger in loggers.items():
         logger.set_name(f"log_{name}")
 
@@ -489,4 +497,6 @@ def collect_logs(loop: ClosedLoop, root_context) -> dict:
     logs["foot_tilt"] = ev[[e["foot_tilt_left"], e["foot_tilt_right"]]]
     logs["bottle_tilt"] = ev[[e["bottle_tilt"]]]
     logs["bottle_offset"] = ev[[e["bottle_offset"]]]
+    if "bob_push" in loop.loggers:
+        logs["bob_push"] = loop.loggers["bob_push"].FindLog(root_context).data()
     return logs

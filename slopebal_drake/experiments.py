@@ -197,9 +197,14 @@ def comparison_rows(data: dict) -> list[tuple[str, str, str]]:
             rows.append((f"{mode}: max |alpha_est| error",
                          num(v, "max_alpha_est_error_deg", "deg"), "-"))
             rows.append((f"{mode}: max foot tilt", num(v, "max_foot_tilt_deg", "deg"), "-"))
+            if v.get("strike_impulse_n_s") is not None:
+                rows.append((f"{mode}: impulse on the robot (strike + 0.3 s)",
+                             num(v, "strike_impulse_n_s", "N s"), "-"))
             if v.get("final_waist_pitch_offset_deg") is not None:  # the bob's lean, see metrics
                 rows.append((f"{mode}: settled waist pitch - initial",
                              num(v, "final_waist_pitch_offset_deg", "deg"), "-"))
+                rows.append((f"{mode}: bob leaning on the torso at the end",
+                             num(v, "bob_lean_force_n", "N"), "-"))
     elif kind == "slope":
         p = data["paper"]
         rows += [

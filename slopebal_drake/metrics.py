@@ -20,6 +20,8 @@ channel                   size   meaning
 ``foot_tilt``             2      true tilt of the left and right sole relative to the board [rad]
 ``bottle_tilt``           1      bottle axis vs world vertical [rad] (Experiment III)
 ``bottle_offset``         1      bottle's horizontal distance from the tray centre [m] (Exp. III)
+``bob_push``              4      the bob's x force on the robot [N], its integral [N s], the
+                                 pendulum's angle [rad] and rate [rad/s] (Exp. I only)
 ========================  =====  ================================================================
 """
 
@@ -131,6 +133,22 @@ def recovery_time(t: np.ndarray, signal: np.ndarray, t_event: float, reference: 
     return float(t[last_outside + 1] - t_event)
 
 
+STRIKE_WINDOW_S = 0.3  # [s] after the first contact: the strike and the bob's follow-through
+
+
+def bob_push_metrics(t: np.ndarray, push: np.ndarray, fell: bool) -> dict:
+    """``strike_impulse_n_s`` and ``bob_lean_force_n`` (see :func:`impact_metrics`) from the
+    ``bob_push`` channel; ``None`` where the bob never touched the robot."""
+    impulse = push[1]
+    touched = np.flatnonzero(np.abs(impulse) > 1e-6)
+    if touched.size == 0:
+        return {"strike_impulse_n_s": None, "bob_lean_force_n": None}
+    k_contact = touched[0]
+    k_end = min(np.searchsorted(t, t[k_contact] + STRIKE_WINDOW_S), t.size - 1)
+    lean = None if fell else float(np.mean(np.abs(push[0][t >= t[-1] - 0.2])))
+    return {"strike_impulse_n_s": float(abs(impulse[k_end])), "bob_lean_force_n": lean}
+
+
 def impact_metrics(log: dict, t_impact: float, fell: bool) -> dict:
     """Experiment I's numbers for one estimator mode.
 
@@ -143,6 +161,10 @@ def impact_metrics(log: dict, t_impact: float, fell: bool) -> dict:
     After the strike the bob hangs against the torso (it touches the standing robot 5 deg from
     its vertical) and the compliant robot yields to that lean, so the offset is not 0, and the
     1 deg band of ``recovery_time_s`` is measured from a posture the robot no longer returns to.
+    With the ``bob_push`` channel: ``strike_impulse_n_s``, the impulse the bob gave the robot
+    (toward -x for a strike from the front, as a magnitude) within :data:`STRIKE_WINDOW_S` of
+    the first contact, the follow-through included; and ``bob_lean_force_n``, the bob's mean
+    force on the robot over the log's last 0.2 s (``None`` if the robot fell).
     """
     t = log["t"]
     pitch = log["pelvis_rpy"][1]
@@ -155,7 +177,11 @@ def impact_metrics(log: dict, t_impact: float, fell: bool) -> dict:
     offset = None
     if not fell and t[-1] >= t_impact:
         offset = float((np.mean(pitch[t >= t[-1] - 0.2]) - reference) * DEG)
+    push = {}
+    if "bob_push" in log:
+        push = bob_push_metrics(t, log["bob_push"], fell)
     return {
+        **push,
         "fell": bool(fell),
         "max_foot_tilt_deg": float(np.max(np.abs(log["foot_tilt"])) * DEG),
         "max_alpha_est_error_deg": float(np.max(np.abs(error)) * DEG),

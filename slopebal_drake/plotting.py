@@ -12,6 +12,7 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
 
 DEG = 180.0 / math.pi
 _REGION = (-0.03, 0.10, -0.095, 0.095)
@@ -25,10 +26,13 @@ def _shade_gate(ax, log):
 
 
 def fig8_impact(logs_by_mode: dict, region=_REGION, t_impact: float | None = None):
-    """Paper Fig. 8: foot vs estimated inclination and the COP, one column per estimator mode."""
+    """Paper Fig. 8: foot vs estimated inclination and the COP, one column per estimator mode;
+    with the ``bob_push`` channel a third row: the impulse the bob has given the robot and the
+    force it pushes with (the strike, then its lean on the torso)."""
     modes = list(logs_by_mode)
-    fig, axes = plt.subplots(2, len(modes), figsize=(6 * len(modes), 6.5), sharex=True,
-                             squeeze=False)
+    rows = 3 if all("bob_push" in log for log in logs_by_mode.values()) else 2
+    fig, axes = plt.subplots(rows, len(modes), figsize=(6 * len(modes), 3.25 * rows),
+                             sharex=True, squeeze=False)
     for col, mode in enumerate(modes):
         log = logs_by_mode[mode]
         t = log["t"]
@@ -48,8 +52,19 @@ def fig8_impact(logs_by_mode: dict, region=_REGION, t_impact: float | None = Non
         ax.axhline(-0.06, color="k", lw=0.8)
         ax.axhline(0.13, color="k", lw=0.8)
         ax.set_ylabel("COP in B [m]")
-        ax.set_xlabel("time [s]")
         ax.legend(loc="best", fontsize=8)
+        if rows == 3:
+            ax = axes[2, col]
+            push = log["bob_push"]
+            ax.plot(t, -push[1], "C3", label="impulse on the robot, -x [N s]")
+            ax.set_ylabel("impulse [N s]")
+            twin = ax.twinx()
+            twin.plot(t, np.clip(-push[0], 0.0, 10.0), "C7", lw=0.8,
+                      label="bob's force, -x [N] (clipped at 10)")
+            twin.set_ylabel("force [N]")
+            lines = ax.get_lines() + twin.get_lines()
+            ax.legend(lines, [line.get_label() for line in lines], loc="upper left", fontsize=8)
+        axes[-1, col].set_xlabel("time [s]")
         if t_impact is not None:
             for a in axes[:, col]:
                 a.axvline(t_impact, color="r", lw=0.8, ls="--")

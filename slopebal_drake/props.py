@@ -22,9 +22,10 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from pydrake.common.value import AbstractValue
 from pydrake.geometry import Box, Cylinder, ProximityProperties, Sphere
 from pydrake.math import RigidTransform, RotationMatrix
-from pydrake.multibody.plant import CoulombFriction, MultibodyPlant
+from pydrake.multibody.plant import ContactResults, CoulombFriction, MultibodyPlant
 from pydrake.multibody.tree import FixedOffsetFrame, RevoluteJoint, SpatialInertia, UnitInertia
 from pydrake.systems.framework import BasicVector, LeafSystem
 
@@ -196,6 +197,68 @@ class PendulumHold(LeafSystem):
         tau = (self._m * GRAVITY * self._L * math.sin(phi) + self._kp * (self._phi0 - phi)
                - self._kd * phidot)
         output.SetAtIndex(0, tau)
+
+
+BOB_PUSH_FIELDS = ("force_x", "impulse_x", "phi", "phi_dot")
+
+
+class BobPushMonitor(LeafSystem):
+    """How hard the impact pendulum's bob pushes the robot: evaluation only.
+
+    .. pydrake_system::
+
+        name: BobPushMonitor
+        input_ports:
+        - contact_results
+        - pendulum_state
+        output_ports:
+        - bob_push
+
+    Ports:
+        contact_results: the plant's ``ContactResults``.
+        pendulum_state: ``[phi, phi_dot]`` (2,) [rad, rad/s] of the pendulum joint.
+        bob_push: ``[f_x, J_x, phi, phi_dot]`` (4,), :data:`BOB_PUSH_FIELDS`: the x force the
+            bob exerts on the robot, in W [N] (negative pushes the robot toward -x); its
+            integral since the start [N s], summed every ``period`` (the plant's step, so the
+            sum is the impulse of the steps' contact forces); the pendulum's angle and rate.
+
+    Only point-pair contacts are read: the bob's sphere and the torso's shell carry no
+    hydroelastic properties, so their contact is a point pair under either contact model.  The
+    controller never reads this system.
+    """
+
+    def __init__(self, plant: MultibodyPlant, bob_body_name: str, period: float):
+        super().__init__()
+        self._bob = plant.GetBodyByName(bob_body_name).index()
+        self._period = period
+        self._results = self.DeclareAbstractInputPort(
+            "contact_results", AbstractValue.Make(ContactResults()))
+        self._state = self.DeclareVectorInputPort("pendulum_state", 2)
+        self._impulse = self.DeclareDiscreteState(1)
+        self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
+        self.DeclareVectorOutputPort("bob_push", BasicVector(len(BOB_PUSH_FIELDS)), self._calc)
+
+    def _force_x(self, context) -> float:
+        results = self._results.Eval(context)
+        fx = 0.0
+        for i in range(results.num_point_pair_contacts()):
+            info = results.point_pair_contact_info(i)
+            if info.bodyB_index() == self._bob:  # contact_force() acts on body B, in W
+                fx -= info.contact_force()[0]
+            elif info.bodyA_index() == self._bob:
+                fx += info.contact_force()[0]
+        return fx
+
+    def _update(self, context, discrete_state):
+        impulse = context.get_discrete_state(self._impulse).GetAtIndex(0)
+        discrete_state.get_mutable_vector(self._impulse).SetAtIndex(
+            0, impulse + self._force_x(context) * self._period)
+
+    def _calc(self, context, output):
+        phi, phi_dot = self._state.Eval(context)
+        output.SetFromVector([self._force_x(context),
+                              context.get_discrete_state(self._impulse).GetAtIndex(0),
+                              phi, phi_dot])
 
 
 @dataclass(frozen=True)

@@ -755,8 +755,8 @@ def study_metrics(s: Scenario, kind: str, data: dict, logs: dict) -> dict:
     whole log if the run ended before it): ``waist_pitch_range_deg`` / ``_span_deg``,
     ``waist_roll_span_deg``, ``est_rms_error_deg`` and ``est_max_error_deg`` (filtered estimate
     vs the true board angles, both axes), ``est_rms_error_xy_deg``; ``board_peak_deg``; the
-    impact's ``impact_speed_m_s``, ``recovery_time_s``, ``final_waist_pitch_offset_deg`` and
-    ``max_alpha_est_error_deg``; and
+    impact's ``impact_speed_m_s``, ``recovery_time_s``, ``final_waist_pitch_offset_deg``,
+    ``strike_impulse_n_s``, ``bob_lean_force_n`` and ``max_alpha_est_error_deg``; and
     ``realtime_factor``, ``simulated_s``.
     """
     t = logs["t"]
@@ -791,6 +791,8 @@ def study_metrics(s: Scenario, kind: str, data: dict, logs: dict) -> dict:
         out["impact_speed_m_s"] = impact_speed(s)
         out["recovery_time_s"] = v.get("recovery_time_s")
         out["final_waist_pitch_offset_deg"] = v.get("final_waist_pitch_offset_deg")
+        out["strike_impulse_n_s"] = v.get("strike_impulse_n_s")
+        out["bob_lean_force_n"] = v.get("bob_lean_force_n")
         out["max_alpha_est_error_deg"] = v.get("max_alpha_est_error_deg")
         out["reached_impact"] = v.get("reached_impact")
     return out

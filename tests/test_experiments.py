@@ -222,6 +222,35 @@ def test_experiment_I_always_update_takes_tilt_for_slope_and_falls(impact_runs):
     assert r.fell
 
 
+def test_experiment_I_bob_push_impulse_equals_the_bobs_momentum_loss(impact_runs):
+    """The impulse the bob gives the robot (the contact force summed over the plant's steps)
+    equals, over the strike (5 ms before to 10 ms after the first contact), the x momentum the
+    bob loses, m L cos(phi) (phi_dot_after - phi_dot_before), from the pendulum's own state;
+    the rod and gravity add about m g sin(phi) x 15 ms, 3 % of it."""
+    s, runs = impact_runs
+    t, push = runs["logic"].logs["t"], runs["logic"].logs["bob_push"]
+    k = np.flatnonzero(np.abs(push[1]) > 1e-6)[0]
+    k0, k1 = k - 1, k + 2
+    assert t[k1] - t[k0] == pytest.approx(0.015)
+    phi = push[2][k0]
+    momentum_loss = s.impact.mass_kg * s.impact.length_m * math.cos(phi) * (
+        push[3][k1] - push[3][k0])
+    impulse = push[1][k1] - push[1][k0]
+    assert impulse < 0.0  # a strike from the front pushes the robot toward -x
+    assert -impulse == pytest.approx(momentum_loss, rel=0.05)
+
+
+def test_experiment_I_bob_leans_with_its_static_weight_component(impact_runs):
+    """Once it has stopped, the bob leans on the torso with m g sin(phi) (its weight's component
+    along its arc; within 10 %: the robot still sways at the end of the 4.2 s run)."""
+    s, runs = impact_runs
+    t, push = runs["logic"].logs["t"], runs["logic"].logs["bob_push"]
+    end = t >= t[-1] - 0.2
+    static = s.impact.mass_kg * 9.81 * np.sin(push[2][end])
+    assert np.all(static > 0.0)  # the bob hangs on the robot's side of its vertical
+    assert np.mean(-push[0][end]) == pytest.approx(np.mean(static), rel=0.10)
+
+
 @pytest.fixture(scope="module")
 def caught_impact_run():
     s = _short("experiment_I_slow", 4.2)

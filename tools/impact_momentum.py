@@ -7,7 +7,8 @@ impact time to the end of the scenario (or until the robot falls) and prints:
 * the strike, every 6 ms for 80 ms: the bob's speed (pendulum rate times length) and the robot's
   COM velocity along x;
 * the follow-through: the impulse the bob has delivered to the robot (the bob-torso contact
-  force, integrated at 1 ms), and whether the two still touch, at a few times after the impact;
+  force of the diagram's ``bob_push`` monitor, integrated at 1 ms), and whether the two still
+  touch, at a few times after the impact;
 * the lean: if the bob still rests against the torso at the end, the force it presses with,
   beside the static value ``m g sin(phi)``. The bob hangs 5 deg from the vertical when it
   touches the standing robot, so once it has stopped it leans on the torso until it is removed.
@@ -30,21 +31,6 @@ STRIKE_WINDOW_S = 0.08
 REPORT_AFTER_S = (0.015, 0.05, 0.1, 0.2, 0.3, 0.5, 1.0, 2.0, 3.0, 4.0)
 
 
-def bob_force_on_robot_x(plant, context, bob_index) -> tuple[float, bool]:
-    """The x force [N] (W) the bob exerts on the robot, and whether they touch."""
-    results = plant.get_contact_results_output_port().Eval(context)
-    fx, touching = 0.0, False
-    for i in range(results.num_point_pair_contacts()):
-        info = results.point_pair_contact_info(i)
-        if bob_index in (info.bodyA_index(), info.bodyB_index()):
-            f_Bc = info.contact_force()  # on body B, in W
-            fx += -f_Bc[0] if info.bodyB_index() == bob_index else f_Bc[0]
-            touching = True
-    # Only point pairs: the bob's sphere and the torso's shell have no hydroelastic properties,
-    # so even in a hydroelastic scenario their contact is a point pair.
-    return fx, touching
-
-
 def main(name: str = "experiment_I") -> int:
     s = load_scenario(name)
     loop = build_diagram(s)
@@ -53,7 +39,14 @@ def main(name: str = "experiment_I") -> int:
     simulator.Initialize()
     context = plant.GetMyContextFromRoot(simulator.get_mutable_context())
     joint = plant.GetJointByName("impact_pendulum_joint")
-    bob = plant.GetBodyByName("impact_pendulum_bob").index()
+    monitor = loop.diagram.GetSubsystemByName("bob_push")  # props.BobPushMonitor
+    monitor_context = monitor.GetMyContextFromRoot(simulator.get_context())
+
+    def bob_force_on_robot_x() -> tuple[float, bool]:
+        """The bob's x force on the robot (W) [N], and whether they touch."""
+        fx = monitor.get_output_port().Eval(monitor_context)[0]
+        return fx, fx != 0.0
+
     t_impact = impact_time(s)
     dt = 0.001
     strike, marks = [], []
@@ -65,7 +58,7 @@ def main(name: str = "experiment_I") -> int:
     while t < s.duration_s - 1e-9:
         t += dt
         simulator.AdvanceTo(t)
-        fx, touching = bob_force_on_robot_x(plant, context, bob)
+        fx, touching = bob_force_on_robot_x()
         impulse += fx * dt
         if touching and first_touch is None:
             first_touch = t
@@ -94,7 +87,7 @@ def main(name: str = "experiment_I") -> int:
     for after, j, touching, v_x in marks:
         print(f"  {after:5.3f} s after contact: {j:+.2f} N s, "
               f"{'touching' if touching else 'apart   '}  robot COM v_x {v_x:+.3f} m/s")
-    fx, touching = bob_force_on_robot_x(plant, context, bob)
+    fx, touching = bob_force_on_robot_x()
     phi = joint.get_angle(context)
     if touching:
         print(f"at t = {t:.2f} s the bob leans on the torso: {abs(fx):.2f} N "
