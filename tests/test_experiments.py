@@ -258,11 +258,13 @@ def caught_impact_run():
     return s, simulate(build_diagram(s, estimator_mode="logic"), s.duration_s, progress=False)
 
 
-def test_experiment_I_robot_yields_to_the_bob_leaning_on_it(impact_runs, caught_impact_run):
-    """Exp. I (0.64 m/s): the bob touches the standing robot 5 deg from its vertical, so after
-    the strike it hangs against the torso (m g sin 3-5 deg ~ 2.6-4.3 N at 0.8 m: 2-3.4 N m) and
-    the compliant robot leans back under it (through K_d^y - m g l ~ 236 N m/rad: 0.5-0.8 deg);
-    taken away 0.5 s after the strike, the robot returns to where it stood (within 0.3 deg)."""
+def test_experiment_I_robot_returns_to_its_posture_once_the_bob_is_taken_away(
+        impact_runs, caught_impact_run):
+    """Exp. I (0.64 m/s): with the bob left hanging against the torso (2.8 N at 0.8 m) the
+    series-elastic robot settles with its waist pitched back (measured 0.91 deg: the admittance
+    yields and the joint springs deflect under the lean); with the bob taken back 0.5 s after
+    the strike nothing pushes any more and the robot returns to its pre-impact posture (its
+    equilibrium is unique): within 0.3 deg."""
     s, runs = impact_runs
     hanging = mt.impact_metrics(runs["logic"].logs, _impact_time(s), runs["logic"].fell)
     s_c, caught = caught_impact_run
@@ -271,6 +273,23 @@ def test_experiment_I_robot_yields_to_the_bob_leaning_on_it(impact_runs, caught_
     assert not caught.fell
     assert hanging["final_waist_pitch_offset_deg"] < -0.5
     assert abs(freed["final_waist_pitch_offset_deg"]) < 0.3
+
+
+def test_experiment_I_rigid_admittance_yields_to_the_lean_as_its_virtual_spring(
+        rigid_impact_runs):
+    """Exp. I at 1.15 m/s on the rigid robot (eq. (13) is exact there): the bob, hanging on the
+    torso after the strike, is a constant external torque F h about the ankles, and eq. (4)'s
+    static answer is the virtual spring's deflection F h / K_d^y: theta_d^y moves back by that
+    much from its pre-impact value (within 10 %), while the IK keeps the waist level."""
+    s, runs = rigid_impact_runs
+    logs = runs["logic"].logs
+    t = logs["t"]
+    before = (t >= _impact_time(s) - 0.2) & (t <= _impact_time(s))
+    end = t >= t[-1] - 0.2
+    lean_torque = np.mean(-logs["bob_push"][0][end]) * s.impact.target_height_m
+    expected = lean_torque / s.controller.K_d[1]  # [rad], back (negative theta^y)
+    theta = logs["theta_d"][1]
+    assert np.mean(theta[end]) - np.mean(theta[before]) == pytest.approx(-expected, rel=0.10)
 
 
 def _both_variants(s):
