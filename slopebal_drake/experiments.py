@@ -191,8 +191,12 @@ def comparison_rows(data: dict) -> list[tuple[str, str, str]]:
     if kind == "impact":
         for mode, v in data["variants"].items():
             rec = v.get("recovery_time_s")
-            outcome = "falls" if v.get("fell") else (
-                f"recovers in {rec:.2f} s" if rec is not None else "stands, not recovered")
+            if v.get("fell"):
+                outcome = "falls"
+            elif v.get("reached_impact") is False:
+                outcome = f"run ended before the impact (t = {v.get('impact_time_s', 0.0):.2f} s)"
+            else:
+                outcome = f"recovers in {rec:.2f} s" if rec is not None else "stands, not recovered"
             rows.append((f"{mode}: outcome", outcome, data["paper"].get(mode, "-")))
             rows.append((f"{mode}: max |alpha_est| error",
                          num(v, "max_alpha_est_error_deg", "deg"), "-"))

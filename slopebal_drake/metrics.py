@@ -155,7 +155,8 @@ def impact_metrics(log: dict, t_impact: float, fell: bool) -> dict:
     ``max_alpha_est_error_deg`` is the largest |alpha_est| (the truth is the flat board, 0),
     ``max_foot_tilt_deg`` the largest true sole tilt relative to the board, and
     ``recovery_time_s`` the time after the impact from which the waist pitch stays within 1 deg
-    of its value just before the impact (``None`` if never, or if the robot fell), and
+    of its value just before the impact (``None`` if never, if the robot fell, or if the log
+    ends before the impact: ``reached_impact`` false), and
     ``final_waist_pitch_offset_deg`` the waist pitch over the log's last 0.2 s minus that value
     (``None`` if the robot fell or the log ends before the impact): where the robot settled.
     After the strike the bob hangs against the torso (it touches the standing robot 5 deg from
@@ -172,7 +173,9 @@ def impact_metrics(log: dict, t_impact: float, fell: bool) -> dict:
     if not before.any():  # the run ended (fell) before the impact: compare with the start
         before = t <= t[0]
     reference = float(np.mean(pitch[before]))
-    rec = None if fell else recovery_time(t, pitch, t_impact, reference, math.radians(1.0))
+    reached = bool(t[-1] >= t_impact)
+    rec = (recovery_time(t, pitch, t_impact, reference, math.radians(1.0))
+           if reached and not fell else None)
     error = log["alpha_est"] - log["board_angles"]
     offset = None
     if not fell and t[-1] >= t_impact:
@@ -191,5 +194,5 @@ def impact_metrics(log: dict, t_impact: float, fell: bool) -> dict:
             float(1.0 - np.mean(log["gate"][0][t >= t_impact])) if (t >= t_impact).any()
             else None
         ),
-        "reached_impact": bool(t[-1] >= t_impact),
+        "reached_impact": reached,
     }

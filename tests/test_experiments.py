@@ -422,3 +422,17 @@ def test_a_run_shorter_than_the_metrics_window_prints_its_table(tmp_path, capsys
     assert data["metrics_window_start_s"] > 0.05 and "waist_pitch_range_deg" not in data
     assert "the run ended before the window" in out
     assert "waist pitch range" in out and "real-time factor" in out
+
+
+def test_an_impact_run_that_ends_before_the_strike_says_so(tmp_path, capsys):
+    # The bob strikes at about 1.34 s; a 0.05 s run has no recovery to report (not "0 s").
+    status = cli.main(["run", "experiment_I_slow", "--out", str(tmp_path), "--duration", "0.05",
+                       "--quiet"])
+    out = capsys.readouterr().out
+    assert status == 0
+    data = json.loads((tmp_path / "metrics.json").read_text())
+    for mode in ("logic", "always_update"):
+        v = data["variants"][mode]
+        assert v["reached_impact"] is False
+        assert v["recovery_time_s"] is None and v["strike_impulse_n_s"] is None
+    assert out.count("run ended before the impact") == 2 and "recovers in" not in out

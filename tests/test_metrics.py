@@ -56,3 +56,11 @@ def test_a_fall_has_no_recovery_and_no_settled_offset():
     t, pitch = _step_response(-0.9)
     m = mt.impact_metrics(_log(pitch, t), T_IMPACT, fell=True)
     assert m["recovery_time_s"] is None and m["final_waist_pitch_offset_deg"] is None
+
+
+def test_a_log_that_ends_before_the_impact_has_no_recovery():
+    t, pitch = _step_response(0.0)
+    early = t < T_IMPACT - 0.5
+    m = mt.impact_metrics(_log(pitch[early], t[early]), T_IMPACT, fell=False)
+    assert m["reached_impact"] is False
+    assert m["recovery_time_s"] is None and m["final_waist_pitch_offset_deg"] is None
