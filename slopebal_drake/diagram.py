@@ -277,11 +277,7 @@ def torso_strike_point(plant, robot, context, height: float, direction: str) -> 
 
 def _catch_time(im) -> float:
     """When the bob is taken back [s]: ``catch_delay_s`` after the computed impact, or never."""
-    if not im.catch:
-        return math.inf
-    return (im.release_time_s + props.pendulum_swing_time(im.length_m, im.release_angle_deg,
-                                                          im.impact_angle_deg)
-            + im.catch_delay_s)
+    return props.strike_time(im) + im.catch_delay_s if im.catch else math.inf
 
 
 def _plant_config(scenario: Scenario) -> PlantConfig:

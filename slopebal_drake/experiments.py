@@ -134,13 +134,10 @@ def _mode_metrics(kind: str, s: Scenario, result: RunResult, loop) -> dict:
 
 
 def impact_time(s: Scenario) -> float:
-    """Time [s] the bob reaches the impact angle: the release time plus the swing time
-    (:func:`slopebal_drake.props.pendulum_swing_time`)."""
-    from slopebal_drake.props import pendulum_swing_time
+    """Time [s] the bob reaches the impact angle (:func:`slopebal_drake.props.strike_time`)."""
+    from slopebal_drake.props import strike_time
 
-    im = s.impact
-    return im.release_time_s + pendulum_swing_time(im.length_m, im.release_angle_deg,
-                                                   im.impact_angle_deg)
+    return strike_time(s.impact)
 
 
 def summarise(kind: str, per_mode: dict, s: Scenario, results: dict) -> dict:

@@ -159,6 +159,14 @@ def pendulum_swing_time(length: float, release_angle_deg: float, impact_angle_de
     return t
 
 
+def strike_time(impact) -> float:
+    """Time [s] the bob reaches the impact angle: ``impact.release_time_s`` plus the swing
+    (:func:`pendulum_swing_time`); ``impact`` is a scenario's
+    :class:`~slopebal_drake.scenario.ImpactScenario`."""
+    return impact.release_time_s + pendulum_swing_time(
+        impact.length_m, impact.release_angle_deg, impact.impact_angle_deg)
+
+
 class PendulumHold(LeafSystem):
     """Holds the impact pendulum at its release angle, lets it go, and optionally takes it back.
 

@@ -57,6 +57,13 @@ def fall_mask(logs: dict) -> np.ndarray:
     return (height < height[0] - FALL_DROP_M) | (tilt > FALL_TILT_RAD)
 
 
+def pelvis_fallen(X_WPelvis, z0: float) -> bool:
+    """The fall rule of :func:`fall_mask` on one pelvis pose: dropped by ``FALL_DROP_M`` below
+    ``z0`` [m] or tilted more than ``FALL_TILT_RAD`` from the vertical."""
+    tilt = math.acos(float(np.clip(X_WPelvis.rotation().matrix()[2, 2], -1.0, 1.0)))
+    return X_WPelvis.translation()[2] < z0 - FALL_DROP_M or tilt > FALL_TILT_RAD
+
+
 def simulate(loop: ClosedLoop, duration: float, *, progress: bool = True,
              label: str | None = None) -> RunResult:
     """Run ``loop`` for ``duration`` seconds (or until a fall or a solver error)."""
@@ -83,9 +90,7 @@ def simulate(loop: ClosedLoop, duration: float, *, progress: bool = True,
             simulator.AdvanceTo(t_next)
             bar.update(t_next - t)
             t = t_next
-            X = plant.EvalBodyPoseInWorld(plant_context, pelvis)
-            tilt = math.acos(float(np.clip(X.rotation().matrix()[2, 2], -1.0, 1.0)))
-            if X.translation()[2] < z0 - FALL_DROP_M or tilt > FALL_TILT_RAD:
+            if pelvis_fallen(plant.EvalBodyPoseInWorld(plant_context, pelvis), z0):
                 fell_early = True
                 break
     except RuntimeError as e:  # e.g. SAP: "The Hessian of the momentum cost ... is NaN"

@@ -7,8 +7,8 @@ impact time to the end of the scenario (or until the robot falls) and prints:
 * the strike, every 6 ms for 80 ms: the bob's speed (pendulum rate times length) and the robot's
   COM velocity along x;
 * the follow-through: the impulse the bob has delivered to the robot (the bob-torso contact
-  force of the diagram's ``bob_push`` monitor, integrated at 1 ms), and whether the two still
-  touch, at a few times after the impact;
+  force integrated at the plant step by the diagram's ``bob_push`` monitor), and whether the
+  two still touch, at a few times after the impact;
 * the lean: if the bob still rests against the torso at the end, the force it presses with,
   beside the static value ``m g sin(phi)``. The bob hangs 5 deg from the vertical when it
   touches the standing robot, so once it has stopped it leans on the torso until it is removed.
@@ -23,10 +23,10 @@ from pydrake.systems.analysis import Simulator
 
 from slopebal_drake.diagram import build_diagram
 from slopebal_drake.experiments import impact_time
-from slopebal_drake.run import FALL_DROP_M, FALL_TILT_RAD
+from slopebal_drake.props import GRAVITY
+from slopebal_drake.run import pelvis_fallen
 from slopebal_drake.scenario import load_scenario
 
-GRAVITY = 9.81
 STRIKE_WINDOW_S = 0.08
 REPORT_AFTER_S = (0.015, 0.05, 0.1, 0.2, 0.3, 0.5, 1.0, 2.0, 3.0, 4.0)
 
@@ -42,15 +42,15 @@ def main(name: str = "experiment_I") -> int:
     monitor = loop.diagram.GetSubsystemByName("bob_push")  # props.BobPushMonitor
     monitor_context = monitor.GetMyContextFromRoot(simulator.get_context())
 
-    def bob_force_on_robot_x() -> tuple[float, bool]:
-        """The bob's x force on the robot (W) [N], and whether they touch."""
-        fx = monitor.get_output_port().Eval(monitor_context)[0]
-        return fx, fx != 0.0
+    def bob_push() -> tuple[float, float, bool]:
+        """The bob's x force on the robot (W) [N], its impulse so far [N s], whether they touch."""
+        fx, impulse = monitor.get_output_port().Eval(monitor_context)[:2]
+        return fx, impulse, fx != 0.0
 
     t_impact = impact_time(s)
     dt = 0.001
     strike, marks = [], []
-    impulse, t, first_touch, separated = 0.0, t_impact - 0.02, None, None
+    t, first_touch = t_impact - 0.02, None
     simulator.AdvanceTo(t)
     pelvis = plant.GetBodyByName("pelvis", robot)
     z0 = plant.EvalBodyPoseInWorld(context, pelvis).translation()[2]
@@ -58,23 +58,16 @@ def main(name: str = "experiment_I") -> int:
     while t < s.duration_s - 1e-9:
         t += dt
         simulator.AdvanceTo(t)
-        fx, touching = bob_force_on_robot_x()
-        impulse += fx * dt
+        _, impulse, touching = bob_push()
         if touching and first_touch is None:
             first_touch = t
-        if first_touch is not None and not touching and separated is None:
-            separated = t
-        if touching:
-            separated = None  # it touched again
         v_com = plant.CalcCenterOfMassTranslationalVelocityInWorld(context, [robot])[0]
         if t <= t_impact + STRIKE_WINDOW_S:
             strike.append((t, joint.get_angular_rate(context) * s.impact.length_m, v_com))
         if pending and first_touch is not None and t >= first_touch + pending[0]:
             marks.append((t - first_touch, impulse, touching, v_com))
             pending.pop(0)
-        X_WP = plant.EvalBodyPoseInWorld(context, pelvis)
-        if (X_WP.translation()[2] < z0 - FALL_DROP_M
-                or math.acos(min(1.0, X_WP.rotation().matrix()[2, 2])) > FALL_TILT_RAD):
+        if pelvis_fallen(plant.EvalBodyPoseInWorld(context, pelvis), z0):
             print(f"(the robot fell; stopped at t = {t:.2f} s)")
             break
     print(f"{name}: strike (bob speed from the pendulum's rate, robot COM velocity)")
@@ -87,7 +80,7 @@ def main(name: str = "experiment_I") -> int:
     for after, j, touching, v_x in marks:
         print(f"  {after:5.3f} s after contact: {j:+.2f} N s, "
               f"{'touching' if touching else 'apart   '}  robot COM v_x {v_x:+.3f} m/s")
-    fx, touching = bob_force_on_robot_x()
+    fx, _, touching = bob_push()
     phi = joint.get_angle(context)
     if touching:
         print(f"at t = {t:.2f} s the bob leans on the torso: {abs(fx):.2f} N "
