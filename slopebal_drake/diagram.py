@@ -16,6 +16,7 @@ The whole diagram is simulated as one system (:mod:`slopebal_drake.run`).
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 from dataclasses import dataclass, field
@@ -285,6 +286,7 @@ def _plant_config(scenario: Scenario) -> PlantConfig:
         variant=scenario.robot_variant, contact=scenario.contact,
         time_step=scenario.time_step_s, board_profile=board_profile_from_scenario(scenario),
         posture=balanced_posture(),
+        spring_scale=m.SpringScale(**dataclasses.asdict(scenario.spring_scale)),
     )
 
 

@@ -160,6 +160,20 @@ class ControllerScenario:
 
 
 @dataclass
+class SpringScaleScenario:
+    """Multipliers of the series-elastic robot's spring stiffness (data sheet: 1), per group.
+
+    A what-if, not COMAN: e.g. how stiff the joints would have to be for an impact. ``legs``:
+    hip pitch, knee, ankle pitch; ``waist``: waist pitch and yaw; ``arms``: shoulder pitch and
+    roll, elbow (see ``slopebal_drake.robot.model.SpringScale``).
+    """
+
+    legs: float = 1.0
+    waist: float = 1.0
+    arms: float = 1.0
+
+
+@dataclass
 class Scenario:
     """One experiment: robot, board, extra bodies, controller, sensors, and how long."""
 
@@ -168,6 +182,7 @@ class Scenario:
     duration_s: float = 10.0  # [s]
     seed: int = 0
     robot_variant: str = "series_elastic"  # "series_elastic" | "rigid"
+    spring_scale: SpringScaleScenario = field(default_factory=SpringScaleScenario)
     contact: str = "point"  # "point" | "hydroelastic"
     time_step_s: float = 1e-3  # plant time step [s]
     # Experiment I runs the same impact once per estimator mode listed here; empty = once.
@@ -384,6 +399,25 @@ def _board_peak_deg(axis: AxisProfile) -> float:
     return abs(axis.offset_deg) + sum(abs(s.amplitude_deg) for s in axis.sinusoids)
 
 
+def _validate_spring_scale(s: Scenario) -> None:
+    from slopebal_drake.robot.model import MAX_SPRING_SCALE
+
+    scale = s.spring_scale
+    for group in ("legs", "waist", "arms"):
+        value = getattr(scale, group)
+        if not 0.0 < value <= MAX_SPRING_SCALE:
+            raise ScenarioError(
+                f"spring_scale.{group} must be in (0, {MAX_SPRING_SCALE:g}] (got {value:g})")
+        if value != 1.0 and s.robot_variant != "series_elastic":
+            raise ScenarioError(
+                f"spring_scale.{group} must be 1 for robot_variant {s.robot_variant!r}, which "
+                f"has no springs (got {value:g})")
+        if value != 1.0 and s.controller.compliant and s.controller.K_s is None:
+            raise ScenarioError(
+                f"spring_scale.{group} = {value:g} needs controller.K_s: eq. (12) would use "
+                "the K_s identified for the data sheet's springs")
+
+
 def validate(s: Scenario) -> None:
     """Check every field's range; raise :class:`ScenarioError` naming the first bad field."""
     _walk_finite("", s)
@@ -394,6 +428,7 @@ def validate(s: Scenario) -> None:
     if s.seed < 0:
         raise ScenarioError(f"seed must be >= 0 (got {s.seed})")
     _choice("robot_variant", s.robot_variant, ROBOT_VARIANTS)
+    _validate_spring_scale(s)
     _choice("contact", s.contact, CONTACT_MODELS)
     for i, mode in enumerate(s.compare_estimator_modes):
         _choice(f"compare_estimator_modes[{i}]", mode, ESTIMATOR_MODES)

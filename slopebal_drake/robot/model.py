@@ -129,6 +129,57 @@ SEA_STIFFNESS: dict[str, float] = {
 SEA_JOINTS: tuple[str, ...] = tuple(n for n in JOINT_NAMES if n in SEA_STIFFNESS)
 """The 14 series-elastic joints, in :data:`JOINT_NAMES` order."""
 
+SPRING_GROUPS: dict[str, tuple[str, ...]] = {
+    "legs": ("hip_pitch", "knee", "ankle_pitch"),
+    "waist": ("waist_pitch", "waist_yaw"),
+    "arms": ("shoulder_pitch", "shoulder_roll", "elbow"),
+}
+"""The series-elastic joints by group (joint names without the ``l_``/``r_`` side prefix)."""
+
+MAX_SPRING_SCALE = 20.0
+"""Largest stiffness multiplier :class:`SpringScale` accepts. The ``RevoluteSpring`` is an
+explicit force in SAP (drake notes §3): at 40x every spring, Experiment I's run blew up
+(feet tilted 173 deg in one step); 20x stands and runs the experiments."""
+
+
+@dataclass(frozen=True)
+class SpringScale:
+    """Multipliers of the data sheet's spring stiffness (:data:`SEA_STIFFNESS`), per group.
+
+    A what-if for the series-elastic robot, e.g. how stiff its joints would have to be to
+    survive an impact; 1 is the data sheet's COMAN. Each must be in
+    ``(0, MAX_SPRING_SCALE]``.
+
+    Attributes:
+        legs: hip pitch, knee and ankle pitch springs (both legs) [-].
+        waist: waist pitch and yaw springs [-].
+        arms: shoulder pitch, shoulder roll and elbow springs (both arms) [-].
+    """
+
+    legs: float = 1.0
+    waist: float = 1.0
+    arms: float = 1.0
+
+    def __post_init__(self):
+        for group in SPRING_GROUPS:
+            value = getattr(self, group)
+            if not 0.0 < value <= MAX_SPRING_SCALE:
+                raise ValueError(
+                    f"spring_scale.{group} must be in (0, {MAX_SPRING_SCALE:g}] (got {value})"
+                )
+
+    def of(self, joint_name: str) -> float:
+        """The multiplier of link-side joint ``joint_name`` (1 for a joint without a spring)."""
+        base = joint_name[2:] if joint_name[:2] in ("l_", "r_") else joint_name
+        for group, joints in SPRING_GROUPS.items():
+            if base in joints:
+                return getattr(self, group)
+        return 1.0
+
+    def is_nominal(self) -> bool:
+        """True if every spring has the data sheet's stiffness."""
+        return all(getattr(self, g) == 1.0 for g in SPRING_GROUPS)
+
 ROTOR_INERTIA = 5.4e-6 + 8.47e-6  # [kg m^2], motor + harmonic drive wave generator (§6)
 GEAR_RATIO = 100.0  # [-], CSD-17 100:1 (§6)
 REFLECTED_INERTIA = ROTOR_INERTIA * GEAR_RATIO**2  # [kg m^2], 0.1387 (§6)
@@ -324,13 +375,13 @@ def add_robot(plant, variant: str = "series_elastic", *, add_springs: bool = Tru
     return instance
 
 
-def add_series_elastic_springs(plant, model_instance) -> list:
+def add_series_elastic_springs(plant, model_instance, scale: SpringScale = SpringScale()) -> list:
     """Add a ``RevoluteSpring`` on every passive link-side joint of a series-elastic robot.
 
     Must be called before ``plant.Finalize()``. The joint ``J`` that follows motor joint
-    ``J_motor`` gets stiffness :data:`SEA_STIFFNESS` [N m/rad] about nominal angle 0, and its
-    (implicit) joint damping is set to :data:`SEA_SPRING_DAMPING` [N m s/rad]. Joints without a
-    ``_motor`` twin (the rigid variant) are left alone.
+    ``J_motor`` gets stiffness :data:`SEA_STIFFNESS` times ``scale.of(J)`` [N m/rad] about
+    nominal angle 0, and its (implicit) joint damping is set to :data:`SEA_SPRING_DAMPING`
+    [N m s/rad]. Joints without a ``_motor`` twin (the rigid variant) are left alone.
 
     Returns:
         The list of added ``RevoluteSpring`` force elements (empty for the rigid variant).
@@ -343,7 +394,7 @@ def add_series_elastic_springs(plant, model_instance) -> list:
             continue
         joint = plant.GetJointByName(name, model_instance)
         joint.set_default_damping(SEA_SPRING_DAMPING)
-        springs.append(plant.AddForceElement(RevoluteSpring(joint, 0.0, k)))
+        springs.append(plant.AddForceElement(RevoluteSpring(joint, 0.0, k * scale.of(name))))
     return springs
 
 

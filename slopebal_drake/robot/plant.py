@@ -62,6 +62,9 @@ class PlantConfig:
             spring damping (:func:`settled_robot_positions`; series-elastic variant only, with
             point contact); the robot then starts with its springs already deflected instead
             of swaying. 0 disables it.
+        spring_scale: multipliers of the series-elastic springs' stiffness per joint group
+            (:class:`~model.SpringScale`; the data sheet's by default). Only the
+            series-elastic variant has springs.
     """
 
     variant: str = "series_elastic"
@@ -73,6 +76,7 @@ class PlantConfig:
     posture: tuple[float, ...] | None = None
     use_sampled_output_ports: bool = True
     settle_time: float = 2.0
+    spring_scale: m.SpringScale = m.SpringScale()
 
     def __post_init__(self):
         if self.posture is not None:  # hashable, so settled states can be cached per config
@@ -85,6 +89,9 @@ class PlantConfig:
             raise ValueError(f"time_step must be > 0, got {self.time_step}")
         if self.posture is not None and len(self.posture) != m.NUM_JOINTS:
             raise ValueError(f"posture must have {m.NUM_JOINTS} angles, got {len(self.posture)}")
+        if self.variant != "series_elastic" and not self.spring_scale.is_nominal():
+            raise ValueError(f"spring_scale applies to the series-elastic robot; the "
+                             f"{self.variant} variant has no springs")
 
 
 @dataclass
@@ -177,7 +184,7 @@ def build_robot_on_board(
     )
     plant, scene_graph = AddMultibodyPlant(mbp_config, builder)
     robot = m.add_robot(plant, config.variant, add_springs=False)
-    springs = m.add_series_elastic_springs(plant, robot)
+    springs = m.add_series_elastic_springs(plant, robot, config.spring_scale)
     alpha0 = evaluate_profile(config.board_profile, 0.0)[:2]
     board = add_board(plant, config.board, initial_angles=tuple(alpha0))
     if prefinalize_callback is not None:
