@@ -173,6 +173,31 @@ def test_springs_added_with_datasheet_stiffness_and_damping():
         assert plant.GetJointByName(name, instance).default_damping() == pytest.approx(0.2)
 
 
+def test_spring_scale_multiplies_each_groups_stiffness():
+    """SpringScale(legs, waist, arms) multiplies the data sheet's springs group by group."""
+    from pydrake.multibody.tree import ForceElementIndex, RevoluteSpring
+
+    plant = MultibodyPlant(1e-3)
+    instance = model.add_robot(plant, "series_elastic", add_springs=False)
+    model.add_series_elastic_springs(plant, instance, model.SpringScale(legs=2, waist=3, arms=0.5))
+    plant.Finalize()
+    springs = {}
+    for i in range(plant.num_force_elements()):
+        fe = plant.get_force_element(ForceElementIndex(i))
+        if isinstance(fe, RevoluteSpring):
+            springs[plant.get_joint(fe.joint().index()).name()] = fe.default_stiffness()
+    factor = {"hip_pitch": 2, "knee": 2, "ankle_pitch": 2, "waist_pitch": 3, "waist_yaw": 3,
+              "shoulder_pitch": 0.5, "shoulder_roll": 0.5, "elbow": 0.5}
+    expected = {n: k * factor[n.removeprefix("l_").removeprefix("r_")] for n, k in SEA_K.items()}
+    assert springs == pytest.approx(expected, abs=0.01)
+
+
+@pytest.mark.parametrize("group, value", [("legs", 0.0), ("waist", -1.0), ("arms", 25.0)])
+def test_spring_scale_out_of_range_names_the_group_and_the_range(group, value):
+    with pytest.raises(ValueError, match=rf"spring_scale\.{group} must be in \(0, 20\]"):
+        model.SpringScale(**{group: value})
+
+
 def test_ft_sensor_links_0065_below_ankle_and_imu_on_pelvis():
     plant, instance = _load("rigid", with_scene_graph=False)
     ctx = plant.CreateDefaultContext()

@@ -8,6 +8,7 @@ import pytest
 
 from slopebal_drake.paths import models_dir
 from slopebal_drake.robot.board import AxisProfile, BoardProfile, Sinusoid, evaluate_profile
+from slopebal_drake.robot.plant import PlantConfig
 from slopebal_drake.stand import StandConfig, simulate_stand
 
 G = 9.81
@@ -165,11 +166,14 @@ def test_robot_stays_up_while_board_moves(tracking):
 # Series-elastic joint under a known static load.
 # ---------------------------------------------------------------------------------------------
 @pytest.mark.parametrize(
-    ("joint", "link", "torque", "stiffness"),
-    [("l_knee", "l_shank", 8.0, 395.46), ("r_elbow", "r_elbow_link", -3.0, 120.0)],
+    ("joint", "link", "torque", "stiffness", "scale"),
+    [("l_knee", "l_shank", 8.0, 395.46, {}), ("r_elbow", "r_elbow_link", -3.0, 120.0, {}),
+     ("l_knee", "l_shank", 8.0, 4 * 395.46, {"legs": 4.0, "arms": 0.5}),
+     ("r_elbow", "r_elbow_link", -3.0, 0.5 * 120.0, {"legs": 4.0, "arms": 0.5})],
 )
-def test_sea_joint_deflects_by_load_over_stiffness(joint, link, torque, stiffness):
-    """Pelvis welded, no gravity, a pure moment about the joint axis (y) on the link."""
+def test_sea_joint_deflects_by_load_over_stiffness(joint, link, torque, stiffness, scale):
+    """Pelvis welded, no gravity, a pure moment about the joint axis (y) on the link; with
+    ``scale``, the springs' stiffness multiplied per group (model.SpringScale)."""
     from pydrake.common.value import AbstractValue
     from pydrake.multibody.math import SpatialForce
     from pydrake.multibody.plant import (
@@ -187,7 +191,8 @@ def test_sea_joint_deflects_by_load_over_stiffness(joint, link, torque, stiffnes
     plant, _ = AddMultibodyPlant(
         MultibodyPlantConfig(time_step=1e-3, discrete_contact_approximation="sap"), builder
     )
-    robot = model.add_robot(plant, "series_elastic")
+    robot = model.add_robot(plant, "series_elastic", add_springs=False)
+    model.add_series_elastic_springs(plant, robot, model.SpringScale(**scale))
     plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("pelvis"))
     plant.mutable_gravity_field().set_gravity_vector([0.0, 0.0, 0.0])
     plant.Finalize()
@@ -211,3 +216,33 @@ def test_sea_joint_deflects_by_load_over_stiffness(joint, link, torque, stiffnes
         samples.append(spring.get_angle(pc))
     expected = torque / stiffness
     assert np.mean(samples) == pytest.approx(expected, rel=0.05)
+
+
+def test_rest_pose_is_settled_for_the_scaled_springs():
+    """The settled rest pose is cached per configuration, spring scale included: with the leg
+    springs 4x stiffer the ankle springs, which carry the lean of the nominal posture (18.5
+    mrad at the data sheet's stiffness), deflect less than half as much."""
+    from pydrake.multibody.plant import MultibodyPlant
+
+    from slopebal_drake.robot import model
+    from slopebal_drake.robot.plant import settled_robot_positions
+
+    def ankle_deflection(config):
+        plant = MultibodyPlant(1e-3)
+        robot = model.add_robot(plant, "series_elastic")
+        plant.Finalize()
+        ctx = plant.CreateDefaultContext()
+        plant.SetPositions(ctx, robot, settled_robot_positions(config))
+        return plant.GetJointByName("l_ankle_pitch", robot).get_angle(ctx)
+
+    nominal = ankle_deflection(PlantConfig())
+    stiff = ankle_deflection(PlantConfig(spring_scale=model.SpringScale(legs=4.0)))
+    assert abs(nominal) > 0.01
+    assert 0 < stiff / nominal < 0.5
+
+
+def test_spring_scale_on_the_rigid_robot_is_refused():
+    from slopebal_drake.robot import model
+
+    with pytest.raises(ValueError, match="spring_scale applies to the series-elastic robot"):
+        PlantConfig(variant="rigid", spring_scale=model.SpringScale(legs=2.0))

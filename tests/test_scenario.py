@@ -75,6 +75,12 @@ BAD_CASES = [
     ("impact: {enabled: 3}", "impact.enabled"),
     ("bottle: {height_m: -0.2}", "bottle.height_m"),
     ("compare_estimator_modes: [logic, magic]", "compare_estimator_modes[1]"),
+    ("spring_scale: {legs: 25}\ncontroller: {compliant: false}", "spring_scale.legs"),
+    ("spring_scale: {arms: 0}\ncontroller: {compliant: false}", "spring_scale.arms"),
+    ("spring_scale: {spine: 2}", "spine"),
+    ("robot_variant: rigid\nspring_scale: {waist: 2}\ncontroller: {compliant: false}",
+     "spring_scale.waist"),
+    ("spring_scale: {legs: 2}", "spring_scale.legs"),  # eq. (12) needs a K_s for such springs
 ]
 
 
@@ -106,3 +112,11 @@ def test_file_errors_name_the_file(tmp_path):
     path.write_text("controller: {K_d: [1, 2, 3]}\n")
     with pytest.raises(ScenarioError, match="mine.yaml: controller.K_d"):
         load_scenario(path)
+
+
+def test_spring_scale_loads_for_the_stiff_formula_and_an_explicit_K_s():
+    """Scaled springs are accepted with eq. (13), or with eq. (12) given its own K_s."""
+    s = scenario_from_yaml_text("spring_scale: {legs: 8, waist: 8}\ncontroller: {compliant: false}")
+    assert (s.spring_scale.legs, s.spring_scale.waist, s.spring_scale.arms) == (8.0, 8.0, 1.0)
+    s = scenario_from_yaml_text("spring_scale: {legs: 2}\ncontroller: {K_s: [17810, 1336]}")
+    assert s.spring_scale.legs == 2.0
