@@ -185,6 +185,10 @@ def comparison_rows(data: dict) -> list[tuple[str, str, str]]:
 
     kind = data["kind"]
     rows = []
+    scale = data["scenario"].get("spring_scale", {})
+    if any(v != 1.0 for v in scale.values()):  # a what-if robot: say so before its numbers
+        factors = ", ".join(f"{g} x{v:g}" for g, v in scale.items())
+        rows.append(("robot springs (data sheet x)", factors, "COMAN's (x1)"))
     if kind == "impact":
         for mode, v in data["variants"].items():
             rec = v.get("recovery_time_s")

@@ -436,3 +436,18 @@ def test_an_impact_run_that_ends_before_the_strike_says_so(tmp_path, capsys):
         assert v["reached_impact"] is False
         assert v["recovery_time_s"] is None and v["strike_impulse_n_s"] is None
     assert out.count("run ended before the impact") == 2 and "recovers in" not in out
+
+
+def test_a_run_with_scaled_springs_says_so_in_its_table(tmp_path, capsys):
+    # A what-if robot's numbers must not pass for COMAN's: the table's first row names the
+    # springs' multipliers, and metrics.json keeps them with the scenario.
+    yaml = tmp_path / "stiff.yaml"
+    yaml.write_text("name: stiff\nspring_scale: {legs: 8, waist: 8}\n"
+                    "controller: {compliant: false, K_d: [225, 400], B_d: [135, 120]}\n")
+    status = cli.main(["run", str(yaml), "--out", str(tmp_path / "out"), "--duration", "0.05",
+                       "--quiet"])
+    out = capsys.readouterr().out
+    assert status == 0
+    assert "robot springs (data sheet x)" in out and "legs x8, waist x8, arms x1" in out
+    data = json.loads((tmp_path / "out" / "metrics.json").read_text())
+    assert data["scenario"]["spring_scale"] == {"legs": 8.0, "waist": 8.0, "arms": 1.0}
