@@ -82,6 +82,9 @@ class KsIdentificationConfig:
             the nominal whole-body COM (the point is fixed on the pelvis, under/over it).
         contact: "point" or "hydroelastic".
         time_step: plant period [s].
+        spring_scale: the series-elastic springs' stiffness multipliers
+            (:class:`~slopebal_drake.robot.model.SpringScale`), for the ``K_s`` of eq. (12) on
+            a robot with scaled springs (scenario ``spring_scale``).
     """
 
     forces_x: tuple[float, ...] = (-30.0, -15.0, 15.0, 30.0)
@@ -94,6 +97,7 @@ class KsIdentificationConfig:
     push_height: float | None = None
     contact: str = "point"
     time_step: float = 1e-3
+    spring_scale: m.SpringScale = m.SpringScale()
 
     def __post_init__(self):
         for name in ("forces_x", "forces_y"):
@@ -189,7 +193,8 @@ class _Rig:
     def __init__(self, variant: str, config: KsIdentificationConfig):
         builder = DiagramBuilder()
         plant_config = PlantConfig(
-            variant=variant, contact=config.contact, time_step=config.time_step
+            variant=variant, contact=config.contact, time_step=config.time_step,
+            spring_scale=config.spring_scale,
         )
         self.handles = build_robot_on_board(builder, plant_config)
         add_posture_hold(builder, self.handles)

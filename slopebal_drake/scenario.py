@@ -414,8 +414,9 @@ def _validate_spring_scale(s: Scenario) -> None:
                 f"has no springs (got {value:g})")
         if value != 1.0 and s.controller.compliant and s.controller.K_s is None:
             raise ScenarioError(
-                f"spring_scale.{group} = {value:g} needs controller.K_s: eq. (12) would use "
-                "the K_s identified for the data sheet's springs")
+                f"spring_scale.{group} = {value:g} needs controller.K_s (eq. (12) would use "
+                "the K_s identified for the data sheet's springs; identify_K_s takes a "
+                "spring_scale)")
 
 
 def validate(s: Scenario) -> None:

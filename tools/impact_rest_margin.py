@@ -7,7 +7,9 @@ controller input), and prints it beside the mode's threshold from the study's ``
 (default: the copy committed in ``docs/studies/impact_threshold``), simulating the study's base
 scenario with the study's settings (``base`` and ``set`` in the ``study.json`` beside the CSV,
 e.g. ``experiment_I`` with ``contact: hydroelastic`` for
-``docs/studies/impact_threshold_hydroelastic``; ``experiment_I`` without one).  The backward
+``docs/studies/impact_threshold_hydroelastic``; ``experiment_I`` without one), each row with its
+bisection's own ``base`` and ``set`` on top (e.g. the spring scales of
+``docs/studies/impact_springs``).  The backward
 push (the bob strikes the front of the torso) has ``FOOT_HEEL + x_com`` to go before the COM is
 over the heel edge; ``threshold / margin`` compares the modes on that footing.
 """
@@ -32,13 +34,15 @@ def main(path: str | Path = DEFAULT_CSV) -> int:
     spec_path = Path(path).with_name("study.json")
     spec = json.loads(spec_path.read_text()) if spec_path.is_file() else {}
     base, settings = spec.get("base", "experiment_I"), spec.get("set", {})
+    bisections = {b["name"]: b for b in spec.get("bisection", [])}
     print(f"base scenario: {base}, settings: {settings or 'none'}")
-    print(f"{'mode':14s} {'rest COM x':>11s} {'heel margin':>12s} {'threshold':>10s} "
-          f"{'threshold / margin':>19s}")
+    print(f"{'bisection':16s} {'mode':14s} {'rest COM x':>11s} {'heel margin':>12s} "
+          f"{'threshold':>10s} {'threshold / margin':>19s}")
     for row in rows:
         mode, threshold = row["mode"], float(row["threshold"])
-        s = load_scenario(base)
-        for setting, value in settings.items():
+        group = bisections.get(row.get("bisection"), {})
+        s = load_scenario(group.get("base") or base)
+        for setting, value in {**settings, **group.get("set", {})}.items():
             set_scenario_value(s, setting, value)
         t = impact_time(s)
         s.duration_s = t - 0.01
@@ -46,8 +50,8 @@ def main(path: str | Path = DEFAULT_CSV) -> int:
         window = logs["t"] > t - 0.2
         x_com = float(logs["com_B"][0][window].mean())
         margin = FOOT_HEEL + x_com
-        print(f"{mode:14s} {100 * x_com:+8.2f} cm {100 * margin:9.2f} cm {threshold:7.3f} m/s "
-              f"{threshold / margin:13.1f} 1/s")
+        print(f"{row.get('bisection', ''):16s} {mode:14s} {100 * x_com:+8.2f} cm "
+              f"{100 * margin:9.2f} cm {threshold:7.3f} m/s {threshold / margin:13.1f} 1/s")
     return 0
 
 
