@@ -329,6 +329,19 @@ def test_experiment_I_rigid_robot_shows_the_papers_contrast_at_the_papers_impact
     _assert_the_papers_contrast(s, runs)
 
 
+def test_experiment_I_with_16x_stiffer_springs_shows_the_papers_contrast_at_the_papers_impact():
+    """Exp. I at 1.15 m/s on the series-elastic robot with every spring 16x the data sheet's (a
+    what-if, spring_scale; between the variants' limits there, 0.883 and 1.206 m/s in the
+    impact_springs study): the logic variant recovers within 3 s with its estimate held near
+    flat; always_update follows the tilting feet and falls (at t = 3.01 s)."""
+    s = load_scenario("experiment_I")
+    for group in ("legs", "waist", "arms"):
+        set_scenario_value(s, f"spring_scale.{group}", 16.0)
+    assert s.robot_variant == "series_elastic" and s.impact.release_angle_deg == 25.0
+    s.duration_s = _impact_time(s) + 2.0
+    _assert_the_papers_contrast(s, _both_variants(s))
+
+
 @pytest.fixture(scope="module")
 def hydroelastic_impact_runs():
     s = load_scenario("experiment_I")
@@ -389,7 +402,8 @@ def test_experiment_I_hydroelastic_pads_show_the_papers_contrast_with_the_bob_ta
     "stays within 0.014 deg of flat (the gate closed 96 % of the time after the impact); it "
     "survives up to 0.692-0.734 m/s, whatever the sagittal K_d (400-600) and B_d (120-240) "
     "(README, impact threshold and impact_gains studies); the rigid robot variant recovers "
-    "at 1.15 m/s on point contact"))
+    "at 1.15 m/s on point contact, and so does this robot with its springs 8x (limit 1.152 "
+    "m/s) or 16x (1.188 m/s) the data sheet's 395 N m/rad (impact_springs study)"))
 def test_experiment_I_logic_recovers_at_the_papers_impact():
     """Exp. I at the paper's 1.15 m/s: with the logic the robot recovers within 3 s."""
     s = load_scenario("experiment_I")
