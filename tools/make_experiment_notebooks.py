@@ -71,13 +71,23 @@ COM 1.2 cm behind the ankles (its joints deflect under gravity; eq. (13) and the
 rigid). On the rigid robot variant (`experiment_I_rigid`) the COM rests 0.1 cm behind them, and
 the paper's Experiment I is reproduced at the paper's 1.15 m/s on point contact: logic
 recovers, always_update falls (thresholds 1.241 and 0.917 m/s, the last rows below; on the
-hydroelastic pads both fall at 1.15 m/s). The tables are read from the studies' results when
-they are present (`results/studies/<study>`, else the copies committed in `docs/studies/`)."""
+hydroelastic pads both fall at 1.15 m/s).
+
+The springs make the difference: the `impact_springs` study repeats the bisection with the
+series-elastic springs' stiffness multiplied (`spring_scale` in a scenario; a what-if, not
+COMAN). With every spring 2, 4, 8 and 16x the data sheet's the logic variant survives 0.973,
+1.080, 1.152 and 1.188 m/s, always_update 0.775, 0.847, 0.865 and 0.865 m/s; the leg springs
+carry it (legs alone 16x: 1.152 m/s, the waist alone 16x: 0.739 m/s). So the paper's contrast at
+the paper's 1.15 m/s needs about 8x the data sheet's 395 N m/rad in the legs on this model; at
+16x it holds with margin (a test). The stiffer robot rests closer over its ankles (COM 0.15 cm
+behind them at 16x) and the speed survived per cm of heel margin rises from 14.7 to 20.3 s^-1
+(rigid: 21). The tables are read from the studies' results when they are present
+(`results/studies/<study>`, else the copies committed in `docs/studies/`)."""
 
 THRESHOLD_TABLE = """import csv
 
 for study in ("impact_threshold", "impact_gains", "impact_threshold_hydroelastic",
-              "impact_threshold_caught"):
+              "impact_threshold_caught", "impact_springs"):
     for root in (Path("../results/studies"), Path("../docs/studies")):
         table = root / study / "thresholds.csv"
         if table.is_file():

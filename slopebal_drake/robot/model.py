@@ -138,8 +138,9 @@ SPRING_GROUPS: dict[str, tuple[str, ...]] = {
 
 MAX_SPRING_SCALE = 20.0
 """Largest stiffness multiplier :class:`SpringScale` accepts. The ``RevoluteSpring`` is an
-explicit force in SAP (drake notes §3): at 40x every spring, Experiment I's run blew up
-(feet tilted 173 deg in one step); 20x stands and runs the experiments."""
+explicit force in SAP (drake notes §3): with every spring 40x, Experiment I's run at 1.15 m/s
+went unstable 1.2 s after the strike (soles to 35 deg, COM 17 cm forward within 0.1 s) while
+at 20x it recovered and stood for the 6 s."""
 
 
 @dataclass(frozen=True)
