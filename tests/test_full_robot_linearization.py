@@ -209,7 +209,9 @@ def test_push_lateral_matches_the_virtual_spring_damper(pushes):
     "and 58 %); the compliant robot with the stiff formula (13) is softer and far less damped "
     "than the virtual system; the compliant pendulum of Fig. 3 with the identified K_s = 668 "
     "predicts 4.70 rad/s, 0.43 (test_push_matches_the_compliant_pendulum); on the rigid "
-    "variant, where (13) is exact, eq. (4) holds within 6 % (test_push_rigid_robot_...)"))
+    "variant, where (13) is exact, eq. (4) holds within 6 % (test_push_rigid_robot_...), "
+    "and so it does with every spring 16x the data sheet's (6.4 % and 5.6 %; "
+    "test_push_with_16x_...)"))
 def test_push_sagittal_matches_the_virtual_spring_damper(pushes):
     e = pushes["sagittal"]["errors"]["plant_inertia"]
     assert e["omega_error"] < PUSH_TOL and e["zeta_error"] < PUSH_TOL, e
@@ -243,6 +245,31 @@ def test_push_rigid_robot_matches_the_virtual_spring_damper(rigid_pushes):
         sim = r["simulation"]
         assert abs(sim["omega_n"] / omega_n - 1.0) < PUSH_TOL, (axis, sim, omega_n)
         assert abs(sim["zeta"] / zeta - 1.0) < PUSH_TOL, (axis, sim, zeta)
+
+
+def test_push_with_16x_stiffer_springs_matches_the_virtual_spring_damper(tmp_path):
+    """The sagittal xfail above is the springs': with every series-elastic spring 16x the data
+    sheet's (flat_balance with spring_scale, a what-if), a pelvis push's COM angle has eq. (4)'s
+    natural frequency and damping ratio (K_d, B_d, the robot's inertia about B's axis) within
+    25 %, both axes, as on the rigid variant."""
+    from slopebal_drake.scenario import SCENARIO_DIR
+
+    text = (SCENARIO_DIR / "flat_balance.yaml").read_text()
+    path = tmp_path / "flat_balance_springs_x16.yaml"
+    path.write_text(text + "\nspring_scale: {legs: 16, waist: 16, arms: 16}\n")
+    lin = fr.linearize_setting(fr.FullRobotSetup(scenario=str(path)))
+    assert lin.closed.max_abs_eig() < 1.0
+    for axis in fr.AXES:
+        r = fr.push_response(lin, axis)
+        assert not r["diverged"]
+        I = r["predicted"]["plant_inertia"]["I"]
+        assert 8.0 < I < 13.0, (axis, I)
+        omega_n = math.sqrt(r["K_d"] / I)  # eq. (4): I q'' + B_d q' + K_d q = 0
+        zeta = r["B_d"] / (2.0 * math.sqrt(r["K_d"] * I))
+        sim = r["simulation"]
+        assert abs(sim["omega_n"] / omega_n - 1.0) < PUSH_TOL, (axis, sim, omega_n)
+        assert abs(sim["zeta"] / zeta - 1.0) < PUSH_TOL, (axis, sim, zeta)
+
 
 TILT_FREQS = (0.2, 0.5, 1.0, 2.0)
 TILT_WINDOWS = {"min_window_s": 0.5, "periods": 1, "settle_s": 0.5, "ramp_s": 0.5}
