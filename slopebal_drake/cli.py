@@ -255,8 +255,8 @@ def _check_writable(out: Path) -> None:
         raise UsageError(f"argument --out: cannot write to {str(out)!r} ({e.strerror})") from None
 
 
-REPRODUCE = ("experiment_I", "experiment_I_slow", "experiment_I_rigid", "experiment_II",
-             "experiment_III")
+REPRODUCE = ("experiment_I", "experiment_I_slow", "experiment_I_rigid",
+             "experiment_I_stiff_springs", "experiment_II", "experiment_III")
 
 
 def _configure_reproduce(parser: argparse.ArgumentParser) -> None:
