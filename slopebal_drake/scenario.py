@@ -165,7 +165,9 @@ class SpringScaleScenario:
 
     A what-if, not COMAN: e.g. how stiff the joints would have to be for an impact. ``legs``:
     hip pitch, knee, ankle pitch; ``waist``: waist pitch and yaw; ``arms``: shoulder pitch and
-    roll, elbow (see ``slopebal_drake.robot.model.SpringScale``).
+    roll, elbow. The mutable twin of ``slopebal_drake.robot.model.SpringScale``, which is
+    frozen (hashable, for the rest-pose cache) and so cannot be loaded by ``yaml_load_typed``
+    (it assigns the fields one by one).
     """
 
     legs: float = 1.0
@@ -400,14 +402,14 @@ def _board_peak_deg(axis: AxisProfile) -> float:
 
 
 def _validate_spring_scale(s: Scenario) -> None:
-    from slopebal_drake.robot.model import MAX_SPRING_SCALE
+    from slopebal_drake.robot.model import SpringScale
 
     scale = s.spring_scale
-    for group in ("legs", "waist", "arms"):
-        value = getattr(scale, group)
-        if not 0.0 < value <= MAX_SPRING_SCALE:
-            raise ScenarioError(
-                f"spring_scale.{group} must be in (0, {MAX_SPRING_SCALE:g}] (got {value:g})")
+    try:  # the model's own range check, "spring_scale.<group> must be in (0, 20] (got ...)"
+        SpringScale(**dataclasses.asdict(scale))
+    except ValueError as e:
+        raise ScenarioError(str(e)) from None
+    for group, value in dataclasses.asdict(scale).items():
         if value != 1.0 and s.robot_variant != "series_elastic":
             raise ScenarioError(
                 f"spring_scale.{group} must be 1 for robot_variant {s.robot_variant!r}, which "
