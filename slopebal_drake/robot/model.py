@@ -181,6 +181,7 @@ class SpringScale:
         """True if every spring has the data sheet's stiffness."""
         return all(getattr(self, g) == 1.0 for g in SPRING_GROUPS)
 
+
 ROTOR_INERTIA = 5.4e-6 + 8.47e-6  # [kg m^2], motor + harmonic drive wave generator (§6)
 GEAR_RATIO = 100.0  # [-], CSD-17 100:1 (§6)
 REFLECTED_INERTIA = ROTOR_INERTIA * GEAR_RATIO**2  # [kg m^2], 0.1387 (§6)
