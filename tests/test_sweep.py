@@ -157,7 +157,8 @@ def test_impact_gains_sets_only_the_sagittal_pair():
 def test_impact_springs_scales_only_the_groups_its_names_say():
     """Each bisection of impact_springs runs Experiment I with the springs of the groups in its
     name (``all``: every group; ``legs_waist``: those two) multiplied by its ``_x<scale>``, the
-    others at the data sheet's, and nothing else changed but the impact speed."""
+    others at the data sheet's, on the hydroelastic pads if it starts with ``pads_``, and
+    nothing else changed but the impact speed."""
     import dataclasses
     import re
 
@@ -165,7 +166,7 @@ def test_impact_springs_scales_only_the_groups_its_names_say():
     base = load_scenario("experiment_I")
     assert spec.estimator_modes == ["logic", "always_update"]
     for b in spec.bisection:
-        groups, scale = re.fullmatch(r"(\w+?)_x(\d+)", b.name).groups()
+        pads, groups, scale = re.fullmatch(r"(pads_)?(\w+?)_x(\d+)", b.name).groups()
         named = {"all": {"legs", "waist", "arms"}, "legs_waist": {"legs", "waist"}}.get(
             groups, {groups})
         s = sweep.scenario_for_run(sweep.bisection_run(spec, b, "logic", 1.15))
@@ -173,6 +174,7 @@ def test_impact_springs_scales_only_the_groups_its_names_say():
             expected = float(scale) if group in named else 1.0
             assert getattr(s.spring_scale, group) == expected, (b.name, group)
         assert s.robot_variant == "series_elastic"
+        assert s.contact == ("hydroelastic" if pads else base.contact)
         assert s.controller == dataclasses.replace(base.controller, estimator_mode="logic")
         assert sweep.impact_speed(s) == pytest.approx(1.15, rel=1e-9)
 

@@ -6,7 +6,7 @@
 # knee, ankle pitch; .waist: waist pitch and yaw; .arms: shoulder pitch and roll, elbow).
 # The controller is the experiments' (eq. 13, K_d = (225, 400), B_d = (135, 120)), unchanged.
 # Bisection on the speed at impact as in impact_threshold.yaml.
-# Size: 8 bisections x 2 modes x (2 bracket runs + at most 7 midpoints), 6 simulated s each.
+# Size: 9 bisections x 2 modes x (2 bracket runs + at most 7 midpoints), 6 simulated s each.
 name: impact_springs
 description: "Largest impact speed survived vs the series-elastic springs' stiffness"
 base: experiment_I
@@ -69,3 +69,12 @@ bisection:
     tolerance: 0.02
     max_iterations: 7
     set: {spring_scale.legs: 8.0, spring_scale.waist: 8.0}
+  # Every spring 16x on the hydroelastic foot pads (point contact above).
+  - name: pads_all_x16
+    parameter: impact_speed_m_s
+    low: 0.2
+    high: 2.5
+    tolerance: 0.02
+    max_iterations: 7
+    set: {contact: hydroelastic, spring_scale.legs: 16.0, spring_scale.waist: 16.0,
+          spring_scale.arms: 16.0}
