@@ -6,7 +6,8 @@ robot's limits from the ``impact_gains`` study (its ``rigid_Kd400_Bd120`` rows),
 ``STUDY_DIR/threshold_vs_spring_scale.png``: for the ``all_x*`` bisections (every spring scaled),
 the largest speed survived and the smallest that fell, per estimator mode, on a log scale of the
 multiplier; the rigid robot's limits and the paper's 1.15 m/s as horizontal lines; the
-one-group bisections as markers at their scale.
+other bisections (one group, legs and waist, every spring on the hydroelastic pads) as
+markers at their scale.
 """
 
 import csv
@@ -24,7 +25,9 @@ DEFAULT_STUDY = ROOT / "docs/studies/impact_springs"
 DEFAULT_RIGID = ROOT / "docs/studies/impact_gains/thresholds.csv"
 PAPER_SPEED = 1.15  # [m/s], Experiment I (paper_notes.md)
 COLORS = {"logic": "tab:blue", "always_update": "tab:red"}
-MARKERS = {"legs": "s", "waist": "^", "legs_waist": "D"}
+MARKERS = {"legs": "s", "waist": "^", "legs_waist": "D", "pads_all": "v"}
+LABELS = {"legs": "legs only", "waist": "waist only", "legs_waist": "legs and waist",
+          "pads_all": "every spring, hydroelastic pads"}
 
 
 def main(study_dir: str | Path = DEFAULT_STUDY, rigid_csv: str | Path = DEFAULT_RIGID) -> int:
@@ -45,8 +48,7 @@ def main(study_dir: str | Path = DEFAULT_STUDY, rigid_csv: str | Path = DEFAULT_
                 pts.append((scale, survived, fell))
             else:
                 ax.plot(scale, survived, MARKERS.get(group, "o"), color=color, mfc="none",
-                        label=f"{mode}, {group} only" if group != "legs_waist"
-                        else f"{mode}, legs and waist")
+                        label=f"{mode}, {LABELS.get(group, group)}")
         pts.sort()
         ax.plot([p[0] for p in pts], [p[1] for p in pts], "o-", color=color,
                 label=f"{mode}, every spring (largest survived)")
