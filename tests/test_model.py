@@ -157,17 +157,23 @@ def test_reflected_rotor_inertia_and_pd_gains():
         assert a.has_controller() and a.get_controller_gains().p > 0
 
 
-def test_springs_added_with_datasheet_stiffness_and_damping():
+def _spring_stiffness(plant) -> dict:
+    """Default stiffness of every RevoluteSpring of a finalized plant, keyed by joint name."""
     from pydrake.multibody.tree import ForceElementIndex, RevoluteSpring
 
-    plant = MultibodyPlant(1e-3)
-    instance = model.add_robot(plant, "series_elastic")
-    plant.Finalize()
     springs = {}
     for i in range(plant.num_force_elements()):
         fe = plant.get_force_element(ForceElementIndex(i))
         if isinstance(fe, RevoluteSpring):
             springs[plant.get_joint(fe.joint().index()).name()] = fe.default_stiffness()
+    return springs
+
+
+def test_springs_added_with_datasheet_stiffness_and_damping():
+    plant = MultibodyPlant(1e-3)
+    instance = model.add_robot(plant, "series_elastic")
+    plant.Finalize()
+    springs = _spring_stiffness(plant)
     assert springs == pytest.approx(SEA_K, abs=0.01)
     for name in SEA_K:
         assert plant.GetJointByName(name, instance).default_damping() == pytest.approx(0.2)
@@ -175,17 +181,11 @@ def test_springs_added_with_datasheet_stiffness_and_damping():
 
 def test_spring_scale_multiplies_each_groups_stiffness():
     """SpringScale(legs, waist, arms) multiplies the data sheet's springs group by group."""
-    from pydrake.multibody.tree import ForceElementIndex, RevoluteSpring
-
     plant = MultibodyPlant(1e-3)
     instance = model.add_robot(plant, "series_elastic", add_springs=False)
     model.add_series_elastic_springs(plant, instance, model.SpringScale(legs=2, waist=3, arms=0.5))
     plant.Finalize()
-    springs = {}
-    for i in range(plant.num_force_elements()):
-        fe = plant.get_force_element(ForceElementIndex(i))
-        if isinstance(fe, RevoluteSpring):
-            springs[plant.get_joint(fe.joint().index()).name()] = fe.default_stiffness()
+    springs = _spring_stiffness(plant)
     factor = {"hip_pitch": 2, "knee": 2, "ankle_pitch": 2, "waist_pitch": 3, "waist_yaw": 3,
               "shoulder_pitch": 0.5, "shoulder_roll": 0.5, "elbow": 0.5}
     expected = {n: k * factor[n.removeprefix("l_").removeprefix("r_")] for n, k in SEA_K.items()}

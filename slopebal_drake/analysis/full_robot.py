@@ -1572,10 +1572,9 @@ def push_response(result: FullRobotLinearization, axis: str = "sagittal", *,
     for name, I in (("plant_inertia", I_plant), ("reduced_model_inertia", I_reduced)):
         predicted[name] = {"I": I, "omega_n": math.sqrt(K_d / I),
                            "zeta": B_d / (2.0 * math.sqrt(K_d * I))}
-    scale = dataclasses.astuple(loop.scenario.spring_scale)
     # The pendulum takes the controller's K_s as the robot's: identified for the data sheet's
     # springs only, so no prediction for a robot with scaled springs.
-    if not params.compliant and all(v == 1.0 for v in scale):
+    if not params.compliant and loop.robot_on_board.config.spring_scale.is_nominal():
         cp = compliant_pendulum_prediction(K_d, B_d, I_plant, params.K_s[a],
                                            params.m * params.g * params.l)
         predicted["compliant_pendulum_eq13"] = {"I": I_plant, "K_s": params.K_s[a],

@@ -139,7 +139,7 @@ SPRING_GROUPS: dict[str, tuple[str, ...]] = {
 MAX_SPRING_SCALE = 20.0
 """Largest stiffness multiplier :class:`SpringScale` accepts. The ``RevoluteSpring`` is an
 explicit force in SAP (drake notes §3): with every spring 40x, Experiment I's run at 1.15 m/s
-went unstable 1.2 s after the strike (soles to 35 deg, COM 17 cm forward within 0.1 s) while
+went unstable 1.2 s after the strike (soles to 35 deg, COM 16 cm forward within 0.1 s) while
 at 20x it recovered and stood for the 6 s."""
 
 
