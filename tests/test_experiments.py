@@ -49,19 +49,23 @@ def impact_runs():
     return s, _both_variants(s)
 
 
-def test_the_bob_strikes_the_torso_shells_face_at_the_target_height():
-    """Experiment I's geometry: the bob's first contact is with the torso shell's front face, at
-    the scenario's target height, pushing horizontally (a vertical face, not an edge)."""
+@pytest.mark.parametrize("direction, height", [("front", 0.80), ("front", 0.67), ("back", 0.80)])
+def test_the_bob_strikes_the_torso_shells_face_at_the_target_height(direction, height):
+    """Experiment I's geometry: the bob's first contact is with the torso shell's front (or
+    back) face, at the scenario's target height, pushing horizontally (a vertical face, not an
+    edge), the robot backward from the front and forward from the back."""
     from pydrake.systems.analysis import Simulator
 
     from slopebal_drake.experiments import impact_time
 
     s = load_scenario("experiment_I")
+    s.impact.direction, s.impact.target_height_m = direction, height
     loop = build_diagram(s)
     plant = loop.plant
     simulator = Simulator(loop.diagram)
     simulator.Initialize()
     context = plant.GetMyContextFromRoot(simulator.get_mutable_context())
+    torso = plant.GetBodyByName("torso")
     t, contact = impact_time(s) - 0.005, None
     while contact is None and t < impact_time(s) + 0.03:
         t += 1e-3
@@ -69,15 +73,21 @@ def test_the_bob_strikes_the_torso_shells_face_at_the_target_height():
         results = plant.get_contact_results_output_port().Eval(context)
         for i in range(results.num_point_pair_contacts()):
             info = results.point_pair_contact_info(i)
-            bodies = {plant.get_body(info.bodyA_index()).name(),
-                      plant.get_body(info.bodyB_index()).name()}
-            if bodies == {"torso", "impact_pendulum_bob"}:
+            bodies = {plant.get_body(info.bodyA_index()), plant.get_body(info.bodyB_index())}
+            if torso in bodies and "impact_pendulum_bob" in {b.name() for b in bodies}:
                 contact = info
     assert contact is not None, "the bob never touched the torso"
-    assert abs(contact.contact_point()[2] - s.impact.target_height_m) < 0.005, \
-        contact.contact_point()
+    p_WC = contact.contact_point()
+    assert abs(p_WC[2] - height) < 0.005, p_WC
     n = contact.point_pair().nhat_BA_W
     assert math.degrees(math.acos(abs(n[0]) / np.linalg.norm(n))) < 5.0, n  # along x
+    # Ahead of (front) or behind (back) the torso, and pushing it the other way.
+    x_torso = plant.EvalBodyPoseInWorld(context, torso).translation()[0]
+    sign = 1.0 if direction == "front" else -1.0
+    assert sign * (p_WC[0] - x_torso) > 0.02, (p_WC, x_torso)
+    f_torso = contact.contact_force() * (1.0 if plant.get_body(contact.bodyB_index()) is torso
+                                         else -1.0)
+    assert sign * f_torso[0] < 0.0, f_torso
 
 
 def test_impact_off_the_torso_shell_is_a_named_error():
