@@ -200,6 +200,60 @@ def test_impact_threshold_hydroelastic_is_experiment_I_on_the_pads():
     assert sweep.impact_speed(s) == pytest.approx(1.15, rel=1e-9)
 
 
+def _changed_fields(s, base):
+    """The top-level scenario fields of ``s`` that differ from ``base`` (bookkeeping aside)."""
+    import dataclasses
+
+    ignore = {"name", "description", "compare_estimator_modes"}
+    return {f.name for f in dataclasses.fields(base)
+            if f.name not in ignore and getattr(s, f.name) != getattr(base, f.name)}
+
+
+def test_impact_strike_moves_only_the_strike():
+    """Each bisection of impact_strike runs Experiment I with the bob on the side and at the
+    height its name says (``front_h067``: front face, 0.67 m), nothing else changed but the
+    impact speed (and the estimator mode)."""
+    import dataclasses
+    import re
+
+    spec = sweep.load_study("impact_strike")
+    base = load_scenario("experiment_I")
+    assert spec.estimator_modes == ["logic", "always_update"]
+    assert {b.name for b in spec.bisection} == {"front_h067", "front_h090", "back_h080",
+                                               "back_h067"}
+    for b in spec.bisection:
+        side, h = re.fullmatch(r"(front|back)_h(\d{3})", b.name).groups()
+        s = sweep.scenario_for_run(sweep.bisection_run(spec, b, "logic", 1.15))
+        assert s.impact.direction == side and s.impact.target_height_m == int(h) / 100
+        assert _changed_fields(s, base) <= {"impact", "controller"}, b.name
+        assert s.controller == dataclasses.replace(base.controller, estimator_mode="logic")
+        moved = dataclasses.replace(base.impact, direction=side, target_height_m=int(h) / 100,
+                                    release_angle_deg=s.impact.release_angle_deg)
+        assert s.impact == moved
+        assert sweep.impact_speed(s) == pytest.approx(1.15, rel=1e-9)
+
+
+def test_impact_time_step_changes_only_the_plant_step():
+    """Each bisection of impact_time_step runs Experiment I with the plant's step its name
+    says (``dt_0_25ms``: 0.25 ms), the controller's period left at T = 1 ms, on the pads if
+    it starts with ``pads_``."""
+    import dataclasses
+    import re
+
+    spec = sweep.load_study("impact_time_step")
+    base = load_scenario("experiment_I")
+    for b in spec.bisection:
+        pads, ms = re.fullmatch(r"(pads_)?dt_(\d+_\d+)ms", b.name).groups()
+        s = sweep.scenario_for_run(sweep.bisection_run(spec, b, "logic", 1.15))
+        assert s.time_step_s == pytest.approx(float(ms.replace("_", ".")) * 1e-3, rel=1e-12)
+        assert s.time_step_s < base.time_step_s
+        assert s.controller == dataclasses.replace(base.controller, estimator_mode="logic")
+        assert s.controller.period_s == 1e-3
+        assert s.contact == ("hydroelastic" if pads else base.contact)
+        assert _changed_fields(s, base) <= {"impact", "controller", "time_step_s", "contact"}
+        assert sweep.impact_speed(s) == pytest.approx(1.15, rel=1e-9)
+
+
 def test_set_scenario_value_paths_and_derived_parameters():
     s = load_scenario("experiment_I")
     sweep.set_scenario_value(s, "board.roll.sinusoids[0].period_s", 3.0)  # appended
