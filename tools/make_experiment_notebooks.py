@@ -82,13 +82,17 @@ every spring 16x gives 1.009 and 0.739 m/s). So the paper's contrast at
 the paper's 1.15 m/s needs about 8x the data sheet's 395 N m/rad in the legs on this model; at
 16x it holds with margin (a test). The stiffer robot rests closer over its ankles (COM 0.15 cm
 behind them at 16x) and the speed survived per cm of heel margin rises from 14.7 to 20.3 s^-1
-(rigid: 21). The tables are read from the studies' results when they are present
+(rigid: 21). Nor is it where the bob strikes, which the paper does not say (`impact_strike`):
+on the shell's front face the logic variant's limit is 0.811, 0.703 and 0.613 m/s at 0.67,
+0.80 and 0.90 m (speed x height about 0.55 m^2/s), and from behind both variants stand at
+1.15 m/s with their feet flat (limits 2.662 and 2.159 m/s at 0.80 m). The tables are read
+from the studies' results when they are present
 (`results/studies/<study>`, else the copies committed in `docs/studies/`)."""
 
 THRESHOLD_TABLE = """import csv
 
 for study in ("impact_threshold", "impact_gains", "impact_threshold_hydroelastic",
-              "impact_threshold_caught", "impact_springs"):
+              "impact_threshold_caught", "impact_springs", "impact_strike"):
     for root in (Path("../results/studies"), Path("../docs/studies")):
         table = root / study / "thresholds.csv"
         if table.is_file():
