@@ -250,6 +250,37 @@ def test_experiment_I_bob_push_impulse_equals_the_bobs_momentum_loss(impact_runs
     assert -impulse == pytest.approx(momentum_loss, rel=0.05)
 
 
+def _strike_response(s, r):
+    """The strike's response over 1.5 s from the impact: the COM's largest move back from where
+    it stood [m], the impulse the bob gave [N s], the waist pitch's span [deg] and the largest
+    sole tilt [deg]."""
+    t, logs, t_imp = r.logs["t"], r.logs, _impact_time(s)
+    window = (t > t_imp) & (t <= t_imp + 1.5)
+    com = logs["com_B"][0]
+    rest = np.mean(com[(t > t_imp - 0.2) & (t <= t_imp)])
+    return {"com_back": rest - np.min(com[window]),
+            "impulse": mt.bob_push_metrics(t, logs["bob_push"], r.fell)["strike_impulse_n_s"],
+            "pitch_span": np.ptp(logs["pelvis_rpy"][1][window]) * DEG,
+            "foot_tilt": np.max(logs["foot_tilt"][:, window]) * DEG}
+
+
+def test_experiment_I_strike_is_converged_in_the_plant_time_step(impact_runs):
+    """Halving the plant's time step (1 to 0.5 ms; the controller keeps its T = 1 ms) leaves the
+    strike's response at 0.64 m/s as it was: the COM's move back, the impulse and the waist
+    pitch's span within 2 %, the soles' largest tilt within 0.1 deg (logic variant)."""
+    s, runs = impact_runs
+    fine = _short("experiment_I_slow", _impact_time(s) + 1.5)
+    fine.time_step_s = s.time_step_s / 2
+    assert fine.controller.period_s == s.controller.period_s == 1e-3
+    coarse = _strike_response(s, runs["logic"])
+    half = _strike_response(fine, simulate(build_diagram(fine, estimator_mode="logic"),
+                                           fine.duration_s, progress=False))
+    assert coarse["com_back"] > 0.01 and coarse["foot_tilt"] > 0.5  # a real strike
+    for key in ("com_back", "impulse", "pitch_span"):
+        assert half[key] == pytest.approx(coarse[key], rel=0.02), (key, coarse, half)
+    assert abs(half["foot_tilt"] - coarse["foot_tilt"]) < 0.1, (coarse, half)
+
+
 def test_experiment_I_bob_leans_with_its_static_weight_component(impact_runs):
     """Once it has stopped, the bob leans on the torso with m g sin(phi) (its weight's component
     along its arc; within 10 %: the robot still sways at the end of the 4.2 s run)."""
