@@ -5,8 +5,8 @@
 # controller keeps T = 1 ms) for both variants, and the same on the hydroelastic
 # pads (impact_threshold_hydroelastic's bracket, 0.2-2.0 m/s, so the midpoints are the same).
 # A limit that moves by more than a bisection step (0.018 m/s on point contact, 0.014 on the
-# pads) would say the 1 ms
-# numbers are not converged.
+# pads) would say the 1 ms numbers are not converged.  Measured (README): on point contact the
+# limits do not move; on the pads they move by one step, either way.
 # Size: 4 bisections x 2 modes x (2 bracket runs + at most 7 midpoints), 6 simulated s each.
 name: impact_time_step
 description: "Largest impact speed survived vs the plant's time step"
