@@ -73,8 +73,8 @@ def test_the_bob_strikes_the_torso_shells_face_at_the_target_height(direction, h
         results = plant.get_contact_results_output_port().Eval(context)
         for i in range(results.num_point_pair_contacts()):
             info = results.point_pair_contact_info(i)
-            bodies = {plant.get_body(info.bodyA_index()), plant.get_body(info.bodyB_index())}
-            if torso in bodies and "impact_pendulum_bob" in {b.name() for b in bodies}:
+            bodies = {info.bodyA_index(), info.bodyB_index()}
+            if bodies == {torso.index(), plant.GetBodyByName("impact_pendulum_bob").index()}:
                 contact = info
     assert contact is not None, "the bob never touched the torso"
     p_WC = contact.contact_point()
@@ -85,8 +85,8 @@ def test_the_bob_strikes_the_torso_shells_face_at_the_target_height(direction, h
     x_torso = plant.EvalBodyPoseInWorld(context, torso).translation()[0]
     sign = 1.0 if direction == "front" else -1.0
     assert sign * (p_WC[0] - x_torso) > 0.02, (p_WC, x_torso)
-    f_torso = contact.contact_force() * (1.0 if plant.get_body(contact.bodyB_index()) is torso
-                                         else -1.0)
+    # contact_force() acts on body B.
+    f_torso = contact.contact_force() * (1.0 if contact.bodyB_index() == torso.index() else -1.0)
     assert sign * f_torso[0] < 0.0, f_torso
 
 
