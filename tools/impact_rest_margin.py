@@ -9,9 +9,10 @@ scenario with the study's settings (``base`` and ``set`` in the ``study.json`` b
 e.g. ``experiment_I`` with ``contact: hydroelastic`` for
 ``docs/studies/impact_threshold_hydroelastic``; ``experiment_I`` without one), each row with its
 bisection's own ``base`` and ``set`` on top (e.g. the spring scales of
-``docs/studies/impact_springs``).  The backward
-push (the bob strikes the front of the torso) has ``FOOT_HEEL + x_com`` to go before the COM is
-over the heel edge; ``threshold / margin`` compares the modes on that footing.
+``docs/studies/impact_springs``).  A backward push (the bob strikes the front of the torso)
+has ``FOOT_HEEL + x_com`` to go before the COM is over the heel edge, a forward one (the back
+of the torso, ``impact.direction: back``, as in ``docs/studies/impact_strike``)
+``FOOT_TOE - x_com`` to the toe edge; ``threshold / margin`` compares the modes on that footing.
 """
 
 import csv
@@ -21,7 +22,7 @@ from pathlib import Path
 
 from slopebal_drake.diagram import build_diagram
 from slopebal_drake.experiments import impact_time
-from slopebal_drake.robot.model import FOOT_HEEL
+from slopebal_drake.robot.model import FOOT_HEEL, FOOT_TOE
 from slopebal_drake.run import simulate
 from slopebal_drake.scenario import load_scenario
 from slopebal_drake.sweep import set_scenario_value
@@ -36,7 +37,7 @@ def main(path: str | Path = DEFAULT_CSV) -> int:
     base, settings = spec.get("base", "experiment_I"), spec.get("set", {})
     bisections = {b["name"]: b for b in spec.get("bisection", [])}
     print(f"base scenario: {base}, settings: {settings or 'none'}")
-    print(f"{'bisection':16s} {'mode':14s} {'rest COM x':>11s} {'heel margin':>12s} "
+    print(f"{'bisection':16s} {'mode':14s} {'rest COM x':>11s} {'margin to edge':>19s} "
           f"{'threshold':>10s} {'threshold / margin':>19s}")
     for row in rows:
         mode, threshold = row["mode"], float(row["threshold"])
@@ -49,9 +50,12 @@ def main(path: str | Path = DEFAULT_CSV) -> int:
         logs = simulate(build_diagram(s, estimator_mode=mode), s.duration_s, progress=False).logs
         window = logs["t"] > t - 0.2
         x_com = float(logs["com_B"][0][window].mean())
-        margin = FOOT_HEEL + x_com
+        forward = s.impact.direction == "back"  # the push drives the COM toward the toes
+        margin = FOOT_TOE - x_com if forward else FOOT_HEEL + x_com
+        edge = "toe" if forward else "heel"
         print(f"{row.get('bisection', ''):16s} {mode:14s} {100 * x_com:+8.2f} cm "
-              f"{100 * margin:9.2f} cm {threshold:7.3f} m/s {threshold / margin:13.1f} 1/s")
+              f"{100 * margin:9.2f} cm ({edge}) {threshold:7.3f} m/s "
+              f"{threshold / margin:13.1f} 1/s")
     return 0
 
 
