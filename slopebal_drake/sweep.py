@@ -754,11 +754,14 @@ def study_metrics(s: Scenario, kind: str, data: dict, logs: dict) -> dict:
     over the metrics window (after the board's ramp-in; after the release for an impact; the
     whole log if the run ended before it): ``waist_pitch_range_deg`` / ``_span_deg``,
     ``waist_roll_span_deg``, ``est_rms_error_deg`` and ``est_max_error_deg`` (filtered estimate
-    vs the true board angles, both axes), ``est_rms_error_xy_deg``; ``board_peak_deg``; the
+    vs the true board angles, both axes), ``est_rms_error_xy_deg``; ``board_peak_deg``;
+    ``cop_x_range_m``, the range of the F/T COP along B's x axis (as Experiment II reports it); the
     impact's ``impact_speed_m_s``, ``recovery_time_s``, ``final_waist_pitch_offset_deg``,
     ``strike_impulse_n_s``, ``bob_lean_force_n`` and ``max_alpha_est_error_deg``; and
     ``realtime_factor``, ``simulated_s``.
     """
+    from slopebal_drake.metrics import value_range
+
     t = logs["t"]
     deg = 180.0 / math.pi
     errors = data.get("errors") or {}
@@ -785,6 +788,7 @@ def study_metrics(s: Scenario, kind: str, data: dict, logs: dict) -> dict:
             "est_rms_error_xy_deg": [float(v) for v in rms_xy],
             "est_max_error_deg": float(np.max(np.abs(err))),
             "board_peak_deg": float(np.max(np.abs(logs["board_angles"])) * deg),
+            "cop_x_range_m": value_range(logs["p_cop"][0][w]),
         })
     if kind == "impact":
         v = data.get("variants", {}).get(s.controller.estimator_mode, {})

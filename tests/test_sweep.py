@@ -254,6 +254,26 @@ def test_impact_time_step_changes_only_the_plant_step():
         assert sweep.impact_speed(s) == pytest.approx(1.15, rel=1e-9)
 
 
+def test_slope_gains_sets_only_the_sagittal_pair():
+    """Each run of slope_gains is Experiment II with its K_d^y and B_d^y, the experiments'
+    lateral pair, eq. (13) and nothing else changed."""
+    import dataclasses
+
+    spec = sweep.load_study("slope_gains")
+    base = load_scenario("experiment_II")
+    runs = sweep.expand_study(spec)
+    assert len(runs) == 18
+    for r in runs:
+        p = dict(r.params)
+        s = sweep.scenario_for_run(r)
+        assert s.controller == dataclasses.replace(
+            base.controller, K_d=[base.controller.K_d[0], p["K_d_y"]],
+            B_d=[base.controller.B_d[0], p["B_d_y"]], estimator_mode="logic")
+        assert _changed_fields(s, base) <= {"controller"}
+    assert {(110.0, 50.0), (400.0, 120.0)} <= {(dict(r.params)["K_d_y"], dict(r.params)["B_d_y"])
+                                               for r in runs}  # the paper's and the experiments'
+
+
 def test_set_scenario_value_paths_and_derived_parameters():
     s = load_scenario("experiment_I")
     sweep.set_scenario_value(s, "board.roll.sinusoids[0].period_s", 3.0)  # appended
@@ -486,6 +506,8 @@ def test_envelope_ci_end_to_end(tmp_path, capsys):
     assert set(rec["log"]) == {"t", "board_angles_deg", "alpha_filter_deg", "waist_rp_deg",
                                "p_cop_m"}
     assert len(rec["log"]["t"]) == len(rec["log"]["board_angles_deg"][0]) > 10
+    lo, hi = rec["metrics"]["cop_x_range_m"]
+    assert -0.06 <= lo < hi <= 0.13  # the F/T COP's range, inside the sole
     # Running the same command again runs nothing.
     capsys.readouterr()
     assert cli_main(["sweep", "envelope_ci", "--out", str(out), "--workers", "2",
