@@ -444,9 +444,9 @@ def test_experiment_I_hydroelastic_pads_show_the_papers_contrast_with_the_bob_ta
     "survives up to 0.692-0.734 m/s, whatever the sagittal K_d (400-600) and B_d (120-240) "
     "(README, impact threshold and impact_gains studies), and up to 0.613-0.811 m/s wherever "
     "the bob strikes the torso shell's front (0.90-0.67 m; impact_strike); the rigid robot "
-    "variant recovers "
-    "at 1.15 m/s on point contact, and so does this robot with its springs 8x (limit 1.152 "
-    "m/s) or 16x (1.188 m/s) the data sheet's 395 N m/rad (impact_springs study)"))
+    "variant recovers at 1.15 m/s on point contact, and so does this robot with its springs "
+    "8x (limit 1.152 m/s) or 16x (1.188 m/s) the data sheet's 395 N m/rad (impact_springs "
+    "study)"))
 def test_experiment_I_logic_recovers_at_the_papers_impact():
     """Exp. I at the paper's 1.15 m/s: with the logic the robot recovers within 3 s."""
     s = load_scenario("experiment_I")
