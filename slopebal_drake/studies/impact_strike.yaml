@@ -5,7 +5,7 @@
 # moves the strike to the shell's lowest and highest heights (the face spans 0.663-0.923 m in
 # the standing posture) and to its back face (the push then drives the robot forward, toward
 # the toe edge 13 cm ahead of the ankles).  The front face at 0.80 m is impact_threshold's
-# point_contact bisection.  The controller is the experiments' (eq. 13), unchanged; the robot
+# bisection (impact_speed).  The controller is the experiments' (eq. 13), unchanged; the robot
 # has the data sheet's springs.
 # Size: 4 bisections x 2 modes x (2 bracket runs + at most 7 midpoints, 8 from behind, where
 # the bracket is wider), 6 simulated s each.  Measured (README): 76 runs in 11.3 min.
