@@ -506,8 +506,18 @@ def test_envelope_ci_end_to_end(tmp_path, capsys):
     assert set(rec["log"]) == {"t", "board_angles_deg", "alpha_filter_deg", "waist_rp_deg",
                                "p_cop_m"}
     assert len(rec["log"]["t"]) == len(rec["log"]["board_angles_deg"][0]) > 10
+    # cop_x_range_m spans every F/T COP sample of the run's 20 Hz log inside the metrics window
+    # (after the board's ramp-in), which samples the same channel (rounded to 1e-5 m).
+    from slopebal_drake.experiments import metrics_window_start
+
+    run = next(r for r in sweep.expand_study(sweep.load_study("envelope_ci"))
+               if r.run_id == rec["run_id"])
+    t = np.asarray(rec["log"]["t"])
+    cop_x = np.asarray(rec["log"]["p_cop_m"][0])[t >= metrics_window_start(
+        sweep.scenario_for_run(run))]
     lo, hi = rec["metrics"]["cop_x_range_m"]
-    assert -0.06 <= lo < hi <= 0.13  # the F/T COP's range, inside the sole
+    assert cop_x.size > 0 and lo - 1e-5 <= cop_x.min() <= cop_x.max() <= hi + 1e-5
+    assert hi - lo > 1e-3  # the board moved the COP
     # Running the same command again runs nothing.
     capsys.readouterr()
     assert cli_main(["sweep", "envelope_ci", "--out", str(out), "--workers", "2",
