@@ -66,6 +66,7 @@ def test_the_bob_strikes_the_torso_shells_face_at_the_target_height(direction, h
     simulator.Initialize()
     context = plant.GetMyContextFromRoot(simulator.get_mutable_context())
     torso = plant.GetBodyByName("torso")
+    pair = {torso.index(), plant.GetBodyByName("impact_pendulum_bob").index()}
     t, contact = impact_time(s) - 0.005, None
     while contact is None and t < impact_time(s) + 0.03:
         t += 1e-3
@@ -73,8 +74,7 @@ def test_the_bob_strikes_the_torso_shells_face_at_the_target_height(direction, h
         results = plant.get_contact_results_output_port().Eval(context)
         for i in range(results.num_point_pair_contacts()):
             info = results.point_pair_contact_info(i)
-            bodies = {info.bodyA_index(), info.bodyB_index()}
-            if bodies == {torso.index(), plant.GetBodyByName("impact_pendulum_bob").index()}:
+            if {info.bodyA_index(), info.bodyB_index()} == pair:
                 contact = info
     assert contact is not None, "the bob never touched the torso"
     p_WC = contact.contact_point()

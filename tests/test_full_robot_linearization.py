@@ -225,6 +225,20 @@ def test_push_matches_the_compliant_pendulum(pushes):
 
 
 
+def _assert_push_has_eq4_dynamics(axis, r):
+    """A push response (``fr.push_response``) that did not diverge and whose COM angle has the
+    natural frequency and damping ratio of eq. (4), I q'' + B_d q' + K_d q = 0, with K_d, B_d
+    and the robot's inertia about B's axis, within PUSH_TOL."""
+    assert not r["diverged"]
+    I = r["predicted"]["plant_inertia"]["I"]  # the robot's inertia about B's axis
+    assert 8.0 < I < 13.0, (axis, I)  # kg m^2: m l^2 + I_c of a 31.5 kg, 0.53 m robot
+    omega_n = math.sqrt(r["K_d"] / I)
+    zeta = r["B_d"] / (2.0 * math.sqrt(r["K_d"] * I))
+    sim = r["simulation"]
+    assert abs(sim["omega_n"] / omega_n - 1.0) < PUSH_TOL, (axis, sim, omega_n)
+    assert abs(sim["zeta"] / zeta - 1.0) < PUSH_TOL, (axis, sim, zeta)
+
+
 @pytest.fixture(scope="module")
 def rigid_pushes():
     lin = fr.linearize_setting(fr.FullRobotSetup(scenario="flat_balance_rigid"))
@@ -237,14 +251,7 @@ def test_push_rigid_robot_matches_the_virtual_spring_damper(rigid_pushes):
     formula (13) is exact, a pelvis push's COM angle has eq. (4)'s natural frequency and damping
     ratio (K_d, B_d, the robot's inertia about B's axis) within 25 %, both axes."""
     for axis, r in rigid_pushes.items():
-        assert not r["diverged"]
-        I = r["predicted"]["plant_inertia"]["I"]  # the robot's inertia about B's axis
-        assert 8.0 < I < 13.0, (axis, I)  # kg m^2: m l^2 + I_c of a 31.5 kg, 0.53 m robot
-        omega_n = math.sqrt(r["K_d"] / I)  # eq. (4): I q'' + B_d q' + K_d q = 0
-        zeta = r["B_d"] / (2.0 * math.sqrt(r["K_d"] * I))
-        sim = r["simulation"]
-        assert abs(sim["omega_n"] / omega_n - 1.0) < PUSH_TOL, (axis, sim, omega_n)
-        assert abs(sim["zeta"] / zeta - 1.0) < PUSH_TOL, (axis, sim, zeta)
+        _assert_push_has_eq4_dynamics(axis, r)
 
 
 def test_push_with_16x_stiffer_springs_matches_the_virtual_spring_damper(tmp_path):
@@ -260,15 +267,7 @@ def test_push_with_16x_stiffer_springs_matches_the_virtual_spring_damper(tmp_pat
     lin = fr.linearize_setting(fr.FullRobotSetup(scenario=str(path)))
     assert lin.closed.max_abs_eig() < 1.0
     for axis in fr.AXES:
-        r = fr.push_response(lin, axis)
-        assert not r["diverged"]
-        I = r["predicted"]["plant_inertia"]["I"]
-        assert 8.0 < I < 13.0, (axis, I)
-        omega_n = math.sqrt(r["K_d"] / I)  # eq. (4): I q'' + B_d q' + K_d q = 0
-        zeta = r["B_d"] / (2.0 * math.sqrt(r["K_d"] * I))
-        sim = r["simulation"]
-        assert abs(sim["omega_n"] / omega_n - 1.0) < PUSH_TOL, (axis, sim, omega_n)
-        assert abs(sim["zeta"] / zeta - 1.0) < PUSH_TOL, (axis, sim, zeta)
+        _assert_push_has_eq4_dynamics(axis, fr.push_response(lin, axis))
 
 
 TILT_FREQS = (0.2, 0.5, 1.0, 2.0)

@@ -179,6 +179,15 @@ def test_impact_springs_scales_only_the_groups_its_names_say():
         assert sweep.impact_speed(s) == pytest.approx(1.15, rel=1e-9)
 
 
+def _changed_fields(s, base):
+    """The top-level scenario fields of ``s`` that differ from ``base`` (bookkeeping aside)."""
+    import dataclasses
+
+    ignore = {"name", "description", "compare_estimator_modes"}
+    return {f.name for f in dataclasses.fields(base)
+            if f.name not in ignore and getattr(s, f.name) != getattr(base, f.name)}
+
+
 def test_impact_threshold_hydroelastic_is_experiment_I_on_the_pads():
     """The hydroelastic threshold study's runs are Experiment I with only the contact model
     changed (and the impact speed it bisects on)."""
@@ -190,23 +199,11 @@ def test_impact_threshold_hydroelastic_is_experiment_I_on_the_pads():
     s = sweep.scenario_for_run(sweep.bisection_run(spec, b, "logic", 1.15))
     base = load_scenario("experiment_I")
     assert s.contact == "hydroelastic" and base.contact == "point"
-    ignore = {"name", "description", "contact", "impact", "controller", "compare_estimator_modes"}
-    for f in dataclasses.fields(base):
-        if f.name not in ignore:
-            assert getattr(s, f.name) == getattr(base, f.name), f.name
+    assert _changed_fields(s, base) <= {"contact", "impact", "controller"}
     assert s.controller == dataclasses.replace(base.controller, estimator_mode="logic")
     release = dataclasses.replace(s.impact, release_angle_deg=base.impact.release_angle_deg)
     assert release == base.impact
     assert sweep.impact_speed(s) == pytest.approx(1.15, rel=1e-9)
-
-
-def _changed_fields(s, base):
-    """The top-level scenario fields of ``s`` that differ from ``base`` (bookkeeping aside)."""
-    import dataclasses
-
-    ignore = {"name", "description", "compare_estimator_modes"}
-    return {f.name for f in dataclasses.fields(base)
-            if f.name not in ignore and getattr(s, f.name) != getattr(base, f.name)}
 
 
 def test_impact_strike_moves_only_the_strike():
