@@ -17,6 +17,7 @@ import math
 import numpy as np
 import pytest
 from pydrake.systems.analysis import Simulator
+from scipy.linalg import expm
 from scipy.optimize import linear_sum_assignment
 
 from slopebal_drake.analysis.linearization import discrete_linearization
@@ -254,6 +255,76 @@ def test_virtual_energy_is_dissipated_where_stable():
     assert E[-1] < 0.01 * E[0]
     assert E.max() < 1.01 * E[0]
 
+
+
+# ---- are the two failures above the law's, or this model's timing? ------------------------------
+
+
+def _loop_matrix(p: ReducedModelParams, *, computation_delay: bool, exact_zoh: bool):
+    """State matrix of the loop about upright on ``[q, q_dot, theta_d(i-1), tau(i-1)]``.
+
+    ``computation_delay=True`` is the shipped timing (the command computed from the measurement
+    at t_k acts over the next period, as in :func:`hand_state_space`); ``False`` lets it act over
+    the period its measurement starts (an ideal controller with no computation time).
+    ``exact_zoh`` replaces the semi-implicit Euler step of (3) by the exact zero-order-hold
+    discretisation of the linearised pendulum.
+    """
+    I, mgl = p.m * p.l**2 + p.I_c, p.m * p.g * p.l
+    K_s, K_d, B_d, T = p.K_s, p.K_d, p.B_d, p.T
+    a_c = np.array([[0.0, 1.0], [(mgl - K_s) / I, 0.0]])  # (3) linearised, input theta_d
+    b_c = np.array([0.0, K_s / I])
+    if exact_zoh:
+        m = expm(np.block([[a_c, b_c[:, None]], [np.zeros((1, 3))]]) * T)
+        a_d, b_d = m[:2, :2], m[:2, 2]
+    else:  # semi-implicit Euler: q_dot' = q_dot + T q_ddot, q' = q + T q_dot'
+        a_d = np.array([[1 + T * T * a_c[1, 0], T], [T * a_c[1, 0], 1.0]])
+        b_d = np.array([T * T * b_c[1], T * b_c[1]])
+    A = np.zeros((4, 4))
+    for j in range(4):
+        q, q_dot, theta_prev, tau_prev = np.eye(4)[j]
+        tau = K_s * (theta_prev - q)  # measured at t_k, under the reference held since t_k-1
+        tau_g = mgl * (theta_prev - tau / K_s)  # (14) linearised
+        A_i = (K_d - K_s) / K_s * tau + B_d / K_s * (tau - tau_prev) / T - tau_g  # (12)
+        theta = T / (K_d * T + B_d) * A_i + B_d / (K_d * T + B_d) * theta_prev  # (11)
+        applied = theta_prev if computation_delay else theta
+        A[:, j] = [*(a_d @ [q, q_dot] + b_d * applied), theta, tau]
+    return A
+
+
+def test_loop_matrix_with_computation_delay_is_the_hand_derivation():
+    """The helper above, at the shipped timing, has :func:`hand_state_space`'s eigenvalues."""
+    for axis in "yx":
+        p = ReducedModelParams.paper(axis)
+        A = _loop_matrix(p, computation_delay=True, exact_zoh=False)
+        closed = hand_state_space(p, input_name="tau_ext")[0]
+        _assert_eigenvalues_close(np.linalg.eigvals(A), np.linalg.eigvals(closed), LINEAR_RTOL)
+
+
+@pytest.mark.parametrize("exact_zoh", [False, True])
+@pytest.mark.parametrize("computation_delay", [True, False])
+@pytest.mark.parametrize("axis", ["y", "x"])
+def test_paper_gains_are_unstable_whatever_the_timing(axis, computation_delay, exact_zoh):
+    """The paper's gains are unstable with or without the period of computation delay, and with
+    the pendulum stepped exactly: the instability is the law's (11)-(12), not this model's
+    timing or integrator (sagittal 1.00141-1.00145, lateral 1.00505-1.00604)."""
+    A = _loop_matrix(ReducedModelParams.paper(axis), computation_delay=computation_delay,
+                     exact_zoh=exact_zoh)
+    assert max(abs(np.linalg.eigvals(A))) > 1.001
+
+
+def test_virtual_energy_rises_without_the_computation_delay_too():
+    """Without the period of computation delay the virtual energy after an impulse still rises
+    by more than 1e-4 E0 in one step (4.15e-4; 4.11e-4 with it): the strict-passivity xfail is
+    the discrete law's, not the delay's.  Integrated on the linear map, at damping ratio 0.3."""
+    p = _stable_params()
+    I = p.m * p.l**2 + p.I_c
+    A = _loop_matrix(p, computation_delay=False, exact_zoh=False)
+    assert max(abs(np.linalg.eigvals(A))) < 1.0
+    x, E = np.array([0.0, 1.0 / I, 0.0, 0.0]), []  # a 1 N m s impulse
+    for _ in range(3000):
+        E.append(0.5 * I * x[1] ** 2 + 0.5 * p.K_d * x[0] ** 2)
+        x = A @ x
+    assert np.diff(E).max() > 1e-4 * E[0]
 
 def test_gravity_compensated_on_a_slope():
     """On a 5 deg slope with q0 = -alpha, the upright pose (q = -alpha, tau = 0) stays put."""
