@@ -260,15 +260,20 @@ def test_virtual_energy_is_dissipated_where_stable():
 # ---- are the two failures above the law's, or this model's timing? ------------------------------
 
 
-def _loop_matrix(p: ReducedModelParams, *, computation_delay: bool, exact_zoh: bool):
+def _loop_matrix(p: ReducedModelParams, *, computation_delay: bool, exact_zoh: bool,
+                 torque_cutoff_hz: float = math.inf):
     """State matrix of the loop about upright on ``[q, q_dot, theta_d(i-1), tau(i-1)]``.
 
     ``computation_delay=True`` is the shipped timing (the command computed from the measurement
     at t_k acts over the next period, as in :func:`hand_state_space`); ``False`` lets it act over
     the period its measurement starts (an ideal controller with no computation time).
     ``exact_zoh`` replaces the semi-implicit Euler step of (3) by the exact zero-order-hold
-    discretisation of the linearised pendulum.
+    discretisation of the linearised pendulum.  A finite ``torque_cutoff_hz`` low-passes the
+    measured torque (first order, ``tau_f += beta (tau - tau_f)``, ``beta = 1 - exp(-2 pi f T)``)
+    before (12) and (14) use it, as a real F/T sensor's filter would; ``tau(i-1)`` is then the
+    filter's state.
     """
+    beta = 1.0 - math.exp(-2.0 * math.pi * torque_cutoff_hz * p.T)
     I, mgl = p.m * p.l**2 + p.I_c, p.m * p.g * p.l
     K_s, K_d, B_d, T = p.K_s, p.K_d, p.B_d, p.T
     a_c = np.array([[0.0, 1.0], [(mgl - K_s) / I, 0.0]])  # (3) linearised, input theta_d
@@ -283,6 +288,7 @@ def _loop_matrix(p: ReducedModelParams, *, computation_delay: bool, exact_zoh: b
     for j in range(4):
         q, q_dot, theta_prev, tau_prev = np.eye(4)[j]
         tau = K_s * (theta_prev - q)  # measured at t_k, under the reference held since t_k-1
+        tau = tau_prev + beta * (tau - tau_prev)  # beta = 1: unfiltered
         tau_g = mgl * (theta_prev - tau / K_s)  # (14) linearised
         A_i = (K_d - K_s) / K_s * tau + B_d / K_s * (tau - tau_prev) / T - tau_g  # (12)
         theta = T / (K_d * T + B_d) * A_i + B_d / (K_d * T + B_d) * theta_prev  # (11)
@@ -311,6 +317,16 @@ def test_paper_gains_are_unstable_whatever_the_timing(axis, computation_delay, e
                      exact_zoh=exact_zoh)
     assert max(abs(np.linalg.eigvals(A))) > 1.001
 
+
+
+@pytest.mark.parametrize("cutoff_hz", [500.0, 100.0, 30.0, 10.0, 2.0])
+def test_paper_lateral_gains_stay_unstable_with_a_filtered_torque(cutoff_hz):
+    """A first-order low-pass on the measured torque does not rescue the paper's lateral gains
+    at any cutoff from 500 to 2 Hz (max|z| 1.00598 to 1.00259); the sagittal ones become barely
+    stable below about 10 Hz (0.99995), which the paper does not mention either."""
+    A = _loop_matrix(ReducedModelParams.paper("x"), computation_delay=True, exact_zoh=False,
+                     torque_cutoff_hz=cutoff_hz)
+    assert max(abs(np.linalg.eigvals(A))) > 1.002
 
 def test_virtual_energy_rises_without_the_computation_delay_too():
     """Without the period of computation delay the virtual energy after an impulse still rises
