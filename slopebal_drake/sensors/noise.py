@@ -18,11 +18,16 @@ _CHUNK = 4096  # samples generated at once per stream
 class SensorNoise:
     """White Gaussian noise plus a constant bias on every component of a sensor output.
 
+    The defaults (zero ``std`` and ``bias``) are "off": ideal sensors.  The paper gives no
+    sensor noise figures; a scenario's ``sensors:`` section sets them
+    (:func:`slopebal_drake.diagram.sensor_config_from_scenario`).
+
     Attributes:
-        std: standard deviation, a scalar or one value per component (output units).
-        bias: constant offset, a scalar or one value per component (output units).
-        seed: random seed.
-        period: sample period of the noise [s] (the noise is held within a period).
+        std: standard deviation, a scalar or one value per component (output units); default 0.
+        bias: constant offset, a scalar or one value per component (output units); default 0.
+        seed: random seed [-].
+        period: sample period of the noise [s] (the noise is held within a period); default
+            1 ms, the controller period.
     """
 
     std: float | tuple[float, ...] = 0.0

@@ -31,10 +31,18 @@ _SMALL_V = 1e-9
 
 @dataclass(frozen=True)
 class CompensatorParams:
-    """Parameters of :class:`AttitudeCompensator`."""
+    """Parameters of :class:`AttitudeCompensator`.
 
-    tilt_model: str = "paper"  # "paper" (eqs. 23-25) | "roll_pitch", see TILT_MODELS
-    T: float = 1e-3  # period of the fault monitor (last valid outputs, fault count) [s]
+    ``tilt_model`` defaults to the paper's formula; ``T`` is this project's choice.  Checked on
+    construction (``ValueError`` naming the field): ``tilt_model`` in :data:`TILT_MODELS`,
+    ``T > 0``.  Note: :func:`slopebal_drake.controller.build_controller` builds the compensator
+    with these defaults (``ControllerParams`` has no compensator field).
+    """
+
+    tilt_model: str = "paper"  # [-] "paper" (eqs. 23-25, default) | "roll_pitch"; TILT_MODELS
+    # period of the fault monitor (last valid outputs, fault count) [s]; COMAN's 1 kHz loop
+    # (not in the paper, paper_notes.md)
+    T: float = 1e-3
 
     def __post_init__(self):
         if self.tilt_model not in TILT_MODELS:

@@ -63,9 +63,14 @@ class ComIkParams:
     solution; a solution that misses any of them is treated as a failure (never sent).  They are
     tighter than the acceptance figures (COM 0.5 mm, feet 0.1 mm and 0.1 deg); the solver's
     own tolerances are tighter still (measured errors are about 1e-6 m, see the class docstring).
+
+    Source of the defaults: none is in the paper (it defers the COM IK to its reference [14]);
+    all are this project's choices, measured on the controller model (see the module and class
+    docstrings).  Note: :func:`slopebal_drake.diagram.controller_params_from_scenario` does not
+    set ``T`` from ``controller.period_s`` (the IK keeps 1 ms).
     """
 
-    T: float = 1e-3  # update period [s]
+    T: float = 1e-3  # update period [s]; COMAN's 1 kHz loop (not in the paper, paper_notes.md)
     waist_quaternion_tol: float = 1e-5  # half-width of the box on the pelvis quaternion [-]
     # (each of w, x, y, z); the waist orientation error is then <= 2 acos(1 - 2 tol^2) ~ 4 tol
     # [rad] (4e-5 rad = 0.0023 deg by default).  Must be > 0.

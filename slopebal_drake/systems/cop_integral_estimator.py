@@ -52,7 +52,7 @@ class CopIntegralParams:
     cop_ref: tuple[float, float] = (0.0, 0.0)  # COP reference [x, y] in B [m]
     error_limit: float = 0.08  # |COP error| used by the integral, saturated [m]
     limit: float = math.radians(30.0)  # |alpha_est| bound, anti-windup [rad]
-    T: float = 1e-3  # update period [s]
+    T: float = 1e-3  # update period [s]; the controller period (the scenario sets it)
 
     def __post_init__(self):
         pair = as_pair(_OWNER, "K_i", self.K_i)

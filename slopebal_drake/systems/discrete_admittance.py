@@ -43,7 +43,11 @@ _OWNER = "AdmittanceParams"
 class AdmittanceParams:
     """Parameters of :class:`DiscreteAdmittance`; two-axis fields are ``(x, y)``.
 
-    Defaults are the paper's (Section III) where it gives them.  Every field is checked on
+    Defaults are the paper's (Section III) where it gives them (``K_d``, ``B_d``); ``K_s`` is
+    identified on the simulated robot (:data:`K_S_IDENTIFIED`), ``m`` and ``l`` come from the
+    rigid model (``ROBOT_MASS_DEFAULT``, ``COM_HEIGHT_DEFAULT``), the rest are this project's
+    choices; :func:`slopebal_drake.diagram.controller_params_from_scenario` overrides ``m``,
+    ``l``, ``T``, ``theta_d_init`` and ``tau_init`` for a run.  Every field is checked on
     construction: ``K_d``, ``B_d``, ``K_s``, ``m``, ``l``, ``T``, ``g`` must be finite and > 0
     and ``K_d < K_s`` per axis (the paper's design condition), else ``ValueError`` naming the
     field.  Load from YAML with ``load_params(AdmittanceParams, filename=...)``.
@@ -51,15 +55,20 @@ class AdmittanceParams:
 
     K_d: tuple[float, float] = (225.0, 110.0)  # desired stiffness [N m/rad], Sec. III
     B_d: tuple[float, float] = (135.0, 50.0)  # desired damping [N m s/rad], Sec. III
-    K_s: tuple[float, float] = K_S_IDENTIFIED["series_elastic"]  # COM stiffness [N m/rad]
-    m: float = ROBOT_MASS_DEFAULT  # pendulum mass, eq. (14) [kg]
-    l: float = COM_HEIGHT_DEFAULT  # pendulum length, COM to B's origin, eqs. (14), (15) [m]
-    T: float = 1e-3  # control period, eqs. (10), (11) [s]
-    g: float = 9.81  # gravity [m/s^2]
-    compliant: bool = True  # True: A from (12) (elastic robot); False: (13) (stiff robot)
-    theta_d_init: tuple[float, float] = (0.0, 0.0)  # initial theta_d(i-1) [rad]
-    tau_init: tuple[float, float] = (0.0, 0.0)  # initial tau(i-1) [N m]
-    # Add the fault monitor (a second discrete state group and the ports fault, fault_count).
+    # COM stiffness [N m/rad], eqs. (12), (14); identified (K_S_IDENTIFIED, series-elastic)
+    K_s: tuple[float, float] = K_S_IDENTIFIED["series_elastic"]
+    m: float = ROBOT_MASS_DEFAULT  # pendulum mass, eq. (14) [kg]; rigid model, see above
+    # pendulum length, COM to B's origin, eqs. (14), (15) [m]; rigid model, see above
+    l: float = COM_HEIGHT_DEFAULT
+    # control period, eqs. (10), (11) [s]; COMAN's 1 kHz loop (not in the paper, paper_notes.md)
+    T: float = 1e-3
+    g: float = 9.81  # gravity [m/s^2], standard value (Drake's default is the same)
+    # True: A from (12) (elastic robot, COMAN); False: (13) (stiff robot) [-]
+    compliant: bool = True
+    theta_d_init: tuple[float, float] = (0.0, 0.0)  # initial theta_d(i-1) [rad]; upright
+    tau_init: tuple[float, float] = (0.0, 0.0)  # initial tau(i-1) [N m]; unloaded
+    # Add the fault monitor (a second discrete state group and the ports fault, fault_count);
+    # off by default (one state group, for Linearize); the closed loop turns it on.
     fault_monitor: bool = False
 
     def __post_init__(self):

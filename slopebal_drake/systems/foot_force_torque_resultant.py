@@ -22,15 +22,23 @@ class FootForceTorqueParams:
     """Poses of the two F/T sensor frames S in the base frame B, and the COP force threshold.
 
     Defaults follow ``docs/design.md``: with the feet flat at the nominal stance the sensors are
-    at ``p_BSl = (0, +0.0726, 0.025)``, ``p_BSr = (0, -0.0726, 0.025)`` m with ``R_BS = I``.
+    at ``p_BSl = (0, +0.0726, 0.025)``, ``p_BSr = (0, -0.0726, 0.025)`` m with ``R_BS = I``
+    (ankles 0.1452 m apart, ``coman_datasheet.md``; the paper gives no sensor poses).
+    ``f_z_min`` and ``T`` are this project's choices (the paper gives neither).  Every field is
+    checked on construction (``ValueError`` naming the field): poses 3 finite numbers,
+    ``f_z_min > 0``, ``T > 0``.
     """
 
-    p_BSl: tuple[float, float, float] = (0.0, 0.0726, 0.025)  # left sensor origin in B [m]
-    p_BSr: tuple[float, float, float] = (0.0, -0.0726, 0.025)  # right sensor origin in B [m]
-    rpy_BSl: tuple[float, float, float] = (0.0, 0.0, 0.0)  # R_BSl as roll-pitch-yaw [rad]
-    rpy_BSr: tuple[float, float, float] = (0.0, 0.0, 0.0)  # R_BSr as roll-pitch-yaw [rad]
-    f_z_min: float = 1.0  # COP denominator floor: p_cop uses max(f_z, f_z_min) [N]
-    T: float = 1e-3  # period of the fault monitor (last valid outputs, fault count) [s]
+    # left sensor origin in B [m], design.md (data sheet stance)
+    p_BSl: tuple[float, float, float] = (0.0, 0.0726, 0.025)
+    # right sensor origin in B [m], design.md (data sheet stance)
+    p_BSr: tuple[float, float, float] = (0.0, -0.0726, 0.025)
+    rpy_BSl: tuple[float, float, float] = (0.0, 0.0, 0.0)  # R_BSl roll-pitch-yaw [rad], design.md
+    rpy_BSr: tuple[float, float, float] = (0.0, 0.0, 0.0)  # R_BSr roll-pitch-yaw [rad], design.md
+    f_z_min: float = 1.0  # COP denominator floor, p_cop uses max(f_z, f_z_min) [N]; project choice
+    # period of the fault monitor (last valid outputs, fault count) [s]; COMAN's 1 kHz loop
+    # (paper_notes.md: T is not in the paper)
+    T: float = 1e-3
 
     def __post_init__(self):
         for name in ("p_BSl", "p_BSr", "rpy_BSl", "rpy_BSr"):

@@ -46,7 +46,7 @@ class ImuPiParams:
     K_i: tuple[float, float] = (0.8, 0.8)  # integral gain [1/s]
     cutoff_hz: float = 0.3  # first-order low-pass of the IMU inclination [Hz]
     limit: float = math.radians(30.0)  # |offset| bound, anti-windup [rad]
-    T: float = 1e-3  # update period [s]
+    T: float = 1e-3  # update period [s]; the controller period (the scenario sets it)
 
     def __post_init__(self):
         for name in ("K_p", "K_i"):

@@ -20,13 +20,16 @@ class FilterParams:
     """Parameters of :class:`InclinationFilter`.
 
     ``cutoff_hz`` must satisfy ``0 < cutoff_hz < 1 / (2 T)`` (the Nyquist frequency), else
-    ``ValueError`` naming the field.
+    ``ValueError`` naming the field.  ``cutoff_hz`` is the paper's (Sec. III); ``T``,
+    ``alpha_filter_init`` and ``fault_monitor`` are this project's choices.
     """
 
     cutoff_hz: float = 8.0  # -3 dB cutoff [Hz], paper Sec. III
-    T: float = 1e-3  # sampling period [s]
-    alpha_filter_init: tuple[float, float] = (0.0, 0.0)  # initial output [x, y] [rad]
-    # Add the fault monitor (a second discrete state group and the ports fault, fault_count).
+    T: float = 1e-3  # sampling period [s]; COMAN's 1 kHz loop (not in the paper, paper_notes.md)
+    # initial output y(0) = y(-1), [x, y] [rad]; flat ground (project choice)
+    alpha_filter_init: tuple[float, float] = (0.0, 0.0)
+    # Add the fault monitor (a second discrete state group and the ports fault, fault_count);
+    # off by default (one state group, for Linearize); the closed loop turns it on.
     fault_monitor: bool = False
 
     def __post_init__(self):

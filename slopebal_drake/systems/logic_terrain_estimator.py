@@ -37,21 +37,24 @@ class EstimatorParams:
     inclusive) must lie strictly inside the support polygon
     ``(x_cop_min, x_cop_max) x (y_cop_min, y_cop_max)``, as eq. (21) states:
     ``x_cop_min < x_cop_minus <= x_cop_plus < x_cop_max`` (same for y); else ``ValueError``
-    naming the field.
+    naming the field.  The region and polygon defaults are the paper's values (Sec. II-B, after
+    eq. 21); ``T``, ``alpha_est_init`` and ``fault_monitor`` are this project's choices.
     """
 
-    mode: str = "logic"  # "logic" | "always_update" | "none", see ESTIMATOR_MODES
+    mode: str = "logic"  # "logic" (eq. 20, the paper) | "always_update" | "none"; ESTIMATOR_MODES
     x_cop_minus: float = -0.03  # firm region, rear bound [m], Sec. II-B
-    x_cop_plus: float = 0.10  # firm region, front bound [m]
-    y_cop_minus: float = -0.095  # firm region, right bound [m]
-    y_cop_plus: float = 0.095  # firm region, left bound [m]
-    x_cop_min: float = -0.06  # support polygon, heel edge [m]
-    x_cop_max: float = 0.13  # support polygon, toe edge [m]
-    y_cop_min: float = -0.123  # support polygon, right edge [m]
-    y_cop_max: float = 0.123  # support polygon, left edge [m]
-    T: float = 1e-3  # update period [s]
-    alpha_est_init: tuple[float, float] = (0.0, 0.0)  # initial alpha^est [x, y] [rad]
-    # Add the fault monitor (a second discrete state group and the ports fault, fault_count).
+    x_cop_plus: float = 0.10  # firm region, front bound [m], Sec. II-B
+    y_cop_minus: float = -0.095  # firm region, right bound [m], Sec. II-B
+    y_cop_plus: float = 0.095  # firm region, left bound [m], Sec. II-B
+    x_cop_min: float = -0.06  # support polygon, heel edge [m], Sec. II-B
+    x_cop_max: float = 0.13  # support polygon, toe edge [m], Sec. II-B
+    y_cop_min: float = -0.123  # support polygon, right edge [m], Sec. II-B
+    y_cop_max: float = 0.123  # support polygon, left edge [m], Sec. II-B
+    T: float = 1e-3  # update period [s]; COMAN's 1 kHz loop (not in the paper, paper_notes.md)
+    # initial alpha^est [x, y] [rad]; flat ground (project choice)
+    alpha_est_init: tuple[float, float] = (0.0, 0.0)
+    # Add the fault monitor (a second discrete state group and the ports fault, fault_count);
+    # off by default (one state group, for Linearize); the closed loop turns it on.
     fault_monitor: bool = False
 
     def __post_init__(self):
