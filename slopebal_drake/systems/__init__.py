@@ -5,7 +5,10 @@ signs are those of ``docs/design.md``.  Parameters live in frozen dataclasses wh
 the paper's values; :func:`load_params` reads any of them from YAML.
 
 ``Foo_`` is the scalar-type template of block ``Foo`` (``Foo = Foo_[None]``, the float system);
-all blocks here support ``ToAutoDiffXd()``.
+the five blocks exported here support ``ToAutoDiffXd()`` (``DiscreteAdmittance``,
+``InclinationFilter`` and ``FootForceTorqueResultant`` also ``ToSymbolic()``).  The other
+modules' systems (``ComInverseKinematics``, the baselines ``ImuPiEstimator`` and
+``CopIntegralEstimator``, ``SensorDelay``) are float-only (plain ``LeafSystem``).
 """
 
 from ._params import load_params

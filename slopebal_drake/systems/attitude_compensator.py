@@ -101,12 +101,13 @@ def AttitudeCompensator_(T):
             - fault_count
 
         Input ports (from :class:`InclinationFilter`): ``alpha_filter`` (2) [rad] and
-        ``alpha_filter_dot`` (2) [rad/s], ``[x, y]``.
+        ``alpha_filter_dot`` (2) [rad/s], ``[x, y]``, the inclination of B relative to W in
+        eq. (19)'s convention.
 
         Output ports (stateless, direct feedthrough):
 
         - ``q0`` (2): equilibrium of the admittance, ``q0 = -alpha_filter`` (22) [rad].
-        - ``q0_dot`` (2): ``-alpha_filter_dot`` [rad/s].
+        - ``q0_dot`` (2): ``-alpha_filter_dot``, the rate of (22) used in (12) [rad/s].
         - ``R_body`` (4): quaternion ``[w, x, y, z]`` (``w >= 0``) of the waist (pelvis) frame
           in B: the orientation that keeps the waist upright in W.
         - ``fault`` (1): 1 while an input is not finite, else 0 (direct feedthrough).

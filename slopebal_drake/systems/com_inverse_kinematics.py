@@ -599,7 +599,9 @@ class ComInverseKinematics(LeafSystem):
       JointActuatorIndex order); for a series-elastic joint the value is the motor-side target,
       equal to the link-side angle (the spring deflects under load).
     - ``q_d`` (23): link-side joint references in ``JOINT_NAMES`` order [rad].
-    - ``ik_failures`` (1): number of failed ticks so far [-].
+    - ``ik_failures`` (1): number of failed ticks so far [-].  This block has no ``fault`` /
+      ``fault_count`` ports: a tick with a non-finite ``p_BCom_d``, a non-finite or zero
+      ``R_body``, or a failed solve counts here instead (and holds ``q_d``, see below).
 
     Every ``params.T`` (from t = 0) the update solves :class:`ComIkProgram` warm-started from the
     state's last good solution: both feet at their stance poses in B (flat, soles on B's x-y
@@ -607,7 +609,12 @@ class ComInverseKinematics(LeafSystem):
     ``params.waist_quaternion_tol`` of ``R_body`` (angle error <= ``params.waist_angle_bound``),
     waist and arm joints locked at the nominal posture.  A solve that does not converge, or whose
     forward kinematics misses a ``check_*`` tolerance, is never sent: the previous ``q_d`` is held
-    exactly, ``v_d`` is set to zero and ``ik_failures`` is incremented.
+    exactly, ``v_d`` is set to zero and ``ik_failures`` is incremented.  The same happens, without
+    a solve (and without a timing record), on a tick whose inputs are invalid.
+
+    Equations: none numbered in the paper (it refers to its reference [14] for the COM IK); the
+    block solves ``COM(q) = p_BCom_d``, ``R_B,pelvis(q) = R_body``, ``X_B,foot(q) = X_BS``
+    (both feet) for the leg joints and the pelvis position.
 
     Decisions:
 

@@ -88,17 +88,19 @@ class CopIntegralEstimator(LeafSystem):
     Input ports:
 
     - ``p_cop`` (2): ``[x_cop, y_cop]`` in B [m] (from :class:`FootForceTorqueResultant`).
-    - ``alpha_foot_in`` (2): the feet's inclination, eq. (19), from a logic estimator; only
+    - ``alpha_foot_in`` (2): the feet's inclination, eq. (19) [rad], from a logic estimator; only
       copied to ``alpha_foot`` (monitoring), so that this block has the logic estimator's ports.
 
     Output ports (all but ``alpha_foot`` are the state, one period of delay; ``alpha_foot`` is
     direct feedthrough of ``alpha_foot_in``):
 
-    - ``alpha_est`` (2): the compensating angles [rad].
+    - ``alpha_est`` (2): the compensating angles ``[x, y]`` [rad], used as the inclination of
+      B relative to W (eq. 19's convention).
     - ``alpha_foot`` (2): ``alpha_foot_in`` [rad].
-    - ``gate`` (1): 1 if both axes integrated at the last step, 0 if anti-windup (or a fault)
-      held one.
-    - ``fault`` (1), ``fault_count`` (1): the last step's COP was not finite; their count.
+    - ``gate`` (1): 1 if both axes integrated freely at the last step, 0 if the anti-windup
+      clamp bounded one at ``+-limit`` or the step was a fault [-].
+    - ``fault`` (1): 1 if the last step's COP was not finite, else 0; ``fault_count`` (1): the
+      number of such steps [-].  (Only ``p_cop`` is checked, not ``alpha_foot_in``.)
 
     Equations, at step ``i``::
 

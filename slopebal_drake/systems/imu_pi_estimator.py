@@ -105,18 +105,22 @@ class ImuPiEstimator(LeafSystem):
 
     Input ports:
 
-    - ``imu_orientation`` (4): quaternion ``[w, x, y, z]`` of the IMU (pelvis) in W.
-    - ``alpha_foot_in`` (2): the feet's inclination, eq. (19), from a logic estimator; only
+    - ``imu_orientation`` (4): quaternion ``[w, x, y, z]`` of the IMU (pelvis) in W [-]
+      (normalised here).
+    - ``alpha_foot_in`` (2): the feet's inclination, eq. (19) [rad], from a logic estimator; only
       copied to ``alpha_foot`` (monitoring), so that this block has the logic estimator's ports.
 
     Output ports (``alpha_est``, ``gate``, ``fault``, ``fault_count`` are the state: one period
     of delay; ``alpha_foot`` is direct feedthrough of ``alpha_foot_in``):
 
-    - ``alpha_est`` (2): the ankle offset, used as the inclination estimate [rad].
+    - ``alpha_est`` (2): the ankle offset ``[x, y]``, used as the inclination estimate (B
+      relative to W, eq. 19's convention) [rad].
     - ``alpha_foot`` (2): ``alpha_foot_in`` [rad].
-    - ``gate`` (1): 1 if the integrator integrated at the last step, 0 if anti-windup (or a
-      fault) held it.
-    - ``fault`` (1), ``fault_count`` (1): the last step's inputs were invalid; their count.
+    - ``gate`` (1): 1 if both axes' integrals integrated at the last step, 0 if anti-windup
+      held one or the step was a fault [-].
+    - ``fault`` (1): 1 if the last step's IMU quaternion was invalid (not finite, or norm
+      below 1e-6), else 0; ``fault_count`` (1): the number of such steps [-].  (Only
+      ``imu_orientation`` is checked, not ``alpha_foot_in``.)
 
     Equations, at step ``i`` (per axis, ``a = exp(-2 pi f_c T)``)::
 

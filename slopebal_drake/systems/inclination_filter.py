@@ -74,19 +74,22 @@ def InclinationFilter_(T):
             - fault (with params.fault_monitor)
             - fault_count (with params.fault_monitor)
 
-        Input port: ``alpha_est`` (2): ``[alpha_x, alpha_y]`` [rad] (from
-        :class:`LogicTerrainEstimator`).
+        Input port: ``alpha_est`` (2): ``[alpha_x, alpha_y]`` [rad], the inclination of B
+        relative to W in eq. (19)'s convention (from :class:`LogicTerrainEstimator`).
 
         Output ports (functions of the discrete state: no direct feedthrough):
 
-        - ``alpha_filter`` (2): filtered inclination ``y`` [rad].
+        - ``alpha_filter`` (2): filtered inclination ``y`` = ``alpha^filter`` of eq. (22),
+          ``[x, y]`` [rad].
         - ``alpha_filter_dot`` (2): its rate [rad/s], the backward difference of the output
           sequence, ``(y(n) - y(n-1)) / T``: exactly the derivative the output shows.
         - ``fault`` (1), only with ``params.fault_monitor``: 1 if the last step's input was not
           finite, else 0.
         - ``fault_count`` (1), only with ``params.fault_monitor``: number of such steps [-].
 
-        Discretisation (the paper gives only the cutoff, 8 Hz): the zero-order-hold equivalent
+        The filter has no equation number in the paper (Sec. II-B: "its filtered data
+        alpha^filter"; Sec. III: cutoff 8 Hz).  Discretisation (the paper gives only the
+        cutoff): the zero-order-hold equivalent
         of ``w_c / (s + w_c)``, ``w_c = 2 pi f_c``, which is, per step of period ``T``::
 
             a = exp(-w_c T)
@@ -96,7 +99,7 @@ def InclinationFilter_(T):
         T = 1 ms (the continuous filter's -3.010 dB), with unit DC gain; the one-sample delay
         is the "output = state" rule of the stateful blocks.  State (one group of 4):
         ``[y(n) (2), y(n-1) (2)]``, initially both ``params.alpha_filter_init`` (zero rate);
-:meth:`set_initial_state` sets it per context.
+        :meth:`set_initial_state` sets it per context.
 
         Faults (issue 8): a step whose input is NaN or inf leaves the state unchanged, so both
         outputs hold their last valid values.  With ``params.fault_monitor`` a second discrete

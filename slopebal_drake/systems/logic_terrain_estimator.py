@@ -138,10 +138,13 @@ def LogicTerrainEstimator_(T):
 
         Output ports (the discrete state: no direct feedthrough, one period of delay):
 
-        - ``alpha_est`` (2): estimated terrain inclination ``[alpha_x, alpha_y]`` [rad].
-        - ``alpha_foot`` (2): inclination of the feet, eq. (19) [rad].
+        - ``alpha_est`` (2): estimated terrain inclination ``[alpha_x, alpha_y]`` [rad], the
+          rotation of B relative to W in eq. (19)'s convention (a board pitched front-down by
+          ``beta`` gives ``alpha_y = +beta``; lowered on the right, ``alpha_x > 0``).
+        - ``alpha_foot`` (2): inclination of the feet, eq. (19), same convention [rad].
         - ``gate`` (1): 1 if ``alpha_est`` was updated to ``alpha_foot`` at the last step
-          (in mode ``logic``: the COP was inside the firm region), else 0.
+          (in mode ``logic``: the COP was inside the firm region; always 1 in
+          ``always_update`` and 0 in ``none``, except on a faulty step), else 0 [-].
         - ``fault`` (1), only with ``params.fault_monitor``: 1 if the last step's inputs were
           invalid (see Faults), else 0.
         - ``fault_count`` (1), only with ``params.fault_monitor``: number of steps so far with

@@ -23,15 +23,18 @@ class SensorDelay(LeafSystem):
         - <name> (one per signal)
 
     Output ``<name>`` at ``t`` is the input sampled ``steps`` periods earlier (a shift register
-    of ``steps`` samples updated every ``T`` from t = 0; no direct feedthrough).  At the first
-    update the whole register is filled with the input (an initialization event), so the
-    controller first sees the initial readings held, not zeros (a zero quaternion or a zero
-    force would be a sensor fault).
+    of ``steps`` samples updated every ``T`` from t = 0; no direct feedthrough).  An
+    initialization event (``Simulator.Initialize``) fills the whole register with the input, so
+    the controller first sees the initial readings held, not zeros (a zero quaternion or a zero
+    force would be a sensor fault).  Each output has its input's size and units.
 
     Args:
         sizes: ``{name: size}`` of the signals, in port order.
-        steps: delay in periods (>= 1).
-        period: ``T`` [s].
+        steps: delay in periods (>= 1) [-].
+        period: ``T`` [s] (``controller.period_s`` in :func:`slopebal_drake.diagram.build_diagram`).
+
+    Raises:
+        ValueError: ``steps < 1``.
     """
 
     def __init__(self, sizes: dict[str, int], steps: int, period: float):
