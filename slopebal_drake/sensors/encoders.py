@@ -25,7 +25,7 @@ class Encoders(LeafSystem):
 
     Input ``robot_state``: the plant's state port of the robot instance.
 
-    Outputs ``q`` (23) [rad] and ``v`` (23) [rad/s].
+    Outputs ``q`` (23) [rad] and ``v`` (23) [rad/s], link-side, ``JOINT_NAMES`` order.
 
     Args:
         plant: finalized MultibodyPlant.

@@ -104,14 +104,17 @@ class GroundTruth(LeafSystem):
         ``X_WB`` (RigidTransform): true base frame from the actual foot poses
         (:func:`~model.base_frame_from_feet`).
         ``com_W`` (3), ``com_B`` (3): robot COM in ``W`` and in ``B`` [m].
-        ``cop_B`` (2): COP of the board-on-feet contact forces in ``B`` [m]; NaN without
-        contact.
+        ``cop_B`` (2): COP of the board-on-feet contact forces in ``B`` [m]; NaN while the
+        contact force along B's z is <= 1e-6 N (no contact).
         ``contact_force_B`` (3): total contact force on the feet, in ``B`` [N].
         ``pelvis_pose`` (RigidTransform): ``X_WPelvis``.
         ``pelvis_height`` (1): pelvis origin height in ``W`` [m].
         ``pelvis_tilt`` (1): angle between the pelvis z axis and ``W``'s z axis [rad].
         ``foot_positions_board`` (6): left, right foot-frame origins in the board frame [m].
-        ``summary`` (23): all vector quantities above, see :data:`SUMMARY_FIELDS`.
+        ``summary`` (23), see :data:`SUMMARY_FIELDS`: ``board_angles`` (2), ``alpha`` (2),
+        ``com_W`` (3), ``com_B`` (3), ``cop_B`` (2), the contact force's z component in B
+        (1) [N], the pelvis origin in W (3) [m], ``pelvis_tilt`` (1),
+        ``foot_positions_board`` (6).
 
     Args:
         plant: finalized MultibodyPlant.

@@ -29,7 +29,8 @@ class Imu(LeafSystem):
     (``[q; v]``, the pelvis floating joint first: quaternion wxyz, position, then joints).
 
     Outputs:
-        ``orientation`` (4): unit quaternion ``[w, x, y, z]`` of ``R_W,imu`` (= ``R_WPelvis``).
+        ``orientation`` (4): unit quaternion ``[w, x, y, z]`` of ``R_W,imu`` (= ``R_WPelvis``)
+        [-], sign chosen with ``w >= 0``.
         ``angular_velocity`` (3): ``w_W,imu`` expressed in ``W`` [rad/s].
 
     Args:
