@@ -34,9 +34,17 @@ assumption: the estimate never leaves its initial value 0, so ``q0 = 0`` and ``R
 ``imu_pi`` and ``cop_integral``): the block named ``estimator`` is then
 :class:`~slopebal_drake.systems.imu_pi_estimator.ImuPiEstimator` or
 :class:`~slopebal_drake.systems.cop_integral_estimator.CopIntegralEstimator`, whose
-``alpha_est`` feeds the filter; the logic estimator runs beside it as ``foot_estimator`` (mode
-``none``) for its ``alpha_foot``, which the baseline copies to its own ``alpha_foot`` port, so
-the exported ``estimator.*`` ports are the same in every mode.
+``alpha_est`` feeds the filter; the logic estimator runs beside it as ``foot_estimator`` (with
+``params.estimator``, which :func:`slopebal_drake.diagram.controller_params_from_scenario` sets
+to mode ``none``; :func:`build_controller` does not force it) for its ``alpha_foot``, which the
+baseline copies to its own ``alpha_foot`` port.  The exported ``estimator.*`` ports are then the
+same in every mode provided ``params.estimator.fault_monitor`` is on (as
+:func:`slopebal_drake.faults.with_fault_monitoring` sets it in the closed loop); without it the
+logic estimator has no ``fault`` / ``fault_count`` ports while the baselines always do.
+
+The compensator is built with the default
+:class:`~slopebal_drake.systems.attitude_compensator.CompensatorParams` (tilt model ``paper``,
+fault-monitor period 1 ms): :class:`ControllerParams` has no field for it.
 
 Every block's outputs are exported as ``<block>.<port>`` (e.g. ``estimator.alpha_est``) for
 logging; callers connect only to exported ports.
@@ -63,7 +71,21 @@ from slopebal_drake.systems.logic_terrain_estimator import EstimatorParams, Logi
 
 @dataclass(frozen=True)
 class ControllerParams:
-    """All the controller's parameters (each block's dataclass, defaults = the paper's)."""
+    """All the controller's parameters (each block's dataclass, defaults = the paper's).
+
+    Attributes:
+        resultant: :class:`FootForceTorqueParams` of block ``resultant`` (eq. 16).
+        estimator: :class:`EstimatorParams` of the logic estimator (eqs. 17-21): block
+            ``estimator``, or ``foot_estimator`` when ``baseline`` is set.
+        filter: :class:`FilterParams` of block ``filter`` (8 Hz low-pass).
+        admittance: :class:`AdmittanceParams` of block ``admittance`` (eqs. 11-15).
+        ik: :class:`ComIkParams` of block ``ik``.
+        baseline: :class:`ImuPiParams` or :class:`CopIntegralParams` to replace the logic
+            estimator's ``alpha_est`` by a baseline (None: the paper's logic estimator).
+
+    The attitude compensator (eqs. 22-25) has no field: it always uses the default
+    :class:`~slopebal_drake.systems.attitude_compensator.CompensatorParams`.
+    """
 
     resultant: FootForceTorqueParams = field(default_factory=FootForceTorqueParams)
     estimator: EstimatorParams = field(default_factory=EstimatorParams)
@@ -74,13 +96,23 @@ class ControllerParams:
     baseline: ImuPiParams | CopIntegralParams | None = None
 
 
-#: Estimator modes that are baselines (a block replacing the logic estimator's output).
+#: Estimator modes that are baselines (a block replacing the logic estimator's output), mapped
+#: to their parameter dataclass.
 BASELINE_MODES = {"imu_pi": ImuPiParams, "cop_integral": CopIntegralParams}
 
 
 @dataclass
 class Controller:
-    """The built controller sub-diagram and handles to its blocks."""
+    """The built controller sub-diagram and handles to its blocks.
+
+    Attributes:
+        diagram: the sub-diagram (named ``controller``), ports as in the module docstring.
+        resultant, estimator, filter, compensator, admittance, ik: the blocks, named the same
+            in the sub-diagram (``estimator`` is a baseline's block when one is selected).
+        params: the :class:`ControllerParams` it was built from.
+        foot_estimator: the logic estimator that supplies ``alpha_foot`` beside a baseline;
+            None without a baseline.
+    """
 
     diagram: Diagram
     resultant: FootForceTorqueResultant
@@ -93,6 +125,9 @@ class Controller:
     foot_estimator: LogicTerrainEstimator | None = None  # with a baseline only
 
 
+#: The controller's exported sensor inputs, in port order: the F/T wrenches (6 each,
+#: ``[torque [N m]; force [N]]`` in the sensor frames), the IMU quaternion wxyz (4, pelvis in W)
+#: and the link-side joint angles (23, ``JOINT_NAMES`` order) [rad].
 SENSOR_INPUTS = ("wrench_left", "wrench_right", "imu_orientation", "q")
 
 
@@ -116,8 +151,9 @@ def build_controller(params: ControllerParams, actuated_joint_names: list[str],
 
     Returns:
         A :class:`Controller` whose diagram exports the sensor inputs ``wrench_left``,
-        ``wrench_right``, ``imu_orientation``, ``q``, the output ``desired_state`` and every
-        block output as ``<block>.<port>``.
+        ``wrench_right``, ``imu_orientation``, ``q`` (see :data:`SENSOR_INPUTS`), the output
+        ``desired_state`` (``2 len(actuated_joint_names)``: ``[q_d [rad]; v_d [rad/s]]``) and
+        every block output as ``<block>.<port>``.
     """
     builder = DiagramBuilder()
     resultant = builder.AddNamedSystem("resultant", FootForceTorqueResultant(params.resultant))
