@@ -8,7 +8,10 @@
 - the sensors (F/T, IMU, encoders) and the evaluation-only ground truth
   (:func:`slopebal_drake.sensors.add_sensors`) plus an :class:`EvaluationMonitor`;
 - the controller sub-diagram (:func:`slopebal_drake.controller.build_controller`), whose only
-  inputs are the sensors' outputs and whose output drives the robot's motor-side PDs;
+  inputs are the sensors' outputs and whose output drives the robot's motor-side PDs; between
+  them a :class:`~slopebal_drake.systems.sensor_delay.SensorDelay` (``sensors.latency_s``) and
+  a :class:`~slopebal_drake.sensors.faults.SensorFaultInjector` (``faults:``) when the scenario
+  has them, and the controller's fault monitors switched on;
 - vector loggers of the controller's signals and of the ground truth, at ``log_period``.
 
 The whole diagram is simulated as one system (:mod:`slopebal_drake.run`).
@@ -74,7 +77,13 @@ def balanced_posture() -> tuple[float, ...]:
     The admittance's equilibrium on flat ground is ``q0 = 0``, the COM above B's origin; the
     robot starts there so that the first COM reference is where the COM already is.  Solved
     once with :func:`~slopebal_drake.systems.com_inverse_kinematics.solve_com_posture` at the
-    nominal posture's COM height, pelvis upright, upper body nominal.
+    nominal posture's COM height, pelvis upright, upper body nominal (cached).
+
+    Returns:
+        the 23 link-side joint angles [rad], ``JOINT_NAMES`` order.
+
+    Raises:
+        RuntimeError: the IK finds no solution (from ``solve_com_posture``).
     """
     program = ComIkProgram()
     z = float(program.p_BCom_nominal[2])
@@ -82,7 +91,15 @@ def balanced_posture() -> tuple[float, ...]:
 
 
 def board_profile_from_scenario(s: Scenario) -> BoardProfile:
-    """The board's commanded motion from the scenario's (degree-valued) board section."""
+    """The board's commanded motion from the scenario's (degree-valued) board section.
+
+    Args:
+        s: the scenario; its ``board`` angles in [deg], rates in [deg/s], periods and times in [s].
+
+    Returns:
+        the :class:`~slopebal_drake.robot.board.BoardProfile` (roll, pitch), angles in [rad],
+        rates in [rad/s], times in [s].
+    """
 
     def axis(a) -> AxisProfile:
         return AxisProfile(
@@ -100,7 +117,16 @@ def board_profile_from_scenario(s: Scenario) -> BoardProfile:
 
 
 def sensor_config_from_scenario(s: Scenario) -> SensorConfig:
-    """Seeded sensor noise and biases from the scenario (ideal sensors when all are zero)."""
+    """Seeded sensor noise and biases from the scenario (ideal sensors when all are zero).
+
+    Args:
+        s: the scenario; ``sensors`` holds F/T force [N] and torque [N m] standard deviations,
+            F/T force biases [N], IMU angle noise and bias [rad], encoder noise [rad].
+
+    Returns:
+        a :class:`~slopebal_drake.sensors.SensorConfig` (None entries: ideal), seeds
+        ``s.seed`` (F/T), ``s.seed + 1`` (IMU), ``s.seed + 2`` (encoders).
+    """
     n = s.sensors
     ft = None
     if n.ft_force_std_n or n.ft_torque_std_nm or any(n.ft_force_bias_n):
@@ -121,10 +147,23 @@ def controller_params_from_scenario(s: Scenario, nominal_com_B: np.ndarray,
     """Controller parameters from the scenario and the robot's nominal COM.
 
     The admittance's pendulum length ``l`` is the distance from B's origin to the nominal COM,
-    ``m`` the robot's whole mass (the IK places the whole robot's COM); its initial state
-    is the nominal COM's lean, so that
-    the first COM reference equals the nominal COM and the first IK solution is the nominal
-    posture.
+    ``m`` the robot's whole mass times ``1 + controller.mass_error`` (the IK places the whole
+    robot's COM); its initial state is the nominal COM's lean, ``theta_d_init`` from eq. (15)
+    inverted and ``tau_init = -m g l sin(theta_d_init)`` (static balance, ``tau = -tau_g``), so
+    that the first COM reference equals the nominal COM and the first IK solution is the
+    nominal posture.  The estimator, filter, admittance and baseline periods are
+    ``controller.period_s``; the resultant, compensator and IK keep their default
+    ``T = 1 ms`` (they are not set here).
+
+    Args:
+        s: the scenario (its ``controller`` section).
+        nominal_com_B: the robot's COM in B at the initial posture (3) [m].
+        mass: the simulated robot's total mass [kg].
+        estimator_mode: overrides ``s.controller.estimator_mode`` (None: the scenario's).
+
+    Returns:
+        the :class:`~slopebal_drake.controller.ControllerParams` (fault monitors off; see
+        :func:`slopebal_drake.faults.with_fault_monitoring`).
     """
     c = s.controller
     mass = mass * (1.0 + c.mass_error)  # the controller's model mass (a model error)
@@ -167,6 +206,13 @@ class EvaluationMonitor(LeafSystem):
     W [rad]; pelvis height [m]; tilt of each sole relative to the board (angle between their
     normals) [rad]; the bottle's tilt from the vertical [rad] and the horizontal distance of its
     centre from the tray centre [m] (zeros without a bottle).  The controller never reads it.
+
+    Input ``plant_state``: the plant's full state port ``[q; v]``.
+
+    Args:
+        plant: the finalized MultibodyPlant.
+        robot: the robot model instance.
+        bottle: the Experiment III bottle and tray (None: no bottle).
     """
 
     def __init__(self, plant, robot, bottle: props.BottleGeometry | None):
@@ -206,7 +252,22 @@ class EvaluationMonitor(LeafSystem):
 
 @dataclass
 class ClosedLoop:
-    """The built diagram and named handles into it."""
+    """The built diagram and named handles into it (returned by :func:`build_diagram`).
+
+    Attributes:
+        diagram: the whole diagram, named ``slopebal_<scenario>_<mode>``.
+        scenario: the scenario it was built from.
+        robot_on_board: plant, scene graph and model-instance handles.
+        sensors: the sensor systems (``ft``, ``imu``, ``encoders``, ``ground_truth``).
+        controller: the controller sub-diagram and its blocks.
+        evaluation: the :class:`EvaluationMonitor`.
+        loggers: channel name -> ``VectorLogSink`` (:data:`CONTROLLER_CHANNELS`,
+            ``ground_truth``, ``evaluation``, and ``bob_push`` with an impact).
+        pendulum: the impact pendulum (Experiment I), else None.
+        bottle: the bottle and tray (Experiment III), else None.
+        estimator_mode: the estimator mode the controller was built with.
+        replay: the Meshcat recorder when ``replay=True``, else None.
+    """
 
     diagram: Diagram
     scenario: Scenario
@@ -226,7 +287,7 @@ class ClosedLoop:
         return self.robot_on_board.plant
 
 
-# Logged channels: name -> (system handle attribute path, output port name).
+# Logged channels: name -> the controller sub-diagram's exported output port "<block>.<port>".
 CONTROLLER_CHANNELS = {
     "tau": "resultant.tau",
     "f_z": "resultant.f_z",
@@ -258,6 +319,16 @@ def _add_torso_collision(plant, robot) -> None:
 
 def torso_strike_point(plant, robot, context, height: float, direction: str) -> np.ndarray:
     """Point of the torso shell's front (or back) face at ``height`` above W's origin [m].
+
+    Args:
+        plant: the MultibodyPlant (with the torso body).
+        robot: the robot model instance.
+        context: the plant's context (the posture to measure).
+        height: strike height above W's origin (the board's top surface) [m].
+        direction: ``"front"`` (the shell's face on the torso frame's +x side) or ``"back"``.
+
+    Returns:
+        ``[x, y, height]`` in W [m]: the face centre's ``x``, ``y`` at the given height.
 
     Raises:
         ScenarioError: ``height`` is not on the shell's face in this posture (the bob would
@@ -474,7 +545,20 @@ def _with_latency(builder, sensors: Sensors, scenario: Scenario):
 
 
 def collect_logs(loop: ClosedLoop, root_context) -> dict:
-    """The run's logs as the channel mapping of :mod:`slopebal_drake.metrics`."""
+    """The run's logs as the channel mapping of :mod:`slopebal_drake.metrics`.
+
+    Args:
+        loop: the built :class:`ClosedLoop`.
+        root_context: the simulator's root context after the run.
+
+    Returns:
+        ``{channel: array (size, n_samples)}``: the :data:`CONTROLLER_CHANNELS` (units of the
+        controller ports), ``t`` (n_samples,) [s], ``board_angles`` (2) [rad],
+        ``alpha_true`` (2) [rad], ``p_cop_true`` (2, in B) [m], ``com_B`` (3) [m],
+        ``pelvis_rpy`` (3) [rad],
+        ``pelvis_height`` (1) [m], ``foot_tilt`` (2) [rad], ``bottle_tilt`` (1) [rad],
+        ``bottle_offset`` (1) [m], and ``bob_push`` with an impact.
+    """
     logs = {}
     t = None
     for channel in CONTROLLER_CHANNELS:
