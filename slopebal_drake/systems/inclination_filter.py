@@ -89,8 +89,8 @@ def InclinationFilter_(T):
 
         The filter has no equation number in the paper (Sec. II-B: "its filtered data
         alpha^filter"; Sec. III: cutoff 8 Hz).  Discretisation (the paper gives only the
-        cutoff): the zero-order-hold equivalent
-        of ``w_c / (s + w_c)``, ``w_c = 2 pi f_c``, which is, per step of period ``T``::
+        cutoff): the zero-order-hold equivalent of ``w_c / (s + w_c)``, ``w_c = 2 pi f_c``,
+        which is, per step of period ``T``::
 
             a = exp(-w_c T)
             y(n+1) = a y(n) + (1 - a) u(n)           H(z) = (1 - a) z^-1 / (1 - a z^-1)
