@@ -31,10 +31,18 @@ _SMALL_V = 1e-9
 
 @dataclass(frozen=True)
 class CompensatorParams:
-    """Parameters of :class:`AttitudeCompensator`."""
+    """Parameters of :class:`AttitudeCompensator`.
 
-    tilt_model: str = "paper"  # "paper" (eqs. 23-25) | "roll_pitch", see TILT_MODELS
-    T: float = 1e-3  # period of the fault monitor (last valid outputs, fault count) [s]
+    ``tilt_model`` defaults to the paper's formula; ``T`` is this project's choice.  Checked on
+    construction (``ValueError`` naming the field): ``tilt_model`` in :data:`TILT_MODELS`,
+    ``T > 0``.  Note: :func:`slopebal_drake.controller.build_controller` builds the compensator
+    with these defaults (``ControllerParams`` has no compensator field).
+    """
+
+    tilt_model: str = "paper"  # [-] "paper" (eqs. 23-25, default) | "roll_pitch"; TILT_MODELS
+    # period of the fault monitor (last valid outputs, fault count) [s]; COMAN's 1 kHz loop
+    # (not in the paper, paper_notes.md)
+    T: float = 1e-3
 
     def __post_init__(self):
         if self.tilt_model not in TILT_MODELS:
@@ -93,12 +101,13 @@ def AttitudeCompensator_(T):
             - fault_count
 
         Input ports (from :class:`InclinationFilter`): ``alpha_filter`` (2) [rad] and
-        ``alpha_filter_dot`` (2) [rad/s], ``[x, y]``.
+        ``alpha_filter_dot`` (2) [rad/s], ``[x, y]``, the inclination of B relative to W in
+        eq. (19)'s convention.
 
         Output ports (stateless, direct feedthrough):
 
         - ``q0`` (2): equilibrium of the admittance, ``q0 = -alpha_filter`` (22) [rad].
-        - ``q0_dot`` (2): ``-alpha_filter_dot`` [rad/s].
+        - ``q0_dot`` (2): ``-alpha_filter_dot``, the rate of (22) used in (12) [rad/s].
         - ``R_body`` (4): quaternion ``[w, x, y, z]`` (``w >= 0``) of the waist (pelvis) frame
           in B: the orientation that keeps the waist upright in W.
         - ``fault`` (1): 1 while an input is not finite, else 0 (direct feedthrough).

@@ -63,9 +63,14 @@ class ComIkParams:
     solution; a solution that misses any of them is treated as a failure (never sent).  They are
     tighter than the acceptance figures (COM 0.5 mm, feet 0.1 mm and 0.1 deg); the solver's
     own tolerances are tighter still (measured errors are about 1e-6 m, see the class docstring).
+
+    Source of the defaults: none is in the paper (it defers the COM IK to its reference [14]);
+    all are this project's choices, measured on the controller model (see the module and class
+    docstrings).  Note: :func:`slopebal_drake.diagram.controller_params_from_scenario` does not
+    set ``T`` from ``controller.period_s`` (the IK keeps 1 ms).
     """
 
-    T: float = 1e-3  # update period [s]
+    T: float = 1e-3  # update period [s]; COMAN's 1 kHz loop (not in the paper, paper_notes.md)
     waist_quaternion_tol: float = 1e-5  # half-width of the box on the pelvis quaternion [-]
     # (each of w, x, y, z); the waist orientation error is then <= 2 acos(1 - 2 tol^2) ~ 4 tol
     # [rad] (4e-5 rad = 0.0023 deg by default).  Must be > 0.
@@ -594,7 +599,9 @@ class ComInverseKinematics(LeafSystem):
       JointActuatorIndex order); for a series-elastic joint the value is the motor-side target,
       equal to the link-side angle (the spring deflects under load).
     - ``q_d`` (23): link-side joint references in ``JOINT_NAMES`` order [rad].
-    - ``ik_failures`` (1): number of failed ticks so far [-].
+    - ``ik_failures`` (1): number of failed ticks so far [-].  This block has no ``fault`` /
+      ``fault_count`` ports: a tick with a non-finite ``p_BCom_d``, a non-finite or zero
+      ``R_body``, or a failed solve counts here instead (and holds ``q_d``, see below).
 
     Every ``params.T`` (from t = 0) the update solves :class:`ComIkProgram` warm-started from the
     state's last good solution: both feet at their stance poses in B (flat, soles on B's x-y
@@ -602,7 +609,12 @@ class ComInverseKinematics(LeafSystem):
     ``params.waist_quaternion_tol`` of ``R_body`` (angle error <= ``params.waist_angle_bound``),
     waist and arm joints locked at the nominal posture.  A solve that does not converge, or whose
     forward kinematics misses a ``check_*`` tolerance, is never sent: the previous ``q_d`` is held
-    exactly, ``v_d`` is set to zero and ``ik_failures`` is incremented.
+    exactly, ``v_d`` is set to zero and ``ik_failures`` is incremented.  The same happens, without
+    a solve (and without a timing record), on a tick whose inputs are invalid.
+
+    Equations: none numbered in the paper (it refers to its reference [14] for the COM IK); the
+    block solves ``COM(q) = p_BCom_d``, ``R_B,pelvis(q) = R_body``, ``X_B,foot(q) = X_BS``
+    (both feet) for the leg joints and the pelvis position.
 
     Decisions:
 

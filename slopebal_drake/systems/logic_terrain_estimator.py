@@ -37,21 +37,24 @@ class EstimatorParams:
     inclusive) must lie strictly inside the support polygon
     ``(x_cop_min, x_cop_max) x (y_cop_min, y_cop_max)``, as eq. (21) states:
     ``x_cop_min < x_cop_minus <= x_cop_plus < x_cop_max`` (same for y); else ``ValueError``
-    naming the field.
+    naming the field.  The region and polygon defaults are the paper's values (Sec. II-B, after
+    eq. 21); ``T``, ``alpha_est_init`` and ``fault_monitor`` are this project's choices.
     """
 
-    mode: str = "logic"  # "logic" | "always_update" | "none", see ESTIMATOR_MODES
+    mode: str = "logic"  # "logic" (eq. 20, the paper) | "always_update" | "none"; ESTIMATOR_MODES
     x_cop_minus: float = -0.03  # firm region, rear bound [m], Sec. II-B
-    x_cop_plus: float = 0.10  # firm region, front bound [m]
-    y_cop_minus: float = -0.095  # firm region, right bound [m]
-    y_cop_plus: float = 0.095  # firm region, left bound [m]
-    x_cop_min: float = -0.06  # support polygon, heel edge [m]
-    x_cop_max: float = 0.13  # support polygon, toe edge [m]
-    y_cop_min: float = -0.123  # support polygon, right edge [m]
-    y_cop_max: float = 0.123  # support polygon, left edge [m]
-    T: float = 1e-3  # update period [s]
-    alpha_est_init: tuple[float, float] = (0.0, 0.0)  # initial alpha^est [x, y] [rad]
-    # Add the fault monitor (a second discrete state group and the ports fault, fault_count).
+    x_cop_plus: float = 0.10  # firm region, front bound [m], Sec. II-B
+    y_cop_minus: float = -0.095  # firm region, right bound [m], Sec. II-B
+    y_cop_plus: float = 0.095  # firm region, left bound [m], Sec. II-B
+    x_cop_min: float = -0.06  # support polygon, heel edge [m], Sec. II-B
+    x_cop_max: float = 0.13  # support polygon, toe edge [m], Sec. II-B
+    y_cop_min: float = -0.123  # support polygon, right edge [m], Sec. II-B
+    y_cop_max: float = 0.123  # support polygon, left edge [m], Sec. II-B
+    T: float = 1e-3  # update period [s]; COMAN's 1 kHz loop (not in the paper, paper_notes.md)
+    # initial alpha^est [x, y] [rad]; flat ground (project choice)
+    alpha_est_init: tuple[float, float] = (0.0, 0.0)
+    # Add the fault monitor (a second discrete state group and the ports fault, fault_count);
+    # off by default (one state group, for Linearize); the closed loop turns it on.
     fault_monitor: bool = False
 
     def __post_init__(self):
@@ -135,10 +138,13 @@ def LogicTerrainEstimator_(T):
 
         Output ports (the discrete state: no direct feedthrough, one period of delay):
 
-        - ``alpha_est`` (2): estimated terrain inclination ``[alpha_x, alpha_y]`` [rad].
-        - ``alpha_foot`` (2): inclination of the feet, eq. (19) [rad].
+        - ``alpha_est`` (2): estimated terrain inclination ``[alpha_x, alpha_y]`` [rad], the
+          rotation of B relative to W in eq. (19)'s convention (a board pitched front-down by
+          ``beta`` gives ``alpha_y = +beta``; lowered on the right, ``alpha_x > 0``).
+        - ``alpha_foot`` (2): inclination of the feet, eq. (19), same convention [rad].
         - ``gate`` (1): 1 if ``alpha_est`` was updated to ``alpha_foot`` at the last step
-          (in mode ``logic``: the COP was inside the firm region), else 0.
+          (in mode ``logic``: the COP was inside the firm region; always 1 in
+          ``always_update`` and 0 in ``none``, except on a faulty step), else 0 [-].
         - ``fault`` (1), only with ``params.fault_monitor``: 1 if the last step's inputs were
           invalid (see Faults), else 0.
         - ``fault_count`` (1), only with ``params.fault_monitor``: number of steps so far with
