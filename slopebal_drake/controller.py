@@ -56,7 +56,7 @@ from dataclasses import dataclass, field
 
 from pydrake.systems.framework import Diagram, DiagramBuilder
 
-from slopebal_drake.systems.attitude_compensator import AttitudeCompensator
+from slopebal_drake.systems.attitude_compensator import AttitudeCompensator, CompensatorParams
 from slopebal_drake.systems.com_inverse_kinematics import ComIkParams, ComInverseKinematics
 from slopebal_drake.systems.cop_integral_estimator import CopIntegralEstimator, CopIntegralParams
 from slopebal_drake.systems.discrete_admittance import AdmittanceParams, DiscreteAdmittance
@@ -78,18 +78,17 @@ class ControllerParams:
         estimator: :class:`EstimatorParams` of the logic estimator (eqs. 17-21): block
             ``estimator``, or ``foot_estimator`` when ``baseline`` is set.
         filter: :class:`FilterParams` of block ``filter`` (8 Hz low-pass).
+        compensator: :class:`CompensatorParams` of block ``compensator`` (eqs. 22-25).
         admittance: :class:`AdmittanceParams` of block ``admittance`` (eqs. 11-15).
         ik: :class:`ComIkParams` of block ``ik``.
         baseline: :class:`ImuPiParams` or :class:`CopIntegralParams` to replace the logic
             estimator's ``alpha_est`` by a baseline (None: the paper's logic estimator).
-
-    The attitude compensator (eqs. 22-25) has no field: it always uses the default
-    :class:`~slopebal_drake.systems.attitude_compensator.CompensatorParams`.
     """
 
     resultant: FootForceTorqueParams = field(default_factory=FootForceTorqueParams)
     estimator: EstimatorParams = field(default_factory=EstimatorParams)
     filter: FilterParams = field(default_factory=FilterParams)
+    compensator: CompensatorParams = field(default_factory=CompensatorParams)
     admittance: AdmittanceParams = field(default_factory=AdmittanceParams)
     ik: ComIkParams = field(default_factory=ComIkParams)
     # A baseline estimator in place of the logic estimator's alpha_est (None: the logic one).
@@ -171,7 +170,7 @@ def build_controller(params: ControllerParams, actuated_joint_names: list[str],
     else:
         estimator = builder.AddNamedSystem("estimator", logic)
     lowpass = builder.AddNamedSystem("filter", InclinationFilter(params.filter))
-    compensator = builder.AddNamedSystem("compensator", AttitudeCompensator())
+    compensator = builder.AddNamedSystem("compensator", AttitudeCompensator(params.compensator))
     admittance = builder.AddNamedSystem("admittance", DiscreteAdmittance(params.admittance))
     ik = builder.AddNamedSystem(
         "ik", ComInverseKinematics(actuated_joint_names, params.ik, posture)

@@ -52,8 +52,14 @@ from slopebal_drake.scenario import Scenario, ScenarioError
 from slopebal_drake.sensors import SensorConfig, Sensors, add_sensors
 from slopebal_drake.sensors.ground_truth import SUMMARY_FIELDS
 from slopebal_drake.sensors.noise import SensorNoise
-from slopebal_drake.systems.com_inverse_kinematics import ComIkProgram, solve_com_posture
+from slopebal_drake.systems.attitude_compensator import CompensatorParams
+from slopebal_drake.systems.com_inverse_kinematics import (
+    ComIkParams,
+    ComIkProgram,
+    solve_com_posture,
+)
 from slopebal_drake.systems.discrete_admittance import AdmittanceParams
+from slopebal_drake.systems.foot_force_torque_resultant import FootForceTorqueParams
 from slopebal_drake.systems.inclination_filter import FilterParams
 from slopebal_drake.systems.logic_terrain_estimator import EstimatorParams
 
@@ -151,9 +157,7 @@ def controller_params_from_scenario(s: Scenario, nominal_com_B: np.ndarray,
     robot's COM); its initial state is the nominal COM's lean, ``theta_d_init`` from eq. (15)
     inverted and ``tau_init = -m g l sin(theta_d_init)`` (static balance, ``tau = -tau_g``), so
     that the first COM reference equals the nominal COM and the first IK solution is the
-    nominal posture.  The estimator, filter, admittance and baseline periods are
-    ``controller.period_s``; the resultant, compensator and IK keep their default
-    ``T = 1 ms`` (they are not set here).
+    nominal posture.  Every block's period ``T`` is ``controller.period_s``.
 
     Args:
         s: the scenario (its ``controller`` section).
@@ -187,7 +191,9 @@ def controller_params_from_scenario(s: Scenario, nominal_com_B: np.ndarray,
         y_cop_minus=ym, y_cop_plus=yp, T=c.period_s,
     )
     lowpass = FilterParams(cutoff_hz=c.filter_cutoff_hz, T=c.period_s)
-    return ControllerParams(estimator=estimator, filter=lowpass, admittance=admittance,
+    return ControllerParams(resultant=FootForceTorqueParams(T=c.period_s), estimator=estimator,
+                            filter=lowpass, compensator=CompensatorParams(T=c.period_s),
+                            admittance=admittance, ik=ComIkParams(T=c.period_s),
                             baseline=baseline)
 
 

@@ -121,6 +121,23 @@ def test_ground_truth_does_not_feed_the_controller(slope_run):
             assert src_system is not loop.evaluation
 
 
+
+def test_every_block_runs_at_the_scenarios_controller_period():
+    """``controller.period_s`` = 2 ms reaches every block: each one's parameter ``T``, and the
+    periodic update of each block with discrete state (the resultant and the compensator are
+    stateless but for their fault memories)."""
+    s = load_scenario("experiment_II")
+    s.controller.period_s = 2e-3
+    c = build_diagram(s).controller
+    for name in ("resultant", "estimator", "filter", "compensator", "admittance", "ik"):
+        block = getattr(c, name)
+        assert block.params.T == 2e-3, name
+        event = block.GetUniquePeriodicDiscreteUpdateAttribute()
+        if name in ("resultant", "compensator"):
+            assert event is None, name
+        else:
+            assert (event.period_sec(), event.offset_sec()) == (2e-3, 0.0), name
+
 def test_experiment_II_does_not_fall(slope_run):
     """Exp. II: the robot stays up for a full period of the 14 deg, 2.8 s slope."""
     _, _, r = slope_run

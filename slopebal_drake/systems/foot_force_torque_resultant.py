@@ -220,11 +220,8 @@ def FootForceTorqueResultant_(T):
                 f_z = max(f_B_z, self.params.f_z_min)
                 value.set_value((True, (tau_x, tau_y, f_B_z, -tau_y / f_z, tau_x / f_z)))
                 return
-            out = self._M[0] @ w_l + self._M[1] @ w_r  # [tau_B; f_B], (16)
-            if T is float:
-                f_z = max(out[5], self.params.f_z_min)
-            else:
-                f_z = dmath.max(out[5], self.params.f_z_min)
+            out = self._M[0] @ w_l + self._M[1] @ w_r  # [tau_B; f_B], (16); scalar type T
+            f_z = dmath.max(out[5], self.params.f_z_min)
             value.set_value(
                 (True, np.array([out[0], out[1], out[5], -out[1] / f_z, out[0] / f_z]))
             )
