@@ -52,9 +52,10 @@ logging; callers connect only to exported ports.
 
 from __future__ import annotations
 
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 
-from pydrake.systems.framework import Diagram, DiagramBuilder
+from pydrake.systems.framework import Diagram, DiagramBuilder, System
 
 from slopebal_drake.systems.attitude_compensator import AttitudeCompensator, CompensatorParams
 from slopebal_drake.systems.com_inverse_kinematics import ComIkParams, ComInverseKinematics
@@ -130,9 +131,47 @@ class Controller:
 SENSOR_INPUTS = ("wrench_left", "wrench_right", "imu_orientation", "q")
 
 
+#: Blocks that ``build_controller(replace=...)`` can swap, with the output ports (name: size)
+#: the other blocks and the closed loop's loggers read from each (None: ``2 n`` for n actuated
+#: joints).  A replacement may have more ports; ``fault`` / ``fault_count`` are optional.
+REPLACEABLE: dict[str, dict[str, int | None]] = {
+    "resultant": {"tau": 2, "f_z": 1, "p_cop": 2},
+    "estimator": {"alpha_est": 2, "alpha_foot": 2, "gate": 1},
+    "filter": {"alpha_filter": 2, "alpha_filter_dot": 2},
+    "compensator": {"q0": 2, "q0_dot": 2, "R_body": 4},
+    "admittance": {"theta_d": 2, "p_BCom_d": 3},
+    "ik": {"desired_state": None, "ik_failures": 1},
+}
+
+#: What feeds a block's input port, by the port's name: a sensor input of the sub-diagram
+#: (None) or ``(block, output port)``.  ``alpha`` is the filtered estimate that eq. (14) reads;
+#: ``alpha_foot_in`` is ``foot_estimator.alpha_foot`` (there only beside a baseline or a
+#: replaced estimator).
+SIGNALS: dict[str, tuple[str, str] | None] = {
+    **{name: None for name in SENSOR_INPUTS},
+    "tau": ("resultant", "tau"),
+    "f_z": ("resultant", "f_z"),
+    "p_cop": ("resultant", "p_cop"),
+    "alpha_est": ("estimator", "alpha_est"),
+    "alpha_foot": ("estimator", "alpha_foot"),
+    "gate": ("estimator", "gate"),
+    "alpha_foot_in": ("foot_estimator", "alpha_foot"),
+    "alpha_filter": ("filter", "alpha_filter"),
+    "alpha": ("filter", "alpha_filter"),
+    "alpha_filter_dot": ("filter", "alpha_filter_dot"),
+    "q0": ("compensator", "q0"),
+    "q0_dot": ("compensator", "q0_dot"),
+    "R_body": ("compensator", "R_body"),
+    "theta_d": ("admittance", "theta_d"),
+    "p_BCom_d": ("admittance", "p_BCom_d"),
+}
+
+
 def build_controller(params: ControllerParams, actuated_joint_names: list[str],
                      kinematic_plant=None, posture=None, *,
-                     break_admittance_tau: bool = False) -> Controller:
+                     break_admittance_tau: bool = False,
+                     replace: Mapping[str, System | Callable[[], System]] | None = None,
+                     ) -> Controller:
     """Build the controller sub-diagram.
 
     Args:
@@ -147,6 +186,13 @@ def build_controller(params: ControllerParams, actuated_joint_names: list[str],
         break_admittance_tau: analysis only (loop transfer at the F/T feedback): leave the
             admittance's ``tau`` input unconnected from the resultant and export it as the
             input ``admittance.tau``; default False (the loop closed).
+        replace: blocks to swap for your own systems, ``{block name: system}`` (or a zero-argument
+            callable returning one), names from :data:`REPLACEABLE`.  A replacement must have
+            the output ports the rest of the loop reads from that block (``REPLACEABLE[name]``,
+            same sizes); each of its input ports is connected by its name from
+            :data:`SIGNALS` (a sensor input or another block's output).  Replacing
+            ``estimator`` keeps the logic estimator as ``foot_estimator`` for
+            ``alpha_foot_in``, as a baseline does.  Errors name the block and the port.
 
     Returns:
         A :class:`Controller` whose diagram exports the sensor inputs ``wrench_left``,
@@ -155,62 +201,103 @@ def build_controller(params: ControllerParams, actuated_joint_names: list[str],
         every block output as ``<block>.<port>``.
     """
     builder = DiagramBuilder()
-    resultant = builder.AddNamedSystem("resultant", FootForceTorqueResultant(params.resultant))
-    logic = LogicTerrainEstimator(kinematic_plant, params.estimator)
+    chosen = _check_replacements(replace or {}, len(actuated_joint_names))
+    if params.baseline is not None and "estimator" in chosen:
+        raise ValueError("replace['estimator'] and a baseline estimator (params.baseline) "
+                         "cannot both be given: choose one")
+
+    def block(name, make):
+        return builder.AddNamedSystem(name, chosen[name] if name in chosen else make())
+
+    resultant = block("resultant", lambda: FootForceTorqueResultant(params.resultant))
     foot_estimator = None
-    if params.baseline is not None:  # the logic estimator only monitors alpha_foot
-        foot_estimator = builder.AddNamedSystem("foot_estimator", logic)
-        if isinstance(params.baseline, ImuPiParams):
-            estimator = builder.AddNamedSystem("estimator", ImuPiEstimator(params.baseline))
-        else:
-            estimator = builder.AddNamedSystem("estimator",
-                                               CopIntegralEstimator(params.baseline))
-        builder.Connect(logic.GetOutputPort("alpha_foot"),
-                        estimator.GetInputPort("alpha_foot_in"))
-    else:
-        estimator = builder.AddNamedSystem("estimator", logic)
-    lowpass = builder.AddNamedSystem("filter", InclinationFilter(params.filter))
-    compensator = builder.AddNamedSystem("compensator", AttitudeCompensator(params.compensator))
-    admittance = builder.AddNamedSystem("admittance", DiscreteAdmittance(params.admittance))
-    ik = builder.AddNamedSystem(
-        "ik", ComInverseKinematics(actuated_joint_names, params.ik, posture)
-    )
-
-    builder.ExportInput(resultant.GetInputPort("wrench_left"), "wrench_left")
-    builder.ExportInput(resultant.GetInputPort("wrench_right"), "wrench_right")
-    imu_in = builder.ExportInput(logic.GetInputPort("imu_orientation"), "imu_orientation")
-    builder.ExportInput(logic.GetInputPort("q"), "q")
-
-    builder.Connect(resultant.GetOutputPort("p_cop"), logic.GetInputPort("p_cop"))
+    if params.baseline is not None or "estimator" in chosen:
+        # The logic estimator only supplies alpha_foot (alpha_foot_in) beside the estimator.
+        foot_estimator = builder.AddNamedSystem(
+            "foot_estimator", LogicTerrainEstimator(kinematic_plant, params.estimator))
     if isinstance(params.baseline, ImuPiParams):
-        builder.ConnectInput(imu_in, estimator.GetInputPort("imu_orientation"))
+        estimator = builder.AddNamedSystem("estimator", ImuPiEstimator(params.baseline))
     elif params.baseline is not None:
-        builder.Connect(resultant.GetOutputPort("p_cop"), estimator.GetInputPort("p_cop"))
-    builder.Connect(estimator.GetOutputPort("alpha_est"), lowpass.GetInputPort("alpha_est"))
-    builder.Connect(lowpass.GetOutputPort("alpha_filter"),
-                    compensator.GetInputPort("alpha_filter"))
-    builder.Connect(lowpass.GetOutputPort("alpha_filter_dot"),
-                    compensator.GetInputPort("alpha_filter_dot"))
-    builder.Connect(lowpass.GetOutputPort("alpha_filter"), admittance.GetInputPort("alpha"))
-    if break_admittance_tau:
-        builder.ExportInput(admittance.GetInputPort("tau"), "admittance.tau")
+        estimator = builder.AddNamedSystem("estimator", CopIntegralEstimator(params.baseline))
     else:
-        builder.Connect(resultant.GetOutputPort("tau"), admittance.GetInputPort("tau"))
-    builder.Connect(compensator.GetOutputPort("q0"), admittance.GetInputPort("q0"))
-    builder.Connect(compensator.GetOutputPort("q0_dot"), admittance.GetInputPort("q0_dot"))
-    builder.Connect(admittance.GetOutputPort("p_BCom_d"), ik.GetInputPort("p_BCom_d"))
-    builder.Connect(compensator.GetOutputPort("R_body"), ik.GetInputPort("R_body"))
+        estimator = block("estimator",
+                          lambda: LogicTerrainEstimator(kinematic_plant, params.estimator))
+    lowpass = block("filter", lambda: InclinationFilter(params.filter))
+    compensator = block("compensator", lambda: AttitudeCompensator(params.compensator))
+    admittance = block("admittance", lambda: DiscreteAdmittance(params.admittance))
+    ik = block("ik", lambda: ComInverseKinematics(actuated_joint_names, params.ik, posture))
+    systems = {"resultant": resultant, "estimator": estimator, "filter": lowpass,
+               "compensator": compensator, "admittance": admittance, "ik": ik}
+    if foot_estimator is not None:
+        systems["foot_estimator"] = foot_estimator
+
+    # Every block input is fed by its name (SIGNALS): from a sensor input of the sub-diagram,
+    # exported once and shared, or from another block's output.
+    sensor_ports: dict[str, list] = {name: [] for name in SENSOR_INPUTS}
+    for name, system in systems.items():
+        for k in range(system.num_input_ports()):
+            port = system.get_input_port(k)
+            signal = port.get_name()
+            if name == "admittance" and signal == "tau" and break_admittance_tau:
+                builder.ExportInput(port, "admittance.tau")
+                continue
+            if signal not in SIGNALS:
+                raise ValueError(
+                    f"controller block {name!r}: input port {signal!r} is not a controller "
+                    f"signal (allowed: {', '.join(SIGNALS)})")
+            if signal in sensor_ports:
+                sensor_ports[signal].append(port)
+                continue
+            source_block, source_port = SIGNALS[signal]
+            if source_block not in systems:
+                raise ValueError(
+                    f"controller block {name!r}: input port {signal!r} needs block "
+                    f"{source_block!r}, which this controller does not have")
+            source = systems[source_block].GetOutputPort(source_port)
+            if source.size() != port.size():
+                raise ValueError(
+                    f"controller block {name!r}: input port {signal!r} has size {port.size()}, "
+                    f"but {source_block}.{source_port} has size {source.size()}")
+            builder.Connect(source, port)
+    for signal, ports in sensor_ports.items():
+        if not ports:
+            raise ValueError(f"no controller block reads the sensor input {signal!r} "
+                             "(the controller exports every one of SENSOR_INPUTS)")
+        index = builder.ExportInput(ports[0], signal)
+        for port in ports[1:]:
+            builder.ConnectInput(index, port)
 
     builder.ExportOutput(ik.GetOutputPort("desired_state"), "desired_state")
-    blocks = [("resultant", resultant), ("estimator", estimator), ("filter", lowpass),
-              ("compensator", compensator), ("admittance", admittance), ("ik", ik)]
-    if foot_estimator is not None:
-        blocks.append(("foot_estimator", foot_estimator))
-    for name, system in blocks:
-        for k in range(system.num_output_ports()):
+    for name in ("resultant", "estimator", "filter", "compensator", "admittance", "ik",
+                 "foot_estimator"):
+        system = systems.get(name)
+        for k in range(system.num_output_ports() if system is not None else 0):
             port = system.get_output_port(k)
             builder.ExportOutput(port, f"{name}.{port.get_name()}")
     diagram = builder.Build()
     diagram.set_name("controller")
     return Controller(diagram, resultant, estimator, lowpass, compensator, admittance, ik, params,
                       foot_estimator)
+
+
+def _check_replacements(replace: Mapping, n_actuated: int) -> dict[str, System]:
+    """The replacement systems by block name, checked against :data:`REPLACEABLE`."""
+    out = {}
+    for name, given in replace.items():
+        if name not in REPLACEABLE:
+            raise ValueError(f"replace: {name!r} is not a replaceable controller block "
+                             f"(allowed: {', '.join(REPLACEABLE)})")
+        system = given if isinstance(given, System) else given()
+        if not isinstance(system, System):
+            raise TypeError(f"replace[{name!r}] must be a Drake System or a callable returning "
+                            f"one (got {type(system).__name__})")
+        for port, size in REPLACEABLE[name].items():
+            size = 2 * n_actuated if size is None else size
+            if not system.HasOutputPort(port):
+                raise ValueError(f"replace[{name!r}]: the system has no output port {port!r} "
+                                 f"(required: {', '.join(REPLACEABLE[name])})")
+            if system.GetOutputPort(port).size() != size:
+                raise ValueError(f"replace[{name!r}]: output port {port!r} must have size "
+                                 f"{size} (got {system.GetOutputPort(port).size()})")
+        out[name] = system
+    return out

@@ -22,13 +22,14 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
 from pydrake.geometry import Box, ProximityProperties
 from pydrake.math import RigidTransform, RollPitchYaw
 from pydrake.multibody.plant import CoulombFriction
-from pydrake.systems.framework import BasicVector, Diagram, DiagramBuilder, LeafSystem
+from pydrake.systems.framework import BasicVector, Diagram, DiagramBuilder, LeafSystem, System
 from pydrake.systems.primitives import LogVectorOutput
 
 from slopebal_drake import faults, props
@@ -384,7 +385,8 @@ def impact_target_point(scenario: Scenario) -> np.ndarray:
 
 def build_diagram(scenario: Scenario, *, estimator_mode: str | None = None,
                   log_period: float = 5e-3, replay: bool = False,
-                  break_admittance_tau: bool = False) -> ClosedLoop:
+                  break_admittance_tau: bool = False,
+                  replace: Mapping[str, Callable[[], System]] | None = None) -> ClosedLoop:
     """Build the experiment's diagram.
 
     Args:
@@ -398,6 +400,12 @@ def build_diagram(scenario: Scenario, *, estimator_mode: str | None = None,
             F/T feedback is opened at the admittance's torque input, which becomes the
             diagram's input port ``admittance.tau`` (see
             :func:`~slopebal_drake.controller.build_controller`); default False.
+        replace: controller blocks swapped for your own systems, ``{block name: factory}``
+            (a zero-argument callable returning a new Drake System each time, so the same
+            mapping serves every run); see
+            :func:`~slopebal_drake.controller.build_controller` for the port contract.  The
+            closed loop logs the ports it reads from each block; a replacement's ``fault_count``
+            is logged if it has one.
 
     Returns:
         :class:`ClosedLoop` handles; ``loggers`` maps channel names (see
@@ -473,7 +481,8 @@ def build_diagram(scenario: Scenario, *, estimator_mode: str | None = None,
     params = faults.with_fault_monitoring(params)  # issue 8: every block reports held inputs
     controller = build_controller(params, m.actuated_joint_names(plant, robot),
                                   posture=handles.posture,
-                                  break_admittance_tau=break_admittance_tau)
+                                  break_admittance_tau=break_admittance_tau,
+                                  replace=replace)
     builder.AddNamedSystem("controller", controller.diagram)
     if break_admittance_tau:
         builder.ExportInput(controller.diagram.GetInputPort("admittance.tau"), "admittance.tau")
@@ -489,6 +498,8 @@ def build_diagram(scenario: Scenario, *, estimator_mode: str | None = None,
 
     loggers = {}
     for channel, port_name in CONTROLLER_CHANNELS.items():
+        if channel in faults.FAULT_CHANNELS and not ctrl.HasOutputPort(port_name):
+            continue  # a replaced block without a fault monitor
         loggers[channel] = LogVectorOutput(ctrl.GetOutputPort(port_name), builder, log_period)
     loggers["ground_truth"] = LogVectorOutput(
         sensors.ground_truth.GetOutputPort("summary"), builder, log_period)
@@ -568,6 +579,8 @@ def collect_logs(loop: ClosedLoop, root_context) -> dict:
     logs = {}
     t = None
     for channel in CONTROLLER_CHANNELS:
+        if channel not in loop.loggers:  # a replaced block's fault count, if it has none
+            continue
         log = loop.loggers[channel].FindLog(root_context)
         t = log.sample_times()
         logs[channel] = log.data()

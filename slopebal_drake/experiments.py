@@ -20,9 +20,11 @@ import os
 import platform
 import subprocess
 import tempfile
+from collections.abc import Callable, Mapping
 from pathlib import Path
 
 import numpy as np
+from pydrake.systems.framework import System
 
 from slopebal_drake import faults
 from slopebal_drake import metrics as mt
@@ -254,11 +256,15 @@ def format_table(rows) -> str:
 
 
 def run_scenario(s: Scenario, out_dir: Path | str, *, progress: bool = True,
-                 plots: bool = True, html: bool = False) -> dict:
+                 plots: bool = True, html: bool = False,
+                 replace: Mapping[str, Callable[[], System]] | None = None) -> dict:
     """Run the scenario (once per compared estimator mode) and write its results.
 
     With ``html``, also writes ``replay.html`` (``replay_<mode>.html`` for the second and later
-    estimator modes): an offline Meshcat replay of the run.
+    estimator modes): an offline Meshcat replay of the run.  ``replace`` swaps controller
+    blocks for your own systems (``{block name: factory}``, see
+    :func:`slopebal_drake.diagram.build_diagram`); ``metrics.json`` then names them under
+    ``replaced_blocks`` (with an estimator replaced, the estimator mode only labels the run).
 
     Returns:
         The ``metrics.json`` content.
@@ -270,7 +276,7 @@ def run_scenario(s: Scenario, out_dir: Path | str, *, progress: bool = True,
     modes = s.compare_estimator_modes or [s.controller.estimator_mode]
     results, per_mode, loops = {}, {}, {}
     for mode in modes:
-        loop = build_diagram(s, estimator_mode=mode, replay=html)
+        loop = build_diagram(s, estimator_mode=mode, replay=html, replace=replace)
         result = simulate(loop, s.duration_s, progress=progress, label=f"{s.name} [{mode}]")
         if html:
             name = "replay.html" if mode == modes[0] else f"replay_{mode}.html"
@@ -279,6 +285,9 @@ def run_scenario(s: Scenario, out_dir: Path | str, *, progress: bool = True,
         per_mode[mode] = _mode_metrics(kind, s, result, loop)
         write_npz(out_dir / f"logs_{mode}.npz", result.logs)
     data = summarise(kind, per_mode, s, results)
+    if replace:
+        ctrl = loops[modes[0]].controller.diagram
+        data["replaced_blocks"] = {n: type(ctrl.GetSubsystemByName(n)).__name__ for n in replace}
     write_json(out_dir / "metrics.json", data)
     if plots:
         make_plots(kind, {m: r.logs for m, r in results.items()}, s, out_dir, per_mode)
