@@ -435,6 +435,9 @@ def validate(s: Scenario) -> None:
     _choice("contact", s.contact, CONTACT_MODELS)
     for i, mode in enumerate(s.compare_estimator_modes):
         _choice(f"compare_estimator_modes[{i}]", mode, ESTIMATOR_MODES)
+        if mode in s.compare_estimator_modes[:i]:  # its logs and metrics would overwrite
+            raise ScenarioError(f"compare_estimator_modes[{i}]: {mode!r} is listed twice; each "
+                                "mode may appear once")
 
     b = s.board
     _non_negative("board.start_s", b.start_s)

@@ -65,6 +65,8 @@ BAD_SCENARIOS = [
     ("fault_component_out_of_range", "faults: [{signal: imu_orientation, components: [4]}]\n",
      ["faults[0].components[0]", "[0, 3]"]),
     ("fault_zero_duration", "faults: [{duration_s: 0}]\n", ["faults[0].duration_s", "> 0"]),
+    ("compare_mode_twice", "compare_estimator_modes: [logic, logic]\n",
+     ["compare_estimator_modes[1]", "listed twice", "once"]),
 ]
 
 

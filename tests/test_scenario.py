@@ -75,6 +75,8 @@ BAD_CASES = [
     ("impact: {enabled: 3}", "impact.enabled"),
     ("bottle: {height_m: -0.2}", "bottle.height_m"),
     ("compare_estimator_modes: [logic, magic]", "compare_estimator_modes[1]"),
+    ("compare_estimator_modes: [logic, none, logic]", "compare_estimator_modes[2]: 'logic' is "
+     "listed twice"),
     ("spring_scale: {legs: 25}\ncontroller: {compliant: false}", "spring_scale.legs"),
     ("spring_scale: {arms: 0}\ncontroller: {compliant: false}", "spring_scale.arms"),
     ("spring_scale: {spine: 2}", "spine"),
