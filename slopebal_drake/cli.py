@@ -54,6 +54,13 @@ def positive_float(text: str) -> float:
     return value
 
 
+def out_dir(text: str) -> str:
+    """argparse type of ``--out``: a folder path; an empty one would silently mean ``.``."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError(f"expected a folder path, got {text!r}")
+    return text
+
+
 # --------------------------------------------------------------------------------------------
 # Experiments (targets of `slopebal run NAME`).
 # --------------------------------------------------------------------------------------------
@@ -204,7 +211,8 @@ def _configure_run(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("-h", "--help", action="store_true",
                         help="show this help (with NAME: that experiment's options) and exit")
     # --out is declared here too, so that `run --out DIR NAME` does not take DIR for NAME.
-    parser.add_argument("--out", metavar="DIR", help="output folder (required with NAME)")
+    parser.add_argument("--out", type=out_dir, metavar="DIR",
+                        help="output folder (required with NAME)")
     parser.usage = "%(prog)s [-h] NAME_OR_YAML --out DIR [NAME's options]"
     parser.set_defaults(run_parser=parser)
 
@@ -230,7 +238,8 @@ def _main_run(args: argparse.Namespace, rest: list[str]) -> int:
         rest = [*rest, "--help"]
     exp = resolve_experiment(args.name)
     parser = _Parser(prog=f"slopebal run {exp.name}", description=exp.help)
-    parser.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    parser.add_argument("--out", type=out_dir, required=True, metavar="DIR",
+                        help="output folder")
     exp.add_arguments(parser)
     exp_args = parser.parse_args(rest)
     out = Path(exp_args.out)
@@ -260,7 +269,8 @@ REPRODUCE = ("experiment_I", "experiment_I_slow", "experiment_I_rigid",
 
 
 def _configure_reproduce(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    parser.add_argument("--out", type=out_dir, required=True, metavar="DIR",
+                        help="output folder")
     parser.add_argument("--contact", choices=("point", "hydroelastic"), default=None,
                         help="contact model (default: each scenario's)")
     parser.add_argument("--duration-scale", type=positive_float, default=1.0,
@@ -314,7 +324,8 @@ def _num(value, digits: int = 2) -> str:
 
 
 def _configure_margins(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    parser.add_argument("--out", type=out_dir, required=True, metavar="DIR",
+                        help="output folder")
     parser.add_argument("--grid", type=int, default=61, help="stability-map grid size (61)")
     parser.add_argument("--skip-full", action="store_true",
                         help="reduced model only (the full robot's linearisation and its "
@@ -356,7 +367,8 @@ def _main_margins(args: argparse.Namespace, rest: list[str]) -> int:
 
 
 def _configure_bench(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    parser.add_argument("--out", type=out_dir, required=True, metavar="DIR",
+                        help="output folder")
     parser.add_argument("--seconds", type=positive_float, default=2.0,
                         help="simulated seconds per run (2)")
     parser.add_argument("--repeats", type=int, default=3, help="runs per figure, medians (3)")
@@ -392,7 +404,8 @@ def _study_names() -> str:
 def _configure_sweep(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("spec", metavar="SPEC",
                         help="a study spec .yaml, or a shipped one (" + _study_names() + ")")
-    parser.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    parser.add_argument("--out", type=out_dir, required=True, metavar="DIR",
+                        help="output folder")
     parser.add_argument("--workers", type=int, default=2,
                         help="local worker processes (2); ignored with --scheduler")
     parser.add_argument("--scheduler", default=None, metavar="ADDRESS",
