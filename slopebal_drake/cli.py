@@ -54,6 +54,24 @@ def positive_float(text: str) -> float:
     return value
 
 
+def int_in_range(low: int, high: int | None = None) -> Callable[[str], int]:
+    """argparse type: an integer in ``[low, high]`` (``>= low`` without ``high``), checked
+    while parsing, so that a bad value is refused before anything (e.g. ``--out``) is made."""
+    allowed = f"in [{low}, {high}]" if high is not None else f">= {low}"
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"expected an integer {allowed}, got {text!r}") from None
+        if value < low or (high is not None and value > high):
+            raise argparse.ArgumentTypeError(f"must be {allowed} (got {value})")
+        return value
+
+    return parse
+
+
 def out_dir(text: str) -> str:
     """argparse type of ``--out``: a folder path; an empty one would silently mean ``.``."""
     if not text.strip():
@@ -326,7 +344,8 @@ def _num(value, digits: int = 2) -> str:
 def _configure_margins(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", type=out_dir, required=True, metavar="DIR",
                         help="output folder")
-    parser.add_argument("--grid", type=int, default=61, help="stability-map grid size (61)")
+    parser.add_argument("--grid", type=int_in_range(3, 401), default=61,
+                        help="stability-map grid size, 3 to 401 (61)")
     parser.add_argument("--skip-full", action="store_true",
                         help="reduced model only (the full robot's linearisation and its "
                              "simulated checks take several minutes)")
@@ -339,8 +358,6 @@ def _main_margins(args: argparse.Namespace, rest: list[str]) -> int:
 
     out = Path(args.out)
     _check_writable(out)
-    if not 3 <= args.grid <= 401:
-        raise UsageError(f"argument --grid: must be in [3, 401] (got {args.grid})")
     reduced = run_reduced_margins(out, grid=args.grid)
     path = write_margins_json(out, reduced=reduced)
     sections = [("reduced", reduced)]
@@ -371,7 +388,8 @@ def _configure_bench(parser: argparse.ArgumentParser) -> None:
                         help="output folder")
     parser.add_argument("--seconds", type=positive_float, default=2.0,
                         help="simulated seconds per run (2)")
-    parser.add_argument("--repeats", type=int, default=3, help="runs per figure, medians (3)")
+    parser.add_argument("--repeats", type=int_in_range(1), default=3,
+                        help="runs per figure, medians (3)")
     parser.add_argument("--contact", choices=("point", "hydroelastic", "both"), default="both",
                         help="contact model(s) (both)")
     parser.add_argument("--quiet", action="store_true", help="no progress lines")
@@ -384,8 +402,6 @@ def _main_bench(args: argparse.Namespace, rest: list[str]) -> int:
 
     out = Path(args.out)
     _check_writable(out)
-    if args.repeats < 1:
-        raise UsageError(f"argument --repeats: must be >= 1 (got {args.repeats})")
     contacts = CONTACTS if args.contact == "both" else (args.contact,)
     bench = run_bench(out, sim_seconds=args.seconds, repeats=args.repeats, contacts=contacts,
                       verbose=not args.quiet)

@@ -166,10 +166,25 @@ BAD_ARGUMENTS = [
      ["argument --duration-scale"]),
     ("margins_grid_too_small", lambda d: ["margins", "--out", d / "o", "--grid", "1"],
      ["argument --grid", "[3, 401]"]),
+    ("margins_grid_not_an_integer", lambda d: ["margins", "--out", d / "o", "--grid", "3.5"],
+     ["argument --grid", "expected an integer in [3, 401], got '3.5'"]),
+    ("bench_repeats_not_an_integer", lambda d: ["bench", "--out", d / "o", "--repeats", "x"],
+     ["argument --repeats", "expected an integer >= 1, got 'x'"]),
     ("override_moves_fault_past_the_end", lambda d: ["run", _fault_file(d), "--out", d / "o",
                                                      "--duration", "0.1"],
      ["faults[0].start_s", "[0, duration_s = 0.1)"]),
 ]
+
+
+@pytest.mark.parametrize("argv", [
+    ["margins", "--grid", "1"],
+    ["margins", "--grid", "402"],
+    ["bench", "--repeats", "0"],
+], ids=["margins_grid_1", "margins_grid_402", "bench_repeats_0"])
+def test_an_out_of_range_option_creates_no_output_folder(tmp_path, capsys, argv):
+    line = _usage_error([*argv, "--out", tmp_path / "o"], capsys)
+    assert f"argument {argv[1]}: must be " in line
+    assert not (tmp_path / "o").exists()
 
 
 def _fault_file(tmp_path):
