@@ -435,7 +435,7 @@ def _configure_sweep(parser: argparse.ArgumentParser) -> None:
 @command("sweep", "run a parameter study (Dask) into --out: one file per run, CSV tables, "
          "figures", _configure_sweep)
 def _main_sweep(args: argparse.Namespace, rest: list[str]) -> int:
-    from slopebal_drake.sweep import StudyError, load_study, run_study
+    from slopebal_drake.sweep import SchedulerError, StudyError, load_study, run_study
 
     try:
         spec = load_study(args.spec)
@@ -447,8 +447,11 @@ def _main_sweep(args: argparse.Namespace, rest: list[str]) -> int:
     if out.exists() and not out.is_dir():
         raise UsageError(f"argument --out: {str(out)!r} exists and is not a directory")
     _check_writable(out)
-    outcome = run_study(spec, out, workers=args.workers, scheduler=args.scheduler,
-                        progress=not args.quiet, retry_errors=args.retry_errors)
+    try:
+        outcome = run_study(spec, out, workers=args.workers, scheduler=args.scheduler,
+                            progress=not args.quiet, retry_errors=args.retry_errors)
+    except SchedulerError as e:
+        raise UsageError(f"argument --scheduler: {e}") from None
     print(f"{spec.name}: {len(outcome.ran)} run now ({len(outcome.failed)} failed), "
           f"{len(outcome.skipped)} already done, {outcome.wall_s:.1f} s")
     for path in outcome.tables:

@@ -114,6 +114,10 @@ class StudyError(ValueError):
     """A study spec field is missing, of the wrong type, or out of range."""
 
 
+class SchedulerError(StudyError):
+    """The Dask scheduler address given to :func:`run_study` is malformed or unreachable."""
+
+
 # --------------------------------------------------------------------------------------------
 # The spec.
 # --------------------------------------------------------------------------------------------
@@ -1008,7 +1012,13 @@ def run_study(spec: StudySpec, out_dir: Path | str, *, workers: int = 2,
     with dask.config.set(config):
         cluster = None
         if scheduler:
-            client = Client(scheduler)
+            try:
+                client = Client(scheduler)
+            except (OSError, ValueError, TypeError) as e:  # unreachable, or not an address
+                bar.leave = False
+                bar.close()
+                raise SchedulerError(f"cannot connect to the Dask scheduler at {scheduler!r} "
+                                     f"({_one_line(e)})") from None
         else:
             cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                                    dashboard_address=None, silence_logs=50)

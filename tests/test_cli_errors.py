@@ -187,6 +187,18 @@ def test_an_out_of_range_option_creates_no_output_folder(tmp_path, capsys, argv)
     assert not (tmp_path / "o").exists()
 
 
+@pytest.mark.parametrize("address", ["not an address", "tcp://127.0.0.1:1"],
+                         ids=["malformed", "nothing_listening"])
+def test_sweep_scheduler_that_cannot_be_reached_is_one_line(tmp_path, capsys, address):
+    import dask
+    import distributed  # noqa: F401 (its config defaults must load outside the `set` below)
+
+    with dask.config.set({"distributed.comm.timeouts.connect": "1s"}):
+        line = _usage_error(["sweep", "impact_threshold_ci", "--out", tmp_path / "o", "--quiet",
+                             "--scheduler", address], capsys)
+    assert f"argument --scheduler: cannot connect to the Dask scheduler at {address!r}" in line
+
+
 def _fault_file(tmp_path):
     path = tmp_path / "fault.yaml"
     path.write_text("duration_s: 1.0\nfaults: [{signal: q, kind: nan, start_s: 0.5}]\n")
