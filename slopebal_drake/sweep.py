@@ -108,6 +108,8 @@ LOG_PERIOD_S = 0.05  # the small log's sample period [s]
 DISTRIBUTIONS = ("uniform", "normal", "choice")
 #: Study metrics drawn as heatmaps for a two-axis grid family (and as curves for one axis).
 GRID_METRICS = ("success", "waist_pitch_span_deg", "est_rms_error_deg")
+#: Columns of ``runs.csv`` besides the parameters and metrics: no grid axis may take these names.
+RUN_COLUMNS = ("run_id", "group", "mode", "status", "error", "wall_s")
 
 
 class StudyError(ValueError):
@@ -333,6 +335,14 @@ def validate_study(spec: StudySpec) -> None:
             ap = f"{prefix}.axes[{j}]"
             if not re.fullmatch(r"[A-Za-z0-9_]+", a.name):
                 raise StudyError(f"{ap}.name must be letters, digits and '_' (got {a.name!r})")
+            # The name is the axis' column in the tables: a second axis or a fixed column of
+            # that name would overwrite its values there.
+            if a.name in RUN_COLUMNS:
+                raise StudyError(f"{ap}.name must not be one of {', '.join(RUN_COLUMNS)}, the "
+                                 f"columns of runs.csv (got {a.name!r})")
+            if any(a.name == other.name for other in g.axes[:j]):
+                raise StudyError(f"{ap}.name {a.name!r} is used twice in {prefix}.axes: each "
+                                 "axis needs its own name")
             if not a.values:
                 raise StudyError(f"{ap}.values must list at least one value")
             if len(set(a.values)) != len(a.values):
@@ -369,6 +379,9 @@ def validate_study(spec: StudySpec) -> None:
             raise StudyError("monte_carlo.parameters must list at least one parameter")
         for i, d in enumerate(mc.parameters):
             prefix = f"monte_carlo.parameters[{i}]"
+            if any(d.path == other.path for other in mc.parameters[:i]):
+                raise StudyError(f"{prefix}.path {d.path!r} is given twice: each parameter may "
+                                 "be drawn once (the later draw would replace the earlier)")
             if d.kind not in DISTRIBUTIONS:
                 raise StudyError(f"{prefix}.kind must be one of {', '.join(DISTRIBUTIONS)} "
                                  f"(got {d.kind!r})")

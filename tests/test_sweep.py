@@ -93,6 +93,14 @@ def worker_env(tmp_path, monkeypatch):
     ("name: x\nset: {duration_s: [1]}\nmonte_carlo: {parameters: [{path: seed}]}",
      "set.duration_s must be a number or a string"),
     ("name: [1\n", "not valid YAML"),
+    ("name: x\ngrid: [{name: g, axes: [{name: a, values: [1], paths: [board.pitch.offset_deg]}, "
+     "{name: a, values: [2], paths: [board.roll.offset_deg]}]}]",
+     "grid[0].axes[1].name 'a' is used twice in grid[0].axes"),
+    ("name: x\ngrid: [{name: g, axes: [{name: mode, values: [1], paths: [board.pitch.offset_deg]"
+     "}]}]", "grid[0].axes[0].name must not be one of run_id, group, mode, status, error, wall_s"),
+    ("name: x\nmonte_carlo: {parameters: [{path: sensors.ft_force_std_n, high: 1}, "
+     "{path: sensors.ft_force_std_n, low: 1, high: 2}]}",
+     "monte_carlo.parameters[1].path 'sensors.ft_force_std_n' is given twice"),
 ])
 def test_bad_specs_are_one_line_errors_naming_the_field(text, field):
     with pytest.raises(sweep.StudyError) as info:
