@@ -368,6 +368,13 @@ def validate_study(spec: StudySpec) -> None:
         if not 0 <= b.max_iterations <= 30:
             raise StudyError(f"{prefix}.max_iterations must be in [0, 30] "
                              f"(got {b.max_iterations})")
+        kind = _field_type(b.parameter)
+        if kind in (int, bool):  # the midpoints are not whole numbers
+            raise StudyError(
+                f"{prefix}.parameter must name a number (float) field or a derived parameter "
+                f"({', '.join(DERIVED)}): {b.parameter!r} is "
+                f"{'an integer' if kind is int else 'a true/false'} field, and the bisection's "
+                "midpoints are not whole numbers")
     mc = spec.monte_carlo
     if mc is not None:
         if not 1 <= mc.samples <= 100000:
@@ -482,6 +489,33 @@ def set_scenario_value(s: Scenario, path: str, value: float | str) -> None:
                 obj[tok] = _coerce(path, value, item)
                 return
             obj = obj[tok]
+
+
+def _field_type(path: str):
+    """The type of the scenario field at ``path`` (``float``, ``int``, ``bool``, ``str``, ...);
+    None for a derived parameter or a path that names no field (building the run's scenario
+    then says why)."""
+    if path in DERIVED:
+        return None
+    try:
+        tokens = _parse_path(path)
+    except ScenarioError:
+        return None
+    hint = Scenario
+    for tok in tokens:
+        hint = _strip_optional(hint)
+        if isinstance(tok, str):
+            if not (isinstance(hint, type) and dataclasses.is_dataclass(hint)):
+                return None
+            hints = typing.get_type_hints(hint)
+            if tok not in hints:
+                return None
+            hint = hints[tok]
+        else:
+            if typing.get_origin(hint) is not list or not typing.get_args(hint):
+                return None
+            hint = typing.get_args(hint)[0]
+    return _strip_optional(hint)
 
 
 def _strip_optional(hint):

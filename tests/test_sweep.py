@@ -101,6 +101,11 @@ def worker_env(tmp_path, monkeypatch):
     ("name: x\nmonte_carlo: {parameters: [{path: sensors.ft_force_std_n, high: 1}, "
      "{path: sensors.ft_force_std_n, low: 1, high: 2}]}",
      "monte_carlo.parameters[1].path 'sensors.ft_force_std_n' is given twice"),
+    ("name: x\nbisection: [{name: b, parameter: seed, low: 0, high: 10}]",
+     "bisection[0].parameter must name a number (float) field or a derived parameter "
+     "(impact_speed_m_s, K_s_error_x, K_s_error_y): 'seed' is an integer field"),
+    ("name: x\nbisection: [{name: b, parameter: impact.enabled, low: 0, high: 1}]",
+     "'impact.enabled' is a true/false field"),
 ])
 def test_bad_specs_are_one_line_errors_naming_the_field(text, field):
     with pytest.raises(sweep.StudyError) as info:
