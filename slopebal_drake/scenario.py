@@ -17,6 +17,7 @@ Two-axis values are ordered ``[x, y]`` = ``[lateral (about x), sagittal (about y
 
 import dataclasses
 import math
+import re
 import types
 import typing
 from dataclasses import dataclass, field
@@ -282,6 +283,22 @@ def _check_duplicate_keys(text: str) -> None:
 
 
 _TYPE_NAMES = {float: "a number", int: "an integer", str: "a string", bool: "true or false"}
+_NUMBER_TEXT = re.compile(r"[-+]?(\.[0-9]+|[0-9]+(\.[0-9]*)?)([eE][-+]?[0-9]+)?")
+
+
+def number_text_hint(value) -> str:
+    """How to write ``value`` as a number, if it is text that reads as one; else ``""``.
+
+    The YAML parser (PyYAML, YAML 1.1) takes ``1e-3``, an exponent without a decimal point, for
+    text, so ``period_s: 1e-3`` would be refused as "not a number" with no reason given.
+    """
+    text = value.strip() if isinstance(value, str) else ""
+    if not _NUMBER_TEXT.fullmatch(text):
+        return ""
+    mantissa, _, exponent = text.lower().partition("e")
+    if exponent and "." not in mantissa:
+        return f"; YAML reads {text} as text: write {mantissa}.0e{exponent}"
+    return "; write the number without quotes"
 
 
 def check_yaml_types(prefix: str, raw: dict, schema, error=None) -> None:
@@ -335,7 +352,7 @@ def _check_value(path: str, value, annotation, error) -> None:
             _check_value(f"{path}.{k}", v, args[1], error)
     elif annotation is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise error(f"{path} must be a number (got {value!r})")
+            raise error(f"{path} must be a number (got {value!r}{number_text_hint(value)})")
     elif annotation in (int, str, bool):
         if isinstance(value, bool) != (annotation is bool) or not isinstance(value, annotation):
             raise error(f"{path} must be {_TYPE_NAMES[annotation]} (got {value!r})")

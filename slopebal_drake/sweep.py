@@ -99,6 +99,7 @@ from slopebal_drake.scenario import (
     ScenarioError,
     check_yaml_types,
     load_scenario,
+    number_text_hint,
     validate,
 )
 
@@ -452,7 +453,7 @@ def set_scenario_value(s: Scenario, path: str, value: float | str) -> None:
     if path in DERIVED:
         if isinstance(value, str):
             raise ScenarioError(f"setting {path!r}: a derived parameter takes a number "
-                                f"(got {value!r})")
+                                f"(got {value!r}{number_text_hint(value)})")
         DERIVED[path](s, value)
         return
     tokens = _parse_path(path)
@@ -536,7 +537,8 @@ def _coerce(path: str, value: float | str, hint):
                                 f"(got {value!r})")
         return bool(value)
     if isinstance(value, str):
-        raise ScenarioError(f"setting {path!r}: a number field (got the string {value!r})")
+        raise ScenarioError(f"setting {path!r}: a number field (got the string {value!r}"
+                            f"{number_text_hint(value)})")
     if hint is int:
         if value != round(value):
             raise ScenarioError(f"setting {path!r}: an integer field (got {value})")

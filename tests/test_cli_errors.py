@@ -21,6 +21,9 @@ BAD_SCENARIOS = [
     ("unknown_key", "foo: 1\n", ["unknown field foo", "allowed fields"]),
     ("unknown_nested_key", "controller: {Kd: [225, 400]}\n", ["controller.Kd"]),
     ("wrong_type_number", "duration_s: ten\n", ["duration_s", "number"]),
+    ("exponent_without_point", "controller: {period_s: 1e-3}\n",
+     ["controller.period_s must be a number (got '1e-3'; YAML reads 1e-3 as text: write "
+      "1.0e-3)"]),
     ("wrong_type_list", "controller: {K_d: 5}\n", ["controller.K_d", "list"]),
     ("wrong_type_bool", "impact: {enabled: 3}\n", ["impact.enabled", "true or false"]),
     ("nan_duration", "duration_s: .nan\n", ["duration_s", "finite"]),

@@ -96,6 +96,20 @@ def test_bad_scenario_is_one_line_error_naming_field(text, field):
     assert field in message
 
 
+def test_an_exponent_without_a_decimal_point_is_refused_saying_how_to_write_it():
+    """PyYAML reads 1e-3 as text: the message says so; 1.0e-3 loads as the number."""
+    with pytest.raises(ScenarioError, match=r"got '1e-3'; YAML reads 1e-3 as text: write "
+                                            r"1\.0e-3\)"):
+        scenario_from_yaml_text("controller: {period_s: 1e-3}")
+    assert scenario_from_yaml_text("controller: {period_s: 1.0e-3}").controller.period_s == 1e-3
+
+
+def test_a_quoted_number_is_refused_saying_to_drop_the_quotes():
+    with pytest.raises(ScenarioError, match=r"duration_s must be a number \(got '5'; write the "
+                                            r"number without quotes\)"):
+        scenario_from_yaml_text("duration_s: '5'")
+
+
 def test_unknown_scenario_name_lists_the_choices():
     """An unknown experiment name names the shipped ones."""
     with pytest.raises(ScenarioError, match="experiment_II"):

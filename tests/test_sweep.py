@@ -93,6 +93,9 @@ def worker_env(tmp_path, monkeypatch):
     ("name: x\nset: {duration_s: [1]}\nmonte_carlo: {parameters: [{path: seed}]}",
      "set.duration_s must be a number or a string"),
     ("name: [1\n", "not valid YAML"),
+    ("name: x\nset: {controller.period_s: 1e-3}\nmonte_carlo: {parameters: [{path: seed}]}",
+     "setting 'controller.period_s': a number field (got the string '1e-3'; YAML reads 1e-3 "
+     "as text: write 1.0e-3)"),
     ("name: x\ngrid: [{name: g, axes: [{name: a, values: [1], paths: [board.pitch.offset_deg]}, "
      "{name: a, values: [2], paths: [board.roll.offset_deg]}]}]",
      "grid[0].axes[1].name 'a' is used twice in grid[0].axes"),
