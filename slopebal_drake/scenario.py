@@ -289,15 +289,19 @@ _NUMBER_TEXT = re.compile(r"[-+]?(\.[0-9]+|[0-9]+(\.[0-9]*)?)([eE][-+]?[0-9]+)?"
 def number_text_hint(value) -> str:
     """How to write ``value`` as a number, if it is text that reads as one; else ``""``.
 
-    The YAML parser (PyYAML, YAML 1.1) takes ``1e-3``, an exponent without a decimal point, for
-    text, so ``period_s: 1e-3`` would be refused as "not a number" with no reason given.
+    The YAML parser (PyYAML, YAML 1.1) takes an exponent for a number only with a decimal point
+    and a signed exponent (``1.0e-3``, ``1.0e+3``): ``1e-3`` or ``1.0e3`` is text, and would be
+    refused as "not a number" with no reason given.
     """
     text = value.strip() if isinstance(value, str) else ""
     if not _NUMBER_TEXT.fullmatch(text):
         return ""
     mantissa, _, exponent = text.lower().partition("e")
-    if exponent and "." not in mantissa:
-        return f"; YAML reads {text} as text: write {mantissa}.0e{exponent}"
+    if exponent:
+        mantissa = mantissa if "." in mantissa else f"{mantissa}.0"
+        exponent = exponent if exponent[0] in "+-" else f"+{exponent}"
+        if f"{mantissa}e{exponent}" != text.lower():
+            return f"; YAML reads {text} as text: write {mantissa}e{exponent}"
     return "; write the number without quotes"
 
 

@@ -104,6 +104,14 @@ def test_an_exponent_without_a_decimal_point_is_refused_saying_how_to_write_it()
     assert scenario_from_yaml_text("controller: {period_s: 1.0e-3}").controller.period_s == 1e-3
 
 
+def test_an_unsigned_exponent_is_refused_saying_how_to_write_it():
+    """PyYAML reads 1.0e12 as text too (its exponent needs a sign): 1.0e+12 is the number."""
+    with pytest.raises(ScenarioError, match=r"got '1\.0e12'; YAML reads 1\.0e12 as text: write "
+                                            r"1\.0e\+12\)"):
+        scenario_from_yaml_text("board: {start_s: 1.0e12}")
+    assert scenario_from_yaml_text("board: {start_s: 1.0e+2}").board.start_s == 100.0
+
+
 def test_a_quoted_number_is_refused_saying_to_drop_the_quotes():
     with pytest.raises(ScenarioError, match=r"duration_s must be a number \(got '5'; write the "
                                             r"number without quotes\)"):
