@@ -54,6 +54,31 @@ def positive_float(text: str) -> float:
     return value
 
 
+def int_in_range(low: int, high: int | None = None) -> Callable[[str], int]:
+    """argparse type: an integer in ``[low, high]`` (``>= low`` without ``high``), checked
+    while parsing, so that a bad value is refused before anything (e.g. ``--out``) is made."""
+    allowed = f"in [{low}, {high}]" if high is not None else f">= {low}"
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"expected an integer {allowed}, got {text!r}") from None
+        if value < low or (high is not None and value > high):
+            raise argparse.ArgumentTypeError(f"must be {allowed} (got {value})")
+        return value
+
+    return parse
+
+
+def out_dir(text: str) -> str:
+    """argparse type of ``--out``: a folder path; an empty one would silently mean ``.``."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError(f"expected a folder path, got {text!r}")
+    return text
+
+
 # --------------------------------------------------------------------------------------------
 # Experiments (targets of `slopebal run NAME`).
 # --------------------------------------------------------------------------------------------
@@ -204,7 +229,8 @@ def _configure_run(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("-h", "--help", action="store_true",
                         help="show this help (with NAME: that experiment's options) and exit")
     # --out is declared here too, so that `run --out DIR NAME` does not take DIR for NAME.
-    parser.add_argument("--out", metavar="DIR", help="output folder (required with NAME)")
+    parser.add_argument("--out", type=out_dir, metavar="DIR",
+                        help="output folder (required with NAME)")
     parser.usage = "%(prog)s [-h] NAME_OR_YAML --out DIR [NAME's options]"
     parser.set_defaults(run_parser=parser)
 
@@ -230,7 +256,8 @@ def _main_run(args: argparse.Namespace, rest: list[str]) -> int:
         rest = [*rest, "--help"]
     exp = resolve_experiment(args.name)
     parser = _Parser(prog=f"slopebal run {exp.name}", description=exp.help)
-    parser.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    parser.add_argument("--out", type=out_dir, required=True, metavar="DIR",
+                        help="output folder")
     exp.add_arguments(parser)
     exp_args = parser.parse_args(rest)
     out = Path(exp_args.out)
@@ -260,7 +287,8 @@ REPRODUCE = ("experiment_I", "experiment_I_slow", "experiment_I_rigid",
 
 
 def _configure_reproduce(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    parser.add_argument("--out", type=out_dir, required=True, metavar="DIR",
+                        help="output folder")
     parser.add_argument("--contact", choices=("point", "hydroelastic"), default=None,
                         help="contact model (default: each scenario's)")
     parser.add_argument("--duration-scale", type=positive_float, default=1.0,
@@ -314,8 +342,10 @@ def _num(value, digits: int = 2) -> str:
 
 
 def _configure_margins(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--out", required=True, metavar="DIR", help="output folder")
-    parser.add_argument("--grid", type=int, default=61, help="stability-map grid size (61)")
+    parser.add_argument("--out", type=out_dir, required=True, metavar="DIR",
+                        help="output folder")
+    parser.add_argument("--grid", type=int_in_range(3, 401), default=61,
+                        help="stability-map grid size, 3 to 401 (61)")
     parser.add_argument("--skip-full", action="store_true",
                         help="reduced model only (the full robot's linearisation and its "
                              "simulated checks take several minutes)")
@@ -328,8 +358,6 @@ def _main_margins(args: argparse.Namespace, rest: list[str]) -> int:
 
     out = Path(args.out)
     _check_writable(out)
-    if not 3 <= args.grid <= 401:
-        raise UsageError(f"argument --grid: must be in [3, 401] (got {args.grid})")
     reduced = run_reduced_margins(out, grid=args.grid)
     path = write_margins_json(out, reduced=reduced)
     sections = [("reduced", reduced)]
@@ -356,10 +384,12 @@ def _main_margins(args: argparse.Namespace, rest: list[str]) -> int:
 
 
 def _configure_bench(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    parser.add_argument("--out", type=out_dir, required=True, metavar="DIR",
+                        help="output folder")
     parser.add_argument("--seconds", type=positive_float, default=2.0,
                         help="simulated seconds per run (2)")
-    parser.add_argument("--repeats", type=int, default=3, help="runs per figure, medians (3)")
+    parser.add_argument("--repeats", type=int_in_range(1), default=3,
+                        help="runs per figure, medians (3)")
     parser.add_argument("--contact", choices=("point", "hydroelastic", "both"), default="both",
                         help="contact model(s) (both)")
     parser.add_argument("--quiet", action="store_true", help="no progress lines")
@@ -372,8 +402,6 @@ def _main_bench(args: argparse.Namespace, rest: list[str]) -> int:
 
     out = Path(args.out)
     _check_writable(out)
-    if args.repeats < 1:
-        raise UsageError(f"argument --repeats: must be >= 1 (got {args.repeats})")
     contacts = CONTACTS if args.contact == "both" else (args.contact,)
     bench = run_bench(out, sim_seconds=args.seconds, repeats=args.repeats, contacts=contacts,
                       verbose=not args.quiet)
@@ -392,7 +420,8 @@ def _study_names() -> str:
 def _configure_sweep(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("spec", metavar="SPEC",
                         help="a study spec .yaml, or a shipped one (" + _study_names() + ")")
-    parser.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    parser.add_argument("--out", type=out_dir, required=True, metavar="DIR",
+                        help="output folder")
     parser.add_argument("--workers", type=int, default=2,
                         help="local worker processes (2); ignored with --scheduler")
     parser.add_argument("--scheduler", default=None, metavar="ADDRESS",
@@ -406,7 +435,7 @@ def _configure_sweep(parser: argparse.ArgumentParser) -> None:
 @command("sweep", "run a parameter study (Dask) into --out: one file per run, CSV tables, "
          "figures", _configure_sweep)
 def _main_sweep(args: argparse.Namespace, rest: list[str]) -> int:
-    from slopebal_drake.sweep import StudyError, load_study, run_study
+    from slopebal_drake.sweep import SchedulerError, StudyError, load_study, run_study
 
     try:
         spec = load_study(args.spec)
@@ -418,8 +447,11 @@ def _main_sweep(args: argparse.Namespace, rest: list[str]) -> int:
     if out.exists() and not out.is_dir():
         raise UsageError(f"argument --out: {str(out)!r} exists and is not a directory")
     _check_writable(out)
-    outcome = run_study(spec, out, workers=args.workers, scheduler=args.scheduler,
-                        progress=not args.quiet, retry_errors=args.retry_errors)
+    try:
+        outcome = run_study(spec, out, workers=args.workers, scheduler=args.scheduler,
+                            progress=not args.quiet, retry_errors=args.retry_errors)
+    except SchedulerError as e:
+        raise UsageError(f"argument --scheduler: {e}") from None
     print(f"{spec.name}: {len(outcome.ran)} run now ({len(outcome.failed)} failed), "
           f"{len(outcome.skipped)} already done, {outcome.wall_s:.1f} s")
     for path in outcome.tables:

@@ -17,6 +17,7 @@ Two-axis values are ordered ``[x, y]`` = ``[lateral (about x), sagittal (about y
 
 import dataclasses
 import math
+import re
 import types
 import typing
 from dataclasses import dataclass, field
@@ -282,6 +283,26 @@ def _check_duplicate_keys(text: str) -> None:
 
 
 _TYPE_NAMES = {float: "a number", int: "an integer", str: "a string", bool: "true or false"}
+_NUMBER_TEXT = re.compile(r"[-+]?(\.[0-9]+|[0-9]+(\.[0-9]*)?)([eE][-+]?[0-9]+)?")
+
+
+def number_text_hint(value) -> str:
+    """How to write ``value`` as a number, if it is text that reads as one; else ``""``.
+
+    The YAML parser (PyYAML, YAML 1.1) takes an exponent for a number only with a decimal point
+    and a signed exponent (``1.0e-3``, ``1.0e+3``): ``1e-3`` or ``1.0e3`` is text, and would be
+    refused as "not a number" with no reason given.
+    """
+    text = value.strip() if isinstance(value, str) else ""
+    if not _NUMBER_TEXT.fullmatch(text):
+        return ""
+    mantissa, _, exponent = text.lower().partition("e")
+    if exponent:
+        mantissa = mantissa if "." in mantissa else f"{mantissa}.0"
+        exponent = exponent if exponent[0] in "+-" else f"+{exponent}"
+        if f"{mantissa}e{exponent}" != text.lower():
+            return f"; YAML reads {text} as text: write {mantissa}e{exponent}"
+    return "; write the number without quotes"
 
 
 def check_yaml_types(prefix: str, raw: dict, schema, error=None) -> None:
@@ -335,7 +356,7 @@ def _check_value(path: str, value, annotation, error) -> None:
             _check_value(f"{path}.{k}", v, args[1], error)
     elif annotation is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise error(f"{path} must be a number (got {value!r})")
+            raise error(f"{path} must be a number (got {value!r}{number_text_hint(value)})")
     elif annotation in (int, str, bool):
         if isinstance(value, bool) != (annotation is bool) or not isinstance(value, annotation):
             raise error(f"{path} must be {_TYPE_NAMES[annotation]} (got {value!r})")
@@ -435,6 +456,9 @@ def validate(s: Scenario) -> None:
     _choice("contact", s.contact, CONTACT_MODELS)
     for i, mode in enumerate(s.compare_estimator_modes):
         _choice(f"compare_estimator_modes[{i}]", mode, ESTIMATOR_MODES)
+        if mode in s.compare_estimator_modes[:i]:  # its logs and metrics would overwrite
+            raise ScenarioError(f"compare_estimator_modes[{i}]: {mode!r} is listed twice; each "
+                                "mode may appear once")
 
     b = s.board
     _non_negative("board.start_s", b.start_s)

@@ -99,6 +99,7 @@ from slopebal_drake.scenario import (
     ScenarioError,
     check_yaml_types,
     load_scenario,
+    number_text_hint,
     validate,
 )
 
@@ -108,10 +109,16 @@ LOG_PERIOD_S = 0.05  # the small log's sample period [s]
 DISTRIBUTIONS = ("uniform", "normal", "choice")
 #: Study metrics drawn as heatmaps for a two-axis grid family (and as curves for one axis).
 GRID_METRICS = ("success", "waist_pitch_span_deg", "est_rms_error_deg")
+#: Columns of ``runs.csv`` besides the parameters and metrics: no grid axis may take these names.
+RUN_COLUMNS = ("run_id", "group", "mode", "status", "error", "wall_s")
 
 
 class StudyError(ValueError):
     """A study spec field is missing, of the wrong type, or out of range."""
+
+
+class SchedulerError(StudyError):
+    """The Dask scheduler address given to :func:`run_study` is malformed or unreachable."""
 
 
 # --------------------------------------------------------------------------------------------
@@ -329,6 +336,14 @@ def validate_study(spec: StudySpec) -> None:
             ap = f"{prefix}.axes[{j}]"
             if not re.fullmatch(r"[A-Za-z0-9_]+", a.name):
                 raise StudyError(f"{ap}.name must be letters, digits and '_' (got {a.name!r})")
+            # The name is the axis' column in the tables: a second axis or a fixed column of
+            # that name would overwrite its values there.
+            if a.name in RUN_COLUMNS:
+                raise StudyError(f"{ap}.name must not be one of {', '.join(RUN_COLUMNS)}, the "
+                                 f"columns of runs.csv (got {a.name!r})")
+            if any(a.name == other.name for other in g.axes[:j]):
+                raise StudyError(f"{ap}.name {a.name!r} is used twice in {prefix}.axes: each "
+                                 "axis needs its own name")
             if not a.values:
                 raise StudyError(f"{ap}.values must list at least one value")
             if len(set(a.values)) != len(a.values):
@@ -354,6 +369,13 @@ def validate_study(spec: StudySpec) -> None:
         if not 0 <= b.max_iterations <= 30:
             raise StudyError(f"{prefix}.max_iterations must be in [0, 30] "
                              f"(got {b.max_iterations})")
+        kind = _field_type(b.parameter)
+        if kind in (int, bool):  # the midpoints are not whole numbers
+            raise StudyError(
+                f"{prefix}.parameter must name a number (float) field or a derived parameter "
+                f"({', '.join(DERIVED)}): {b.parameter!r} is "
+                f"{'an integer' if kind is int else 'a true/false'} field, and the bisection's "
+                "midpoints are not whole numbers")
     mc = spec.monte_carlo
     if mc is not None:
         if not 1 <= mc.samples <= 100000:
@@ -365,6 +387,9 @@ def validate_study(spec: StudySpec) -> None:
             raise StudyError("monte_carlo.parameters must list at least one parameter")
         for i, d in enumerate(mc.parameters):
             prefix = f"monte_carlo.parameters[{i}]"
+            if any(d.path == other.path for other in mc.parameters[:i]):
+                raise StudyError(f"{prefix}.path {d.path!r} is given twice: each parameter may "
+                                 "be drawn once (the later draw would replace the earlier)")
             if d.kind not in DISTRIBUTIONS:
                 raise StudyError(f"{prefix}.kind must be one of {', '.join(DISTRIBUTIONS)} "
                                  f"(got {d.kind!r})")
@@ -428,7 +453,7 @@ def set_scenario_value(s: Scenario, path: str, value: float | str) -> None:
     if path in DERIVED:
         if isinstance(value, str):
             raise ScenarioError(f"setting {path!r}: a derived parameter takes a number "
-                                f"(got {value!r})")
+                                f"(got {value!r}{number_text_hint(value)})")
         DERIVED[path](s, value)
         return
     tokens = _parse_path(path)
@@ -467,6 +492,33 @@ def set_scenario_value(s: Scenario, path: str, value: float | str) -> None:
             obj = obj[tok]
 
 
+def _field_type(path: str):
+    """The type of the scenario field at ``path`` (``float``, ``int``, ``bool``, ``str``, ...);
+    None for a derived parameter or a path that names no field (building the run's scenario
+    then says why)."""
+    if path in DERIVED:
+        return None
+    try:
+        tokens = _parse_path(path)
+    except ScenarioError:
+        return None
+    hint = Scenario
+    for tok in tokens:
+        hint = _strip_optional(hint)
+        if isinstance(tok, str):
+            if not (isinstance(hint, type) and dataclasses.is_dataclass(hint)):
+                return None
+            hints = typing.get_type_hints(hint)
+            if tok not in hints:
+                return None
+            hint = hints[tok]
+        else:
+            if typing.get_origin(hint) is not list or not typing.get_args(hint):
+                return None
+            hint = typing.get_args(hint)[0]
+    return _strip_optional(hint)
+
+
 def _strip_optional(hint):
     args = typing.get_args(hint)
     if type(None) in args:
@@ -485,7 +537,8 @@ def _coerce(path: str, value: float | str, hint):
                                 f"(got {value!r})")
         return bool(value)
     if isinstance(value, str):
-        raise ScenarioError(f"setting {path!r}: a number field (got the string {value!r})")
+        raise ScenarioError(f"setting {path!r}: a number field (got the string {value!r}"
+                            f"{number_text_hint(value)})")
     if hint is int:
         if value != round(value):
             raise ScenarioError(f"setting {path!r}: an integer field (got {value})")
@@ -1008,7 +1061,13 @@ def run_study(spec: StudySpec, out_dir: Path | str, *, workers: int = 2,
     with dask.config.set(config):
         cluster = None
         if scheduler:
-            client = Client(scheduler)
+            try:
+                client = Client(scheduler)
+            except (OSError, ValueError, TypeError) as e:  # unreachable, or not an address
+                bar.leave = False
+                bar.close()
+                raise SchedulerError(f"cannot connect to the Dask scheduler at {scheduler!r} "
+                                     f"({_one_line(e)})") from None
         else:
             cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                                    dashboard_address=None, silence_logs=50)

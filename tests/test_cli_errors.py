@@ -21,6 +21,9 @@ BAD_SCENARIOS = [
     ("unknown_key", "foo: 1\n", ["unknown field foo", "allowed fields"]),
     ("unknown_nested_key", "controller: {Kd: [225, 400]}\n", ["controller.Kd"]),
     ("wrong_type_number", "duration_s: ten\n", ["duration_s", "number"]),
+    ("exponent_without_point", "controller: {period_s: 1e-3}\n",
+     ["controller.period_s must be a number (got '1e-3'; YAML reads 1e-3 as text: write "
+      "1.0e-3)"]),
     ("wrong_type_list", "controller: {K_d: 5}\n", ["controller.K_d", "list"]),
     ("wrong_type_bool", "impact: {enabled: 3}\n", ["impact.enabled", "true or false"]),
     ("nan_duration", "duration_s: .nan\n", ["duration_s", "finite"]),
@@ -65,6 +68,8 @@ BAD_SCENARIOS = [
     ("fault_component_out_of_range", "faults: [{signal: imu_orientation, components: [4]}]\n",
      ["faults[0].components[0]", "[0, 3]"]),
     ("fault_zero_duration", "faults: [{duration_s: 0}]\n", ["faults[0].duration_s", "> 0"]),
+    ("compare_mode_twice", "compare_estimator_modes: [logic, logic]\n",
+     ["compare_estimator_modes[1]", "listed twice", "once"]),
 ]
 
 
@@ -137,6 +142,10 @@ BAD_ARGUMENTS = [
     ("reproduce_out_cannot_be_created",
      lambda d: ["reproduce", "--out", _a_file(d) / "sub"], ["argument --out", "cannot write"]),
     ("missing_out", lambda d: ["run", "flat_balance"], ["--out"]),
+    ("out_empty", lambda d: ["run", "flat_balance", "--out", ""],
+     ["argument --out", "expected a folder path, got ''"]),
+    ("sweep_out_empty", lambda d: ["sweep", "envelope_ci", "--out", ""],
+     ["argument --out", "expected a folder path"]),
     ("duration_zero", lambda d: ["run", "flat_balance", "--out", d / "o", "--duration", "0"],
      ["argument --duration", "positive"]),
     ("duration_negative",
@@ -160,10 +169,37 @@ BAD_ARGUMENTS = [
      ["argument --duration-scale"]),
     ("margins_grid_too_small", lambda d: ["margins", "--out", d / "o", "--grid", "1"],
      ["argument --grid", "[3, 401]"]),
+    ("margins_grid_not_an_integer", lambda d: ["margins", "--out", d / "o", "--grid", "3.5"],
+     ["argument --grid", "expected an integer in [3, 401], got '3.5'"]),
+    ("bench_repeats_not_an_integer", lambda d: ["bench", "--out", d / "o", "--repeats", "x"],
+     ["argument --repeats", "expected an integer >= 1, got 'x'"]),
     ("override_moves_fault_past_the_end", lambda d: ["run", _fault_file(d), "--out", d / "o",
                                                      "--duration", "0.1"],
      ["faults[0].start_s", "[0, duration_s = 0.1)"]),
 ]
+
+
+@pytest.mark.parametrize("argv", [
+    ["margins", "--grid", "1"],
+    ["margins", "--grid", "402"],
+    ["bench", "--repeats", "0"],
+], ids=["margins_grid_1", "margins_grid_402", "bench_repeats_0"])
+def test_an_out_of_range_option_creates_no_output_folder(tmp_path, capsys, argv):
+    line = _usage_error([*argv, "--out", tmp_path / "o"], capsys)
+    assert f"argument {argv[1]}: must be " in line
+    assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("address", ["not an address", "tcp://127.0.0.1:1"],
+                         ids=["malformed", "nothing_listening"])
+def test_sweep_scheduler_that_cannot_be_reached_is_one_line(tmp_path, capsys, address):
+    import dask
+    import distributed  # noqa: F401 (its config defaults must load outside the `set` below)
+
+    with dask.config.set({"distributed.comm.timeouts.connect": "1s"}):
+        line = _usage_error(["sweep", "impact_threshold_ci", "--out", tmp_path / "o", "--quiet",
+                             "--scheduler", address], capsys)
+    assert f"argument --scheduler: cannot connect to the Dask scheduler at {address!r}" in line
 
 
 def _fault_file(tmp_path):

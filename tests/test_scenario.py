@@ -75,6 +75,8 @@ BAD_CASES = [
     ("impact: {enabled: 3}", "impact.enabled"),
     ("bottle: {height_m: -0.2}", "bottle.height_m"),
     ("compare_estimator_modes: [logic, magic]", "compare_estimator_modes[1]"),
+    ("compare_estimator_modes: [logic, none, logic]", "compare_estimator_modes[2]: 'logic' is "
+     "listed twice"),
     ("spring_scale: {legs: 25}\ncontroller: {compliant: false}", "spring_scale.legs"),
     ("spring_scale: {arms: 0}\ncontroller: {compliant: false}", "spring_scale.arms"),
     ("spring_scale: {spine: 2}", "spine"),
@@ -92,6 +94,28 @@ def test_bad_scenario_is_one_line_error_naming_field(text, field):
     message = str(info.value)
     assert "\n" not in message
     assert field in message
+
+
+def test_an_exponent_without_a_decimal_point_is_refused_saying_how_to_write_it():
+    """PyYAML reads 1e-3 as text: the message says so; 1.0e-3 loads as the number."""
+    with pytest.raises(ScenarioError, match=r"got '1e-3'; YAML reads 1e-3 as text: write "
+                                            r"1\.0e-3\)"):
+        scenario_from_yaml_text("controller: {period_s: 1e-3}")
+    assert scenario_from_yaml_text("controller: {period_s: 1.0e-3}").controller.period_s == 1e-3
+
+
+def test_an_unsigned_exponent_is_refused_saying_how_to_write_it():
+    """PyYAML reads 1.0e12 as text too (its exponent needs a sign): 1.0e+12 is the number."""
+    with pytest.raises(ScenarioError, match=r"got '1\.0e12'; YAML reads 1\.0e12 as text: write "
+                                            r"1\.0e\+12\)"):
+        scenario_from_yaml_text("board: {start_s: 1.0e12}")
+    assert scenario_from_yaml_text("board: {start_s: 1.0e+2}").board.start_s == 100.0
+
+
+def test_a_quoted_number_is_refused_saying_to_drop_the_quotes():
+    with pytest.raises(ScenarioError, match=r"duration_s must be a number \(got '5'; write the "
+                                            r"number without quotes\)"):
+        scenario_from_yaml_text("duration_s: '5'")
 
 
 def test_unknown_scenario_name_lists_the_choices():

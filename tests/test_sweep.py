@@ -93,6 +93,22 @@ def worker_env(tmp_path, monkeypatch):
     ("name: x\nset: {duration_s: [1]}\nmonte_carlo: {parameters: [{path: seed}]}",
      "set.duration_s must be a number or a string"),
     ("name: [1\n", "not valid YAML"),
+    ("name: x\nset: {controller.period_s: 1e-3}\nmonte_carlo: {parameters: [{path: seed}]}",
+     "setting 'controller.period_s': a number field (got the string '1e-3'; YAML reads 1e-3 "
+     "as text: write 1.0e-3)"),
+    ("name: x\ngrid: [{name: g, axes: [{name: a, values: [1], paths: [board.pitch.offset_deg]}, "
+     "{name: a, values: [2], paths: [board.roll.offset_deg]}]}]",
+     "grid[0].axes[1].name 'a' is used twice in grid[0].axes"),
+    ("name: x\ngrid: [{name: g, axes: [{name: mode, values: [1], paths: [board.pitch.offset_deg]"
+     "}]}]", "grid[0].axes[0].name must not be one of run_id, group, mode, status, error, wall_s"),
+    ("name: x\nmonte_carlo: {parameters: [{path: sensors.ft_force_std_n, high: 1}, "
+     "{path: sensors.ft_force_std_n, low: 1, high: 2}]}",
+     "monte_carlo.parameters[1].path 'sensors.ft_force_std_n' is given twice"),
+    ("name: x\nbisection: [{name: b, parameter: seed, low: 0, high: 10}]",
+     "bisection[0].parameter must name a number (float) field or a derived parameter "
+     "(impact_speed_m_s, K_s_error_x, K_s_error_y): 'seed' is an integer field"),
+    ("name: x\nbisection: [{name: b, parameter: impact.enabled, low: 0, high: 1}]",
+     "'impact.enabled' is a true/false field"),
 ])
 def test_bad_specs_are_one_line_errors_naming_the_field(text, field):
     with pytest.raises(sweep.StudyError) as info:
