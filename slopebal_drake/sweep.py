@@ -1383,27 +1383,53 @@ def _summarise_grid(spec, family: GridFamily, rows: list[dict], out_dir: Path) -
 
 
 def bisection_summary(spec: StudySpec, rows: list[dict]) -> list[dict]:
-    """Per bisection and mode: the threshold replayed from the recorded runs."""
+    """Per bisection and mode: the threshold replayed from the recorded runs.
+
+    The threshold is the largest value that succeeded (did not fall, no error).  Where the runs
+    record ``recovery_time_s`` (Experiment I: back within 1 deg of the waist pitch before the
+    impact), each entry also says whether the run at the threshold recovered
+    (``threshold_recovery_time_s``, None if it stood without recovering) and the largest value
+    among the bisection's runs that recovered (``largest_recovered``, with its
+    ``largest_recovered_time_s``): a run can survive the fall criterion while it still rocks.
+    """
     table = []
     for b in spec.bisection:
         for mode in spec.estimator_modes:
             bis = Bisector(b)
-            outcomes = {r[b.parameter]: (r.get("status") == "ok" and bool(r.get("success")))
-                        for r in rows if r["group"] == b.name and r["mode"] == mode}
-            n = 0
+            mine = {r[b.parameter]: r for r in rows if r["group"] == b.name and r["mode"] == mode}
+            outcomes = {v: (r.get("status") == "ok" and bool(r.get("success")))
+                        for v, r in mine.items()}
+            n, used = 0, []
             while True:
                 todo = bis.next_values()
                 if not todo or any(v not in outcomes for v in todo):
                     break
                 for v in todo:
                     bis.record(v, outcomes[v])
+                    used.append(v)
                     n += 1
             entry = {"bisection": b.name, "mode": mode, "parameter": b.parameter,
                      "threshold": bis.threshold, "first_failure": (
                          bis.hi if bis.status == "done" else None),
                      "status": bis.status, "runs": n}
+            if any("recovery_time_s" in mine[v] for v in used):
+                entry.update(_recovery_columns(mine, used, outcomes, bis.threshold))
             table.append(entry)
     return table
+
+
+def _recovery_columns(runs: dict, used: list, outcomes: dict, threshold) -> dict:
+    def recovery(v):
+        value = runs[v].get("recovery_time_s")
+        return None if value is None or value == "" else float(value)
+
+    recovered = [v for v in used if outcomes[v] and recovery(v) is not None]
+    top = max(recovered) if recovered else None
+    return {
+        "threshold_recovery_time_s": recovery(threshold) if threshold in runs else None,
+        "largest_recovered": top,
+        "largest_recovered_time_s": recovery(top) if top is not None else None,
+    }
 
 
 def _summarise_bisections(spec, rows, out_dir: Path) -> list[Path]:

@@ -386,6 +386,31 @@ def test_bisector_finds_the_threshold():
     assert below.status == "below_range" and below.threshold is None and not below.next_values()
 
 
+
+def test_threshold_table_says_which_survivors_recovered():
+    """A bisection's table names the run at the threshold that stood without recovering
+    (``threshold_recovery_time_s`` None) and the largest value that did recover."""
+    spec = sweep.load_study("impact_threshold_ci")  # bracket 0.3 / 3.0 m/s, one midpoint
+    b = spec.bisection[0]
+    mid = 0.5 * (b.low + b.high)
+
+    def row(v, mode, success, recovery):
+        return {"group": b.name, "mode": mode, b.parameter: v, "status": "ok",
+                "success": int(success), "recovery_time_s": recovery}
+
+    rows = [row(b.low, "logic", True, 1.2), row(mid, "logic", True, None),
+            row(b.high, "logic", False, None),
+            row(b.low, "none", True, 0.9), row(mid, "none", True, 2.5),
+            row(b.high, "none", False, None)]
+    table = {e["mode"]: e for e in sweep.bisection_summary(spec, rows)}
+    assert table["logic"]["threshold"] == mid
+    assert table["logic"]["threshold_recovery_time_s"] is None
+    assert (table["logic"]["largest_recovered"], table["logic"]["largest_recovered_time_s"]) \
+        == (b.low, 1.2)
+    assert table["none"]["threshold_recovery_time_s"] == 2.5
+    assert (table["none"]["largest_recovered"], table["none"]["largest_recovered_time_s"]) \
+        == (mid, 2.5)
+
 # ---- the runner: faults and resumption (no simulation) ------------------------------------
 def _results(out: Path) -> dict:
     return {r["params"]["rate"]: r for r in sweep.load_results(out).values()}
@@ -553,6 +578,7 @@ def test_impact_threshold_ci_end_to_end(tmp_path):
             assert len(runs) == 3  # the bracket and one midpoint (max_iterations: 1)
     speeds = {float(r["impact_speed_m_s"]) for r in rows}
     assert {0.3, 3.0} <= speeds
+    assert {"threshold_recovery_time_s", "largest_recovered"} <= set(table[0])
     assert (out / "thresholds.png").is_file()
 
 
