@@ -7,6 +7,7 @@ import json
 import math
 import os
 import re
+import shutil
 import subprocess
 import sys
 import time
@@ -410,6 +411,23 @@ def test_threshold_table_says_which_survivors_recovered():
     assert table["none"]["threshold_recovery_time_s"] == 2.5
     assert (table["none"]["largest_recovered"], table["none"]["largest_recovered_time_s"]) \
         == (mid, 2.5)
+
+
+COMMITTED_STUDIES = Path(__file__).resolve().parent.parent / "docs" / "studies"
+
+
+@pytest.mark.parametrize("folder", sorted(COMMITTED_STUDIES.glob("impact_*")), ids=lambda p: p.name)
+def test_committed_threshold_tables_replay_from_their_runs(folder, tmp_path):
+    """Each committed impact study's thresholds.csv is what its runs.csv gives, replayed by
+    ``tools/rebuild_thresholds.py`` (the bisection re-walked on the recorded outcomes)."""
+    copy = tmp_path / folder.name
+    copy.mkdir()
+    for name in ("study.json", "runs.csv", "thresholds.csv"):
+        shutil.copy(folder / name, copy / name)
+    subprocess.run([sys.executable, str(COMMITTED_STUDIES.parent.parent / "tools"
+                                        / "rebuild_thresholds.py"), str(copy)],
+                   check=True, capture_output=True)
+    assert (copy / "thresholds.csv").read_text() == (folder / "thresholds.csv").read_text()
 
 # ---- the runner: faults and resumption (no simulation) ------------------------------------
 def _results(out: Path) -> dict:
