@@ -132,6 +132,41 @@ def resolve_experiment(name: str) -> Experiment:
     )
 
 
+def replacement(text: str) -> tuple[str, Callable]:
+    """argparse type of ``--replace BLOCK=MODULE:NAME``: a controller block and the factory
+    (a System class, or any zero-argument callable returning a System) that replaces it.
+    ``MODULE`` is an importable module or a path to a ``.py`` file."""
+    import importlib
+    import importlib.util
+
+    from slopebal_drake.controller import REPLACEABLE
+
+    block, sep, target = text.partition("=")
+    module_name, sep2, attr = target.rpartition(":")
+    if not sep or not sep2 or not module_name or not attr:
+        raise argparse.ArgumentTypeError(f"expected BLOCK=MODULE:NAME, got {text!r}")
+    if block not in REPLACEABLE:
+        raise argparse.ArgumentTypeError(
+            f"{block!r} is not a replaceable controller block (allowed: {', '.join(REPLACEABLE)})")
+    try:
+        if module_name.endswith(".py"):
+            path = Path(module_name)
+            if not path.is_file():
+                raise FileNotFoundError(f"no file {module_name!r}")
+            spec = importlib.util.spec_from_file_location(path.stem, path)
+            module = importlib.util.module_from_spec(spec)
+            spec.loader.exec_module(module)
+        else:
+            module = importlib.import_module(module_name)
+    except Exception as e:  # the user's module: any error it raises on import
+        raise argparse.ArgumentTypeError(
+            f"cannot import {module_name!r}: {type(e).__name__}: {e}") from None
+    factory = getattr(module, attr, None)
+    if not callable(factory):
+        raise argparse.ArgumentTypeError(f"{module_name!r} has no callable {attr!r}")
+    return block, factory
+
+
 def _scenario_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--duration", type=positive_float, default=None,
                         help="simulated seconds (default: the scenario's)")
@@ -140,6 +175,11 @@ def _scenario_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--html", action="store_true",
                         help="also write DIR/replay.html: an offline Meshcat replay of the run")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    parser.add_argument("--replace", type=replacement, action="append", default=[],
+                        metavar="BLOCK=MODULE:NAME",
+                        help="swap a controller block for your own system (repeatable): "
+                             "MODULE is a module or a .py path, NAME a System class or factory; "
+                             "see the README, 'Swap a block'")
 
 
 def _apply_overrides(scenario, args):
@@ -161,10 +201,16 @@ def _apply_overrides(scenario, args):
 
 
 def _run_scenario(scenario, args) -> dict:
+    from slopebal_drake.controller import ReplacementError
     from slopebal_drake.experiments import comparison_rows, format_table, run_scenario
 
     scenario = _apply_overrides(scenario, args)
-    metrics = run_scenario(scenario, args.out, progress=not args.quiet, html=args.html)
+    replace = dict(args.replace) or None
+    try:
+        metrics = run_scenario(scenario, args.out, progress=not args.quiet, html=args.html,
+                               replace=replace)
+    except ReplacementError as e:  # a replacement breaking the controller's port contract
+        raise UsageError(f"argument --replace: {e}") from None
     print(f"{scenario.name}: {scenario.description}")
     print(format_table(comparison_rows(metrics)))
     print(f"wrote {Path(args.out) / 'metrics.json'}")

@@ -131,6 +131,11 @@ class Controller:
 SENSOR_INPUTS = ("wrench_left", "wrench_right", "imu_orientation", "q")
 
 
+class ReplacementError(ValueError):
+    """A system given in ``build_controller(replace=...)`` breaks the controller's port
+    contract (:data:`REPLACEABLE`, :data:`SIGNALS`); the message names the block and port."""
+
+
 #: Blocks that ``build_controller(replace=...)`` can swap, with the output ports (name: size)
 #: the other blocks and the closed loop's loggers read from each (None: ``2 n`` for n actuated
 #: joints).  A replacement may have more ports; ``fault`` / ``fault_count`` are optional.
@@ -192,7 +197,8 @@ def build_controller(params: ControllerParams, actuated_joint_names: list[str],
             same sizes); each of its input ports is connected by its name from
             :data:`SIGNALS` (a sensor input or another block's output).  Replacing
             ``estimator`` keeps the logic estimator as ``foot_estimator`` for
-            ``alpha_foot_in``, as a baseline does.  Errors name the block and the port.
+            ``alpha_foot_in``, as a baseline does.  A breach of this contract raises
+            :class:`ReplacementError` naming the block and the port.
 
     Returns:
         A :class:`Controller` whose diagram exports the sensor inputs ``wrench_left``,
@@ -203,7 +209,7 @@ def build_controller(params: ControllerParams, actuated_joint_names: list[str],
     builder = DiagramBuilder()
     chosen = _check_replacements(replace or {}, len(actuated_joint_names))
     if params.baseline is not None and "estimator" in chosen:
-        raise ValueError("replace['estimator'] and a baseline estimator (params.baseline) "
+        raise ReplacementError("replace['estimator'] and a baseline estimator (params.baseline) "
                          "cannot both be given: choose one")
 
     def block(name, make):
@@ -242,7 +248,7 @@ def build_controller(params: ControllerParams, actuated_joint_names: list[str],
                 builder.ExportInput(port, "admittance.tau")
                 continue
             if signal not in SIGNALS:
-                raise ValueError(
+                raise ReplacementError(
                     f"controller block {name!r}: input port {signal!r} is not a controller "
                     f"signal (allowed: {', '.join(SIGNALS)})")
             if signal in sensor_ports:
@@ -250,18 +256,18 @@ def build_controller(params: ControllerParams, actuated_joint_names: list[str],
                 continue
             source_block, source_port = SIGNALS[signal]
             if source_block not in systems:
-                raise ValueError(
+                raise ReplacementError(
                     f"controller block {name!r}: input port {signal!r} needs block "
                     f"{source_block!r}, which this controller does not have")
             source = systems[source_block].GetOutputPort(source_port)
             if source.size() != port.size():
-                raise ValueError(
+                raise ReplacementError(
                     f"controller block {name!r}: input port {signal!r} has size {port.size()}, "
                     f"but {source_block}.{source_port} has size {source.size()}")
             builder.Connect(source, port)
     for signal, ports in sensor_ports.items():
         if not ports:
-            raise ValueError(f"no controller block reads the sensor input {signal!r} "
+            raise ReplacementError(f"no controller block reads the sensor input {signal!r} "
                              "(the controller exports every one of SENSOR_INPUTS)")
         index = builder.ExportInput(ports[0], signal)
         for port in ports[1:]:
@@ -285,19 +291,19 @@ def _check_replacements(replace: Mapping, n_actuated: int) -> dict[str, System]:
     out = {}
     for name, given in replace.items():
         if name not in REPLACEABLE:
-            raise ValueError(f"replace: {name!r} is not a replaceable controller block "
-                             f"(allowed: {', '.join(REPLACEABLE)})")
+            raise ReplacementError(f"replace: {name!r} is not a replaceable controller block "
+                                   f"(allowed: {', '.join(REPLACEABLE)})")
         system = given if isinstance(given, System) else given()
         if not isinstance(system, System):
-            raise TypeError(f"replace[{name!r}] must be a Drake System or a callable returning "
-                            f"one (got {type(system).__name__})")
+            raise ReplacementError(f"replace[{name!r}] must be a Drake System or a callable "
+                                   f"returning one (got {type(system).__name__})")
         for port, size in REPLACEABLE[name].items():
             size = 2 * n_actuated if size is None else size
             if not system.HasOutputPort(port):
-                raise ValueError(f"replace[{name!r}]: the system has no output port {port!r} "
-                                 f"(required: {', '.join(REPLACEABLE[name])})")
+                raise ReplacementError(f"replace[{name!r}]: the system has no output port "
+                                       f"{port!r} (required: {', '.join(REPLACEABLE[name])})")
             if system.GetOutputPort(port).size() != size:
-                raise ValueError(f"replace[{name!r}]: output port {port!r} must have size "
-                                 f"{size} (got {system.GetOutputPort(port).size()})")
+                raise ReplacementError(f"replace[{name!r}]: output port {port!r} must have "
+                                       f"size {size} (got {system.GetOutputPort(port).size()})")
         out[name] = system
     return out

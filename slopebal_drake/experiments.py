@@ -191,6 +191,9 @@ def comparison_rows(data: dict) -> list[tuple[str, str, str]]:
     if any(v != 1.0 for v in scale.values()):  # a what-if robot: say so before its numbers
         factors = ", ".join(f"{g} x{v:g}" for g, v in scale.items())
         rows.append(("robot springs (data sheet x)", factors, "COMAN's (x1)"))
+    if data.get("replaced_blocks"):  # a user's block in the loop: not the paper's controller
+        blocks = ", ".join(f"{b} = {cls}" for b, cls in data["replaced_blocks"].items())
+        rows.append(("replaced controller blocks", blocks, "the paper's"))
     if kind == "impact":
         for mode, v in data["variants"].items():
             rec = v.get("recovery_time_s")

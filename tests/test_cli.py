@@ -5,6 +5,9 @@
 
 from __future__ import annotations
 
+import json
+import re
+
 import pytest
 
 from slopebal_drake import cli
@@ -53,3 +56,52 @@ def test_sweep_help_names_every_shipped_study(capsys):
     text = " ".join(_help(["sweep", "--help"], capsys).split())  # argparse wraps lines
     for name in builtin_studies():
         assert name in text, name
+
+
+USER_BLOCK = '''
+from pydrake.systems.framework import LeafSystem
+
+
+class FeetAreTheTerrain(LeafSystem):
+    def __init__(self):
+        super().__init__()
+        foot = self.DeclareVectorInputPort("alpha_foot_in", 2)
+        self.DeclareVectorOutputPort("alpha_est", 2, lambda c, o: o.SetFromVector(foot.Eval(c)))
+        self.DeclareVectorOutputPort("alpha_foot", 2, lambda c, o: o.SetFromVector(foot.Eval(c)))
+        self.DeclareVectorOutputPort("gate", 1, lambda c, o: o.SetAtIndex(0, 1.0))
+
+
+class NoGate(LeafSystem):
+    def __init__(self):
+        super().__init__()
+        foot = self.DeclareVectorInputPort("alpha_foot_in", 2)
+        self.DeclareVectorOutputPort("alpha_est", 2, lambda c, o: o.SetFromVector(foot.Eval(c)))
+        self.DeclareVectorOutputPort("alpha_foot", 2, lambda c, o: o.SetFromVector(foot.Eval(c)))
+'''
+
+
+def test_run_with_a_replaced_block_from_a_file_says_so(tmp_path, capsys):
+    """``--replace estimator=FILE.py:NAME`` runs the user's block; the table's first row and
+    metrics.json name it."""
+    (tmp_path / "mine.py").write_text(USER_BLOCK)
+    block = f"estimator={tmp_path / 'mine.py'}:FeetAreTheTerrain"
+    status = cli.main(["run", "experiment_II", "--out", str(tmp_path / "o"), "--duration", "0.3",
+                       "--quiet", "--replace", block])
+    out = capsys.readouterr().out
+    assert status == 0
+    assert re.search(r"replaced controller blocks\s+estimator = FeetAreTheTerrain\s+the paper's",
+                     out), out
+    data = json.loads((tmp_path / "o" / "metrics.json").read_text())
+    assert data["replaced_blocks"] == {"estimator": "FeetAreTheTerrain"}
+
+
+def test_run_with_a_replacement_breaking_the_contract_is_one_line(tmp_path, capsys):
+    (tmp_path / "mine.py").write_text(USER_BLOCK)
+    status = cli.main(["run", "experiment_II", "--out", str(tmp_path / "o"), "--duration", "0.3",
+                       "--quiet", "--replace", f"estimator={tmp_path / 'mine.py'}:NoGate"])
+    captured = capsys.readouterr()
+    assert status == cli.EXIT_USAGE
+    lines = captured.err.splitlines()
+    assert len(lines) == 1 and "Traceback" not in captured.err
+    assert ("argument --replace: replace['estimator']: the system has no output port 'gate'"
+            in lines[0])

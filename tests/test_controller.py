@@ -18,6 +18,7 @@ from slopebal_drake.controller import (
     BASELINE_MODES,
     REPLACEABLE,
     ControllerParams,
+    ReplacementError,
     build_controller,
 )
 from slopebal_drake.diagram import build_diagram
@@ -115,8 +116,8 @@ def test_input_that_is_not_a_controller_signal_is_a_named_error():
         _build({"estimator": ReadsAnUnknownSignal})
 
 
-def test_not_a_system_is_a_type_error():
-    with pytest.raises(TypeError, match=r"replace\['estimator'\] must be a Drake System"):
+def test_not_a_system_is_a_named_error():
+    with pytest.raises(ReplacementError, match=r"replace\['estimator'\] must be a Drake System"):
         _build({"estimator": lambda: "an estimator"})
 
 
