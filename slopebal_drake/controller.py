@@ -42,9 +42,10 @@ same in every mode provided ``params.estimator.fault_monitor`` is on (as
 :func:`slopebal_drake.faults.with_fault_monitoring` sets it in the closed loop); without it the
 logic estimator has no ``fault`` / ``fault_count`` ports while the baselines always do.
 
-The compensator is built with the default
-:class:`~slopebal_drake.systems.attitude_compensator.CompensatorParams` (tilt model ``paper``,
-fault-monitor period 1 ms): :class:`ControllerParams` has no field for it.
+Any block can be swapped for a user's own Drake system (``build_controller(replace=...)``): the
+replacement must have the output ports :data:`REPLACEABLE` names for that block, and every block
+input is connected by its port name from :data:`SIGNALS`; the default blocks are wired through
+the same table.
 
 Every block's outputs are exported as ``<block>.<port>`` (e.g. ``estimator.alpha_est``) for
 logging; callers connect only to exported ports.
@@ -110,19 +111,19 @@ class Controller:
         resultant, estimator, filter, compensator, admittance, ik: the blocks, named the same
             in the sub-diagram (``estimator`` is a baseline's block when one is selected).
         params: the :class:`ControllerParams` it was built from.
-        foot_estimator: the logic estimator that supplies ``alpha_foot`` beside a baseline;
-            None without a baseline.
+        foot_estimator: the logic estimator that supplies ``alpha_foot`` beside a baseline or
+            a replaced estimator; None otherwise.
     """
 
     diagram: Diagram
     resultant: FootForceTorqueResultant
-    estimator: LogicTerrainEstimator | ImuPiEstimator | CopIntegralEstimator
+    estimator: System  # LogicTerrainEstimator, a baseline, or a replacement
     filter: InclinationFilter
     compensator: AttitudeCompensator
     admittance: DiscreteAdmittance
     ik: ComInverseKinematics
     params: ControllerParams
-    foot_estimator: LogicTerrainEstimator | None = None  # with a baseline only
+    foot_estimator: LogicTerrainEstimator | None = None  # beside a baseline or a replacement
 
 
 #: The controller's exported sensor inputs, in port order: the F/T wrenches (6 each,
@@ -209,8 +210,8 @@ def build_controller(params: ControllerParams, actuated_joint_names: list[str],
     builder = DiagramBuilder()
     chosen = _check_replacements(replace or {}, len(actuated_joint_names))
     if params.baseline is not None and "estimator" in chosen:
-        raise ReplacementError("replace['estimator'] and a baseline estimator (params.baseline) "
-                         "cannot both be given: choose one")
+        raise ReplacementError("replace['estimator'] and a baseline estimator "
+                               "(params.baseline) cannot both be given: choose one")
 
     def block(name, make):
         return builder.AddNamedSystem(name, chosen[name] if name in chosen else make())
@@ -268,7 +269,7 @@ def build_controller(params: ControllerParams, actuated_joint_names: list[str],
     for signal, ports in sensor_ports.items():
         if not ports:
             raise ReplacementError(f"no controller block reads the sensor input {signal!r} "
-                             "(the controller exports every one of SENSOR_INPUTS)")
+                                   "(the controller exports every one of SENSOR_INPUTS)")
         index = builder.ExportInput(ports[0], signal)
         for port in ports[1:]:
             builder.ConnectInput(index, port)
