@@ -1399,7 +1399,7 @@ def bisection_summary(spec: StudySpec, rows: list[dict]) -> list[dict]:
             mine = {r[b.parameter]: r for r in rows if r["group"] == b.name and r["mode"] == mode}
             outcomes = {v: (r.get("status") == "ok" and bool(r.get("success")))
                         for v, r in mine.items()}
-            n, used = 0, []
+            used = []  # the values the bisection walked, in order
             while True:
                 todo = bis.next_values()
                 if not todo or any(v not in outcomes for v in todo):
@@ -1407,11 +1407,10 @@ def bisection_summary(spec: StudySpec, rows: list[dict]) -> list[dict]:
                 for v in todo:
                     bis.record(v, outcomes[v])
                     used.append(v)
-                    n += 1
             entry = {"bisection": b.name, "mode": mode, "parameter": b.parameter,
                      "threshold": bis.threshold, "first_failure": (
                          bis.hi if bis.status == "done" else None),
-                     "status": bis.status, "runs": n}
+                     "status": bis.status, "runs": len(used)}
             if any("recovery_time_s" in mine[v] for v in used):
                 entry.update(_recovery_columns(mine, used, outcomes, bis.threshold))
             table.append(entry)
@@ -1421,7 +1420,7 @@ def bisection_summary(spec: StudySpec, rows: list[dict]) -> list[dict]:
 def _recovery_columns(runs: dict, used: list, outcomes: dict, threshold) -> dict:
     def recovery(v):
         value = runs[v].get("recovery_time_s")
-        return None if value is None or value == "" else float(value)
+        return None if value is None else float(value)
 
     recovered = [v for v in used if outcomes[v] and recovery(v) is not None]
     top = max(recovered) if recovered else None
