@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import re
+from pathlib import Path
 
 import pytest
 
@@ -58,47 +59,26 @@ def test_sweep_help_names_every_shipped_study(capsys):
         assert name in text, name
 
 
-USER_BLOCK = '''
-from pydrake.systems.framework import LeafSystem
-
-
-class FeetAreTheTerrain(LeafSystem):
-    def __init__(self):
-        super().__init__()
-        foot = self.DeclareVectorInputPort("alpha_foot_in", 2)
-        self.DeclareVectorOutputPort("alpha_est", 2, lambda c, o: o.SetFromVector(foot.Eval(c)))
-        self.DeclareVectorOutputPort("alpha_foot", 2, lambda c, o: o.SetFromVector(foot.Eval(c)))
-        self.DeclareVectorOutputPort("gate", 1, lambda c, o: o.SetAtIndex(0, 1.0))
-
-
-class NoGate(LeafSystem):
-    def __init__(self):
-        super().__init__()
-        foot = self.DeclareVectorInputPort("alpha_foot_in", 2)
-        self.DeclareVectorOutputPort("alpha_est", 2, lambda c, o: o.SetFromVector(foot.Eval(c)))
-        self.DeclareVectorOutputPort("alpha_foot", 2, lambda c, o: o.SetFromVector(foot.Eval(c)))
-'''
+USER_BLOCKS = Path(__file__).resolve().parent / "user_blocks.py"
 
 
 def test_run_with_a_replaced_block_from_a_file_says_so(tmp_path, capsys):
     """``--replace estimator=FILE.py:NAME`` runs the user's block; the table's first row and
     metrics.json name it."""
-    (tmp_path / "mine.py").write_text(USER_BLOCK)
-    block = f"estimator={tmp_path / 'mine.py'}:FeetAreTheTerrain"
+    block = f"estimator={USER_BLOCKS}:GateOpenEstimator"
     status = cli.main(["run", "experiment_II", "--out", str(tmp_path / "o"), "--duration", "0.3",
                        "--quiet", "--replace", block])
     out = capsys.readouterr().out
     assert status == 0
-    assert re.search(r"replaced controller blocks\s+estimator = FeetAreTheTerrain\s+the paper's",
+    assert re.search(r"replaced controller blocks\s+estimator = GateOpenEstimator\s+the paper's",
                      out), out
     data = json.loads((tmp_path / "o" / "metrics.json").read_text())
-    assert data["replaced_blocks"] == {"estimator": "FeetAreTheTerrain"}
+    assert data["replaced_blocks"] == {"estimator": "GateOpenEstimator"}
 
 
 def test_run_with_a_replacement_breaking_the_contract_is_one_line(tmp_path, capsys):
-    (tmp_path / "mine.py").write_text(USER_BLOCK)
     status = cli.main(["run", "experiment_II", "--out", str(tmp_path / "o"), "--duration", "0.3",
-                       "--quiet", "--replace", f"estimator={tmp_path / 'mine.py'}:NoGate"])
+                       "--quiet", "--replace", f"estimator={USER_BLOCKS}:without_gate"])
     captured = capsys.readouterr()
     assert status == cli.EXIT_USAGE
     lines = captured.err.splitlines()

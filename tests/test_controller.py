@@ -12,41 +12,24 @@ import json
 
 import numpy as np
 import pytest
-from pydrake.systems.framework import LeafSystem
+from user_blocks import GateOpenEstimator, ReadsAnUnknownSignal
 
 from slopebal_drake.controller import (
     BASELINE_MODES,
     REPLACEABLE,
+    SIGNALS,
     ControllerParams,
     ReplacementError,
     build_controller,
 )
-from slopebal_drake.diagram import build_diagram
+from slopebal_drake.diagram import CONTROLLER_CHANNELS, build_diagram
 from slopebal_drake.experiments import run_scenario
+from slopebal_drake.faults import FAULT_CHANNELS
 from slopebal_drake.robot.model import JOINT_NAMES
 from slopebal_drake.run import simulate
 from slopebal_drake.scenario import load_scenario
 
 DURATION_S = 2.2  # the board starts moving at 1 s: 1.2 s of changing slope
-
-
-class GateOpenEstimator(LeafSystem):
-    """A user's estimator: the foot inclination taken as the terrain's, always (no logic)."""
-
-    def __init__(self, alpha_est_size=2):
-        super().__init__()
-        foot = self.DeclareVectorInputPort("alpha_foot_in", 2)
-        self.DeclareVectorOutputPort("alpha_est", alpha_est_size,
-                                     lambda c, o: o.SetFromVector(foot.Eval(c)[:alpha_est_size]))
-        self.DeclareVectorOutputPort("alpha_foot", 2,
-                                     lambda c, o: o.SetFromVector(foot.Eval(c)))
-        self.DeclareVectorOutputPort("gate", 1, lambda c, o: o.SetAtIndex(0, 1.0))
-
-
-class ReadsAnUnknownSignal(GateOpenEstimator):
-    def __init__(self):
-        super().__init__()
-        self.DeclareVectorInputPort("board_angle", 2)  # ground truth: not a controller signal
 
 
 def _scenario():
@@ -147,3 +130,17 @@ def test_run_scenario_names_the_replaced_blocks(tmp_path):
     assert data["replaced_blocks"] == {"estimator": "GateOpenEstimator"}
     assert json.loads((tmp_path / "metrics.json").read_text())["replaced_blocks"] == {
         "estimator": "GateOpenEstimator"}
+
+
+def test_the_contract_names_every_port_the_loop_reads():
+    """REPLACEABLE lists, per block, every output that another block (SIGNALS) or the closed
+    loop's loggers (CONTROLLER_CHANNELS, fault counts aside) read, and the desired state."""
+    read = {(block, port) for block, port in filter(None, SIGNALS.values())}
+    read |= {tuple(name.split(".")) for channel, name in CONTROLLER_CHANNELS.items()
+             if channel not in FAULT_CHANNELS}
+    read.add(("ik", "desired_state"))
+    for block, port in read:
+        if block in REPLACEABLE:
+            assert port in REPLACEABLE[block], (block, port)
+        else:
+            assert block == "foot_estimator", block  # the logic estimator, never replaced
