@@ -42,7 +42,9 @@ LINEAR_RTOL = 1e-6
 # ---- the hand derivation -----------------------------------------------------------------------
 
 
-def hand_state_space(p: ReducedModelParams, *, delay: int = 0, input_name: str = "tau_in"):
+def hand_state_space(p: ReducedModelParams, *, delay: int = 0, input_name: str = "tau_in",
+                     computation_delay: bool = True, exact_zoh: bool = False,
+                     torque_cutoff_hz: float = math.inf):
     """Discrete state space of the loop about upright, composed from the update equations.
 
     Every quantity is a row vector acting on ``z = [q, q_dot, theta_d(i-1), tau(i-1),
@@ -54,6 +56,15 @@ def hand_state_space(p: ReducedModelParams, *, delay: int = 0, input_name: str =
         input_name: ``"tau_in"``: loop broken at the admittance's torque input (u goes to the
             admittance, output = the measured torque it would see); ``"tau_ext"``: loop
             closed, u = external torque on the pendulum, output = ``[q, q_dot]``.
+        computation_delay: True (the package's timing): the command computed from the
+            measurement at t_k acts over the next period; False: over the period its
+            measurement starts (an ideal controller with no computation time).
+        exact_zoh: step (3), linearised, by its exact zero-order-hold map instead of
+            semi-implicit Euler.
+        torque_cutoff_hz: a first-order low-pass on the torque the admittance reads,
+            ``tau_f += beta (tau - tau_f)``, ``beta = 1 - exp(-2 pi f T)``, as a real F/T
+            sensor's filter would add; ``tau(i-1)`` is then the filter's state (closed loop,
+            ``delay = 0``).  Default: none.
 
     Returns:
         ``(A, B, C)``.
@@ -64,20 +75,32 @@ def hand_state_space(p: ReducedModelParams, *, delay: int = 0, input_name: str =
     I = p.m * p.l**2 + p.I_c
     mgl = p.m * p.g * p.l
     K_s, K_d, B_d, T = p.K_s, p.K_d, p.B_d, p.T
-    # eq. (7): the spring torque on the pendulum, with theta_d held = admittance state.
+    # eq. (7): the spring torque on the pendulum at t_k, under the reference held since t_k-1.
     tau_plant = -K_s * (q - theta_prev)
     tau_ext = u if input_name == "tau_ext" else 0 * u
-    # eq. (3), sin(q) ~ q, semi-implicit Euler.
-    q_ddot = (tau_ext + mgl * q + tau_plant) / I
-    q_dot_next = q_dot + T * q_ddot
-    q_next = q + T * q_dot_next
     tau_seen = tau_plant if delay == 0 else e[4 + delay - 1]
+    if math.isfinite(torque_cutoff_hz):
+        beta = 1.0 - math.exp(-2.0 * math.pi * torque_cutoff_hz * T)
+        tau_seen = tau_prev + beta * (tau_seen - tau_prev)
     tau_in = u if input_name == "tau_in" else tau_seen
     # eq. (14) linearised (q0 = q0_dot = alpha = 0), backward difference of tau, (12), (11).
     tau_g = mgl * (theta_prev - tau_in / K_s)
     tau_dot = (tau_in - tau_prev) / T
     A_i = (K_d - K_s) / K_s * tau_in + B_d / K_s * tau_dot - tau_g
     theta_next = T / (K_d * T + B_d) * A_i + B_d / (K_d * T + B_d) * theta_prev
+    # eq. (3), sin(q) ~ q: x' = a_d x + b_d w with w = K_s theta_applied + tau_ext.
+    applied = theta_prev if computation_delay else theta_next
+    w = K_s * applied + tau_ext
+    if exact_zoh:
+        a_c = np.array([[0.0, 1.0], [(mgl - K_s) / I, 0.0]])
+        m = expm(np.block([[a_c, np.array([[0.0], [1.0 / I]])], [np.zeros((1, 3))]]) * T)
+        a_d, b_d = m[:2, :2], m[:2, 2]
+        q_next = a_d[0, 0] * q + a_d[0, 1] * q_dot + b_d[0] * w
+        q_dot_next = a_d[1, 0] * q + a_d[1, 1] * q_dot + b_d[1] * w
+    else:  # semi-implicit Euler
+        q_ddot = (mgl * q - K_s * q + w) / I
+        q_dot_next = q_dot + T * q_ddot
+        q_next = q + T * q_dot_next
     rows = [q_next, q_dot_next, theta_next, tau_in]
     if delay:
         rows.append(tau_plant)
@@ -260,52 +283,6 @@ def test_virtual_energy_is_dissipated_where_stable():
 # ---- are the two failures above the law's, or this model's timing? ------------------------------
 
 
-def _loop_matrix(p: ReducedModelParams, *, computation_delay: bool, exact_zoh: bool,
-                 torque_cutoff_hz: float = math.inf):
-    """State matrix of the loop about upright on ``[q, q_dot, theta_d(i-1), tau(i-1)]``.
-
-    ``computation_delay=True`` is the shipped timing (the command computed from the measurement
-    at t_k acts over the next period, as in :func:`hand_state_space`); ``False`` lets it act over
-    the period its measurement starts (an ideal controller with no computation time).
-    ``exact_zoh`` replaces the semi-implicit Euler step of (3) by the exact zero-order-hold
-    discretisation of the linearised pendulum.  A finite ``torque_cutoff_hz`` low-passes the
-    measured torque (first order, ``tau_f += beta (tau - tau_f)``, ``beta = 1 - exp(-2 pi f T)``)
-    before (12) and (14) use it, as a real F/T sensor's filter would; ``tau(i-1)`` is then the
-    filter's state.
-    """
-    beta = 1.0 - math.exp(-2.0 * math.pi * torque_cutoff_hz * p.T)
-    I, mgl = p.m * p.l**2 + p.I_c, p.m * p.g * p.l
-    K_s, K_d, B_d, T = p.K_s, p.K_d, p.B_d, p.T
-    a_c = np.array([[0.0, 1.0], [(mgl - K_s) / I, 0.0]])  # (3) linearised, input theta_d
-    b_c = np.array([0.0, K_s / I])
-    if exact_zoh:
-        m = expm(np.block([[a_c, b_c[:, None]], [np.zeros((1, 3))]]) * T)
-        a_d, b_d = m[:2, :2], m[:2, 2]
-    else:  # semi-implicit Euler: q_dot' = q_dot + T q_ddot, q' = q + T q_dot'
-        a_d = np.array([[1 + T * T * a_c[1, 0], T], [T * a_c[1, 0], 1.0]])
-        b_d = np.array([T * T * b_c[1], T * b_c[1]])
-    A = np.zeros((4, 4))
-    for j in range(4):
-        q, q_dot, theta_prev, tau_prev = np.eye(4)[j]
-        tau = K_s * (theta_prev - q)  # measured at t_k, under the reference held since t_k-1
-        tau = tau_prev + beta * (tau - tau_prev)  # beta = 1: unfiltered
-        tau_g = mgl * (theta_prev - tau / K_s)  # (14) linearised
-        A_i = (K_d - K_s) / K_s * tau + B_d / K_s * (tau - tau_prev) / T - tau_g  # (12)
-        theta = T / (K_d * T + B_d) * A_i + B_d / (K_d * T + B_d) * theta_prev  # (11)
-        applied = theta_prev if computation_delay else theta
-        A[:, j] = [*(a_d @ [q, q_dot] + b_d * applied), theta, tau]
-    return A
-
-
-def test_loop_matrix_with_computation_delay_is_the_hand_derivation():
-    """The helper above, at the shipped timing, has :func:`hand_state_space`'s eigenvalues."""
-    for axis in "yx":
-        p = ReducedModelParams.paper(axis)
-        A = _loop_matrix(p, computation_delay=True, exact_zoh=False)
-        closed = hand_state_space(p, input_name="tau_ext")[0]
-        _assert_eigenvalues_close(np.linalg.eigvals(A), np.linalg.eigvals(closed), LINEAR_RTOL)
-
-
 @pytest.mark.parametrize("exact_zoh", [False, True])
 @pytest.mark.parametrize("computation_delay", [True, False])
 @pytest.mark.parametrize("axis", ["y", "x"])
@@ -313,10 +290,9 @@ def test_paper_gains_are_unstable_whatever_the_timing(axis, computation_delay, e
     """The paper's gains are unstable with or without the period of computation delay, and with
     the pendulum stepped exactly: the instability is the law's (11)-(12), not this model's
     timing or integrator (sagittal 1.00141-1.00145, lateral 1.00505-1.00604)."""
-    A = _loop_matrix(ReducedModelParams.paper(axis), computation_delay=computation_delay,
-                     exact_zoh=exact_zoh)
+    A, _, _ = hand_state_space(ReducedModelParams.paper(axis), input_name="tau_ext",
+                               computation_delay=computation_delay, exact_zoh=exact_zoh)
     assert max(abs(np.linalg.eigvals(A))) > 1.001
-
 
 
 @pytest.mark.parametrize("cutoff_hz", [500.0, 100.0, 30.0, 10.0, 2.0])
@@ -324,9 +300,10 @@ def test_paper_lateral_gains_stay_unstable_with_a_filtered_torque(cutoff_hz):
     """A first-order low-pass on the measured torque does not rescue the paper's lateral gains
     at any cutoff from 500 to 2 Hz (max|z| 1.00598 to 1.00259); the sagittal ones become barely
     stable below about 10 Hz (0.99995), which the paper does not mention either."""
-    A = _loop_matrix(ReducedModelParams.paper("x"), computation_delay=True, exact_zoh=False,
-                     torque_cutoff_hz=cutoff_hz)
+    A, _, _ = hand_state_space(ReducedModelParams.paper("x"), input_name="tau_ext",
+                               torque_cutoff_hz=cutoff_hz)
     assert max(abs(np.linalg.eigvals(A))) > 1.002
+
 
 def test_virtual_energy_rises_without_the_computation_delay_too():
     """Without the period of computation delay the virtual energy after an impulse still rises
@@ -334,13 +311,14 @@ def test_virtual_energy_rises_without_the_computation_delay_too():
     the discrete law's, not the delay's.  Integrated on the linear map, at damping ratio 0.3."""
     p = _stable_params()
     I = p.m * p.l**2 + p.I_c
-    A = _loop_matrix(p, computation_delay=False, exact_zoh=False)
+    A, _, _ = hand_state_space(p, input_name="tau_ext", computation_delay=False)
     assert max(abs(np.linalg.eigvals(A))) < 1.0
     x, E = np.array([0.0, 1.0 / I, 0.0, 0.0]), []  # a 1 N m s impulse
     for _ in range(3000):
         E.append(0.5 * I * x[1] ** 2 + 0.5 * p.K_d * x[0] ** 2)
         x = A @ x
     assert np.diff(E).max() > 1e-4 * E[0]
+
 
 def test_gravity_compensated_on_a_slope():
     """On a 5 deg slope with q0 = -alpha, the upright pose (q = -alpha, tau = 0) stays put."""
