@@ -121,7 +121,6 @@ def test_ground_truth_does_not_feed_the_controller(slope_run):
             assert src_system is not loop.evaluation
 
 
-
 def test_every_block_runs_at_the_scenarios_controller_period():
     """``controller.period_s`` = 2 ms reaches every block: each one's parameter ``T``, and the
     periodic update of each block with discrete state (the resultant and the compensator are
@@ -137,6 +136,7 @@ def test_every_block_runs_at_the_scenarios_controller_period():
             assert event is None, name
         else:
             assert (event.period_sec(), event.offset_sec()) == (2e-3, 0.0), name
+
 
 def test_experiment_II_does_not_fall(slope_run):
     """Exp. II: the robot stays up for a full period of the 14 deg, 2.8 s slope."""
