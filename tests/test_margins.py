@@ -225,8 +225,13 @@ def test_run_reduced_margins_writes_entries_and_plots(tmp_path):
     result = run_reduced_margins(tmp_path, grid=7)
     assert set(result) == {"sagittal", "lateral"}
     for axis, entry in result.items():
-        for key in ("gain_margin_db", "phase_margin_deg", "delay_margin_ms", "max_abs_eig"):
+        for key in ("gain_margin_db", "phase_margin_deg", "delay_margin_ms", "max_abs_eig",
+                    "fast_mode_growth_rate_per_s", "fast_mode_frequency_hz",
+                    "fast_mode_growth_rate_asymptote_per_s"):
             assert isinstance(entry[key], float) and math.isfinite(entry[key]), (axis, key)
+        # the fast mode is the unstable one at the paper's gains: it carries max |z|.
+        growth = entry["fast_mode_growth_rate_per_s"]
+        assert growth > 0 and math.exp(growth * T) == pytest.approx(entry["max_abs_eig"], rel=1e-9)
         for kind in ("bode", "nyquist", "eigenvalues", "map_Kd_Bd", "map_delay"):
             assert (tmp_path / f"reduced_{axis}_{kind}.png").stat().st_size > 1000
     path = write_margins_json(tmp_path, reduced=result)

@@ -6,9 +6,10 @@ system, and the discrete state space of (3) with (11), (12), (14) is derived bel
 (:func:`hand_state_space`) by composing the update equations as linear functionals.
 
 Measured (see the xfail reasons): the paper's gains do NOT give a stable loop in this model.
-The discrete law (11)-(12) leaves a lightly damped mode near ``sqrt(K_s / (B_d T))`` rad/s which
-is unstable whenever the virtual damping ratio ``B_d / (2 sqrt(K_d I))`` exceeds 0.5; the
-paper's gains have 0.76 (sagittal) and 1.43 (lateral) with I = 9.84 kg m^2.  The claim of eq. (5)
+The discrete law (11)-(12) leaves a fast mode near ``sqrt(K_s / (B_d T))`` rad/s which grows at
+``(B_d^2 - K_d I) / (2 I B_d)`` 1/s whatever ``T`` (derived and tested below), so it is unstable
+whenever the virtual damping ratio ``B_d / (2 sqrt(K_d I))`` exceeds 0.5; the paper's gains
+have 0.76 (sagittal) and 1.43 (lateral) with I = 9.84 kg m^2.  The claim of eq. (5)
 is therefore tested on a grid inside the stable region, and the paper's gains are xfail.
 """
 
@@ -28,6 +29,8 @@ from slopebal_drake.analysis.reduced_model import (
     TorquePulse,
     VirtualSpringDamper,
     closed_form_state_space,
+    fast_mode,
+    fast_mode_asymptote,
     linearize_reduced,
     make_reduced_loop,
     simulate_reduced,
@@ -318,6 +321,102 @@ def test_virtual_energy_rises_without_the_computation_delay_too():
         E.append(0.5 * I * x[1] ** 2 + 0.5 * p.K_d * x[0] ** 2)
         x = A @ x
     assert np.diff(E).max() > 1e-4 * E[0]
+
+
+# ---- the fast mode, in closed form --------------------------------------------------------------
+# Derived here again (fast_mode_asymptote's docstring has the steps): with the measured torque
+# tau(i) = r K_s (theta(i-1) - q), r = K_s_plant / K_s, the law (11)-(12) is a second-order
+# difference equation in theta_d whose two roots multiply to r B_d / (B_d + T K_d), oscillating
+# at sqrt(K_s_plant / (B_d T)); the pendulum's velocity, fed back through B_d, adds r B_d / (2 I).
+
+
+def _expected_fast_growth_rate(p):
+    """sigma = ln(r) / (2 T) + r B_d / (2 I) - K_d / (2 B_d) [1/s], and the scale of its terms."""
+    I, r = p.m * p.l**2 + p.I_c, p.K_s_true / p.K_s
+    terms = (math.log(r) / (2 * p.T), r * p.B_d / (2 * I), -p.K_d / (2 * p.B_d))
+    return sum(terms), sum(abs(t) for t in terms)
+
+
+def _fastest_mode(A, T):
+    """The eigenvalue of the largest frequency, as s = ln(z) / T [1/s]."""
+    s = np.log(np.linalg.eigvals(A).astype(complex)) / T
+    return s[np.argmax(np.abs(s.imag))]
+
+
+def _random_gains(rng, n):
+    p0 = ReducedModelParams()
+    for _ in range(n):
+        p = p0.replace(m=rng.uniform(10, 60), l=rng.uniform(0.3, 1.0), I_c=rng.uniform(0.2, 3.0),
+                       K_d=rng.uniform(50, 500))
+        p = p.replace(K_s=rng.uniform(1.5, 30) * max(p.K_d, p.mgl),
+                      B_d=rng.uniform(0.2, 2.0) * 2 * math.sqrt(p.K_d * p.I))
+        yield p
+
+
+@pytest.mark.parametrize(("computation_delay", "exact_zoh"),
+                         [(True, False), (False, False), (True, True), (False, True)])
+def test_fast_mode_growth_rate_is_the_derived_one_on_random_gains(computation_delay, exact_zoh):
+    """At T = 10 us the hand state space's fastest mode grows at (B_d^2 - K_d I) / (2 I B_d) and
+    oscillates at sqrt(K_s / (B_d T)), within 1 %, for 12 random pendulums and gains, in every
+    timing variant: the zeta = 1/2 boundary is this formula's sign."""
+    rng = np.random.default_rng(RNG_SEED)
+    for p in _random_gains(rng, 12):
+        p = p.replace(T=1e-5)
+        A, _, _ = hand_state_space(p, input_name="tau_ext", computation_delay=computation_delay,
+                                   exact_zoh=exact_zoh)
+        s = _fastest_mode(A, p.T)
+        sigma, scale = _expected_fast_growth_rate(p)
+        assert abs(s.real - sigma) < 0.01 * scale, (p, s, sigma)
+        assert abs(s.imag) == pytest.approx(math.sqrt(p.K_s / (p.B_d * p.T)), rel=0.01)
+
+
+@pytest.mark.parametrize("axis", ["y", "x"])
+def test_a_faster_loop_does_not_rescue_the_paper_gains(axis):
+    """Drake's linearisation of the reduced diagram at T = 1 ms, 0.1 ms and 10 us: the paper's
+    gains stay unstable, the fast mode growing at the same rate (1.44 / 6.03 1/s sagittal /
+    lateral, B_d / (2 I) - K_d / (2 B_d) within 1 %); only its frequency rises as 1/sqrt(T)."""
+    for T in (1e-3, 1e-4, 1e-5):
+        p = ReducedModelParams.paper(axis, T=T)
+        lin = linearize_reduced(p, open_loop=False)
+        s = _fastest_mode(lin.A(), T)
+        sigma, _ = _expected_fast_growth_rate(p)
+        assert max(abs(np.linalg.eigvals(lin.A()))) > 1.0
+        assert s.real == pytest.approx(sigma, rel=0.01), (T, s)
+
+
+def test_a_faster_loop_amplifies_a_stiffness_mismatch():
+    """With the plant 0.1 % stiffer than the controller's K_s, damping ratio 0.3 is stable at
+    T = 1 ms and unstable at 0.1 ms: the mismatch adds ln(r) / (2 T) to the growth rate (the
+    package's closed form with K_s_plant, against the formula within 1 % of its terms)."""
+    p = _stable_params()
+    growth = {}
+    for T in (1e-3, 1e-4):
+        for r in (0.999, 1.001, 1.0035):
+            q = p.replace(T=T, K_s_plant=r * p.K_s)
+            A, _, _, _, _ = closed_form_state_space(q, open_loop=False)
+            s = _fastest_mode(A, T)
+            sigma, scale = _expected_fast_growth_rate(q)
+            assert abs(s.real - sigma) < 0.01 * scale, (T, r, s, sigma)
+            growth[T, r] = max(abs(np.linalg.eigvals(A)))
+    assert growth[1e-3, 1.001] < 1.0 < growth[1e-4, 1.001]
+
+
+def test_package_fast_mode_matches_the_hand_eigenvalues_and_formula():
+    """``fast_mode`` (what ``margins.json`` reports) is the hand state space's fastest mode, and
+    ``fast_mode_asymptote`` is the formula derived above, for the paper's gains per axis."""
+    for axis in ("y", "x"):
+        p = ReducedModelParams.paper(axis)
+        A, _, _ = hand_state_space(p, input_name="tau_ext")
+        s = _fastest_mode(A, p.T)
+        mode = fast_mode(p)
+        assert mode.growth_rate_per_s == pytest.approx(s.real, rel=1e-6)
+        assert mode.frequency_rad_s == pytest.approx(abs(s.imag), rel=1e-9)
+        assert mode.max_abs_eig == pytest.approx(max(abs(np.linalg.eigvals(A))), rel=1e-12)
+        pred = fast_mode_asymptote(p.replace(K_s_plant=1.002 * p.K_s))
+        assert pred.growth_rate_per_s == pytest.approx(
+            _expected_fast_growth_rate(p.replace(K_s_plant=1.002 * p.K_s))[0], rel=1e-12)
+    with pytest.raises(ValueError, match="B_d > 0"):
+        fast_mode_asymptote(ReducedModelParams(B_d=0.0))
 
 
 def test_gravity_compensated_on_a_slope():

@@ -440,7 +440,10 @@ def run_reduced_margins(out_dir: str | Path, *, grid: int = 61) -> dict:
     Returns:
         ``{"sagittal": {...}, "lateral": {...}}``, each with ``gain_margin_db``,
         ``phase_margin_deg``, ``delay_margin_ms``, ``max_abs_eig`` (the ``reduced`` entry of
-        ``margins.json``) plus ``stable``, crossover frequencies, the gains and ``K_s``.
+        ``margins.json``) plus ``stable``, crossover frequencies, the gains and ``K_s``, and
+        the fast mode that decides stability (:func:`~slopebal_drake.analysis.reduced_model.
+        fast_mode`: ``fast_mode_growth_rate_per_s``, ``fast_mode_frequency_hz``; and its
+        closed form for small ``T``, ``fast_mode_growth_rate_asymptote_per_s``).
     """
     from slopebal_drake.analysis import reduced_model as rm
 
@@ -454,6 +457,12 @@ def run_reduced_margins(out_dir: str | Path, *, grid: int = 61) -> dict:
         m = compute_margins(L)
         entry = m.as_dict()
         entry.update(K_d=p.K_d, B_d=p.B_d, K_s=p.K_s, I=p.I, damping_ratio=p.damping_ratio)
+        fast, fast_pred = rm.fast_mode(p), rm.fast_mode_asymptote(p)
+        entry.update(
+            fast_mode_growth_rate_per_s=fast.growth_rate_per_s,
+            fast_mode_frequency_hz=fast.frequency_rad_s / (2.0 * math.pi),
+            fast_mode_growth_rate_asymptote_per_s=fast_pred.growth_rate_per_s,
+        )
         result[name] = entry
         label = f"reduced {name} (K_d {p.K_d:g}, B_d {p.B_d:g}, K_s {p.K_s:g})"
         for kind, fig in (

@@ -761,6 +761,74 @@ def closed_form_state_space(
     return A, B, C, D, T
 
 
+@dataclass(frozen=True)
+class FastMode:
+    """The loop's fast oscillatory mode, as a continuous-time rate.
+
+    Attributes:
+        growth_rate_per_s: ``Re(ln z) / T`` [1/s] (> 0: the loop is unstable).
+        frequency_rad_s: ``|Im(ln z)| / T`` [rad/s].
+        max_abs_eig: ``|z|`` of that eigenvalue [-].
+    """
+
+    growth_rate_per_s: float
+    frequency_rad_s: float
+    max_abs_eig: float
+
+
+def fast_mode(params: ReducedModelParams | None = None) -> FastMode:
+    """The closed loop's fastest-oscillating eigenvalue, from :func:`closed_form_state_space`.
+
+    This is the mode that decides the reduced model's stability at the paper's gains (its
+    other modes are the virtual system's and are damped); :func:`fast_mode_asymptote` gives
+    it in closed form for small ``T``.
+    """
+    p = ReducedModelParams() if params is None else params
+    A, _, _, _, T = closed_form_state_space(p, open_loop=False)
+    z = np.linalg.eigvals(A).astype(complex)
+    s = np.log(z) / T
+    i = int(np.argmax(np.abs(s.imag)))
+    return FastMode(float(s[i].real), float(abs(s[i].imag)), float(abs(z[i])))
+
+
+def fast_mode_asymptote(params: ReducedModelParams | None = None) -> FastMode:
+    r"""The fast mode of (3) closed by (11), (12), (14), to first order in ``T`` (derived).
+
+    The backward differences of ``theta_d`` in (10) and of ``tau`` in (12) make the discrete
+    law a second-order difference equation in ``theta_d``.  With the measured torque
+    ``tau(i) = r K_s (theta_d(i-1) - q)``, ``r = K_s_plant / K_s``, it reads::
+
+        (B_d + T K_d) theta(i) - [B_d (1 + r) - T c] theta(i-1) + r B_d theta(i-2)
+            = -r B_d (q(i) - q(i-1)) + T (terms in q),       c = r (K_s - K_d) + m g l (1 - r)
+
+    On its own (``q`` frozen) its two roots multiply to ``r B_d / (B_d + T K_d)``: a pair at
+    ``|z| = sqrt(r B_d / (B_d + T K_d))``, i.e. a growth rate
+    ``ln(r) / (2 T) - K_d / (2 B_d)``, oscillating at ``w = sqrt(K_s_plant / (B_d T))``
+    (``B_d T w^2`` balances the spring).  The pendulum is driven by that oscillation through
+    its spring, ``I q_ddot ~ K_s_plant theta``, and the right-hand side feeds its velocity back
+    through the virtual damper (the ``B_d tau_dot / K_s`` term of (12)):
+    ``-r B_d q_dot = -r B_d K_s_plant theta / (I s)``, which at ``s ~ j w`` is in phase with
+    ``theta``'s rate and adds ``r B_d / (2 I)``.  So, for ``T -> 0``::
+
+        sigma = ln(r) / (2 T) + r B_d / (2 I) - K_d / (2 B_d)
+
+    With the plant's stiffness matched (``r = 1``) this is ``(B_d^2 - K_d I) / (2 I B_d)``:
+    the loop is unstable exactly when ``B_d > sqrt(K_d I)``, a virtual damping ratio above
+    1/2, whatever ``T``, ``K_s`` and ``m g l``; a faster loop only raises the mode's
+    frequency.  A plant stiffer than the controller's ``K_s`` (``r > 1``) adds
+    ``ln(r) / (2 T)``, which a faster loop makes larger.  ``tests/test_reduced_model.py``
+    checks the formula against the state space's eigenvalues.
+    """
+    p = ReducedModelParams() if params is None else params
+    if p.B_d <= 0.0:
+        raise ValueError(f"fast_mode_asymptote needs B_d > 0 (got {p.B_d!r}): the mode's "
+                         "frequency is sqrt(K_s_plant / (B_d T))")
+    r = p.K_s_true / p.K_s
+    sigma = math.log(r) / (2.0 * p.T) + r * p.B_d / (2.0 * p.I) - p.K_d / (2.0 * p.B_d)
+    w = math.sqrt(p.K_s_true / (p.B_d * p.T))
+    return FastMode(sigma, w, math.exp(sigma * p.T))
+
+
 def _axis_state_indices(loop: ReducedLoop, context) -> np.ndarray:
     """Indices, in the diagram's packed discrete state, of the linear states of the used axis."""
     offsets = state_offsets(loop.diagram, context)
