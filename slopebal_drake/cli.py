@@ -22,6 +22,7 @@ import argparse
 import json
 import math
 import sys
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -518,6 +519,17 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    """The package's own warnings as one line on stderr; others as Python prints them."""
+    if category.__module__.startswith("slopebal_drake"):
+        print(f"slopebal: warning: {message}", file=sys.stderr if file is None else file)
+    else:
+        _PYTHON_SHOWWARNING(message, category, filename, lineno, file, line)
+
+
+_PYTHON_SHOWWARNING = warnings.showwarning
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``slopebal`` console script; returns the exit status."""
     argv = sys.argv[1:] if argv is None else argv
@@ -527,7 +539,9 @@ def main(argv: list[str] | None = None) -> int:
         cmd = COMMANDS[args.command]
         if rest and cmd.name != "run":
             raise UsageError(f"unrecognized arguments: {' '.join(rest)}")
-        return cmd.main(args, rest)
+        with warnings.catch_warnings():
+            warnings.showwarning = _show_warning
+            return cmd.main(args, rest)
     except UsageError as exc:
         print(f"slopebal: error: {exc}", file=sys.stderr)
         return EXIT_USAGE

@@ -22,6 +22,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
+import warnings
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 
@@ -148,6 +149,36 @@ def sensor_config_from_scenario(s: Scenario) -> SensorConfig:
     return SensorConfig(ft=ft, imu_orientation=imu, encoder_position=enc)
 
 
+class AdmittanceStabilityWarning(UserWarning):
+    """The scenario's admittance is eq. (12) at gains its discrete law cannot hold stable."""
+
+
+def _warn_if_eq12_unstable(admittance: AdmittanceParams) -> None:
+    """Warn when eq. (12)'s fast mode grows, per axis, in the reduced model of Fig. 3.
+
+    The reduced model's pendulum has the controller's ``m``, ``l``, ``K_s``, gains and period,
+    and ``I = m l^2 + 1 kg m^2``; its fast mode grows at ``(B_d^2 - K_d I) / (2 I B_d)`` to first
+    order in ``T`` (:func:`~slopebal_drake.analysis.reduced_model.fast_mode_asymptote`), so it
+    is unstable above a virtual damping ratio of 1/2.  Only a warning: the run goes on, as
+    ``experiment_II_paper_gains.yaml`` needs (it shows the instability).
+    """
+    if not admittance.compliant:
+        return
+    from slopebal_drake.analysis.reduced_model import ReducedModelParams, fast_mode_asymptote
+
+    for i, (axis, name) in enumerate((("x", "lateral"), ("y", "sagittal"))):
+        p = ReducedModelParams(axis=axis, m=admittance.m, l=admittance.l, K_s=admittance.K_s[i],
+                               K_d=admittance.K_d[i], B_d=admittance.B_d[i], T=admittance.T)
+        growth = fast_mode_asymptote(p).growth_rate_per_s
+        if growth > 0.0:
+            warnings.warn(AdmittanceStabilityWarning(
+                f"controller.compliant: true (eq. (12)) with {name} K_d {p.K_d:g}, B_d {p.B_d:g} "
+                f"has virtual damping ratio {p.damping_ratio:.2f} > 0.5 (I = {p.I:.2f} kg m^2): "
+                f"its discrete law is unstable in the reduced model of Fig. 3, the fast mode "
+                f"growing at {growth:.2f} 1/s (docs/stability.md; the experiments use eq. (13), "
+                "compliant: false)"), stacklevel=3)
+
+
 def controller_params_from_scenario(s: Scenario, nominal_com_B: np.ndarray,
                                     mass: float,
                                     estimator_mode: str | None = None) -> ControllerParams:
@@ -184,6 +215,7 @@ def controller_params_from_scenario(s: Scenario, nominal_com_B: np.ndarray,
         m=mass, l=l, T=c.period_s, compliant=c.compliant,
         theta_d_init=theta0, tau_init=tau0,
     )
+    _warn_if_eq12_unstable(admittance)
     xm, xp, ym, yp = c.cop_region
     mode = estimator_mode or c.estimator_mode
     baseline = BASELINE_MODES[mode](T=c.period_s) if mode in BASELINE_MODES else None

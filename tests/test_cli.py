@@ -85,3 +85,17 @@ def test_run_with_a_replacement_breaking_the_contract_is_one_line(tmp_path, caps
     assert len(lines) == 1 and "Traceback" not in captured.err
     assert ("argument --replace: replace['estimator']: the system has no output port 'gate'"
             in lines[0])
+
+
+def test_run_with_eq12_at_unstable_gains_warns_in_one_line_per_axis(tmp_path, capsys):
+    """experiment_II_paper_gains runs (it exists to show the instability), and stderr says
+    beforehand, one line per axis, that its eq. (12) gains are above damping ratio 1/2."""
+    status = cli.main(["run", "experiment_II_paper_gains", "--out", str(tmp_path / "o"),
+                       "--duration", "0.05", "--quiet"])
+    captured = capsys.readouterr()
+    assert status == 0 and (tmp_path / "o" / "metrics.json").exists()
+    lines = captured.err.splitlines()
+    assert len(lines) == 2 and "Traceback" not in captured.err, captured.err
+    for line, axis in zip(lines, ("lateral", "sagittal"), strict=True):
+        assert line.startswith(f"slopebal: warning: controller.compliant: true (eq. (12)) with "
+                               f"{axis} K_d"), line

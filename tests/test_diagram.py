@@ -1,0 +1,57 @@
+"""``slopebal_drake.diagram``: the controller's parameters from a scenario, and the warning a
+scenario gets when its admittance is eq. (12) at gains whose discrete law is unstable.
+
+Expected values from the reduced model's formula, written here: ``I = m l^2 + 1 kg m^2``, the
+virtual damping ratio ``B_d / (2 sqrt(K_d I))``, and the fast mode's growth rate
+``(B_d^2 - K_d I) / (2 I B_d)`` (``docs/stability.md``), positive above damping ratio 1/2.
+"""
+
+import math
+import warnings
+
+import numpy as np
+import pytest
+
+from slopebal_drake.diagram import AdmittanceStabilityWarning, controller_params_from_scenario
+from slopebal_drake.scenario import load_scenario
+
+MASS = 31.46  # [kg]
+L = 0.53  # [m]
+COM_B = np.array([0.0, 0.0, L])  # the nominal COM straight above B's origin
+I = MASS * L**2 + 1.0  # [kg m^2]
+
+
+def _zeta(K_d, B_d):
+    return B_d / (2.0 * math.sqrt(K_d * I))
+
+
+def _growth(K_d, B_d):
+    return (B_d**2 - K_d * I) / (2.0 * I * B_d)
+
+
+def test_eq12_at_the_papers_gains_warns_once_per_axis():
+    """experiment_II_paper_gains (eq. (12), damping ratios 1.44 / 0.76): one warning per axis,
+    naming the gains, the damping ratio and the fast mode's growth rate."""
+    s = load_scenario("experiment_II_paper_gains")
+    with pytest.warns(AdmittanceStabilityWarning) as record:
+        controller_params_from_scenario(s, COM_B, MASS)
+    messages = [str(w.message) for w in record]
+    assert len(messages) == 2
+    for message, (name, K_d, B_d) in zip(
+            messages, [("lateral", 225.0, 135.0), ("sagittal", 110.0, 50.0)], strict=True):
+        assert f"{name} K_d {K_d:g}, B_d {B_d:g} has virtual damping ratio " \
+               f"{_zeta(K_d, B_d):.2f} > 0.5" in message
+        assert f"growing at {_growth(K_d, B_d):.2f} 1/s" in message
+
+
+@pytest.mark.parametrize(("compliant", "zeta"), [(False, 1.43), (True, 0.4)])
+def test_no_warning_for_eq13_or_below_damping_ratio_one_half(compliant, zeta):
+    """Eq. (13) at any gains, or eq. (12) at damping ratio 0.4 on both axes: no warning."""
+    s = load_scenario("experiment_II_paper_gains")
+    s.controller.compliant = compliant
+    K_d = s.controller.K_d
+    s.controller.B_d = [2.0 * zeta * math.sqrt(k * I) for k in K_d]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", AdmittanceStabilityWarning)
+        params = controller_params_from_scenario(s, COM_B, MASS)
+    assert params.admittance.compliant is compliant
