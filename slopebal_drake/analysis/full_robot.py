@@ -70,6 +70,7 @@ import contextlib
 import dataclasses
 import math
 import time
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -82,7 +83,7 @@ from pydrake.systems.analysis import InitializeParams, Simulator
 
 from slopebal_drake.analysis import margins as mg
 from slopebal_drake.analysis.linearization import state_offsets
-from slopebal_drake.diagram import ClosedLoop, build_diagram
+from slopebal_drake.diagram import AdmittanceStabilityWarning, ClosedLoop, build_diagram
 from slopebal_drake.robot import model as m
 from slopebal_drake.robot.board import AxisProfile, BoardProfile, Sinusoid, evaluate_profile
 from slopebal_drake.scenario import ControllerScenario, Scenario, load_scenario, validate
@@ -1824,7 +1825,9 @@ def destabilising_check(result: FullRobotLinearization, setup: FullRobotSetup | 
     c = setup_p.controller
     params = swap.params(compliant=c.compliant, K_d=tuple(c.K_d), B_d=tuple(c.B_d))
     rho_swap = swap.max_abs_eig(params)
-    direct = linearize_setting(setup_p, open_loop=False, equilibrium=result.equilibrium)
+    with warnings.catch_warnings():  # unstable on purpose: the diagram's warning says so
+        warnings.simplefilter("ignore", AdmittanceStabilityWarning)
+        direct = linearize_setting(setup_p, open_loop=False, equilibrium=result.equilibrium)
     run = simulate_from_equilibrium(direct.closed.map.loop, result.equilibrium, sim_s)
     ev = direct.closed.eigenvalues()
     return {
