@@ -5,9 +5,11 @@ Commands (argparse subcommands):
 * ``slopebal run NAME_OR_YAML --out DIR [options]``: run the joint-controller demo ``stand``, a
   shipped scenario (``experiment_I``, ``experiment_II``, ``experiment_III``, ...) or a scenario
   YAML file, writing ``metrics.json``, logs and plots into ``DIR``;
-* ``slopebal reproduce --out DIR``: the paper's three experiments, a table of this run's numbers
-  beside the paper's;
-* ``slopebal margins --out DIR``: stability margins of the reduced model (``margins.json``);
+* ``slopebal reproduce --out DIR``: the paper's three experiments (six scenarios: Experiment I
+  at the paper's impact, at 0.64 m/s, on the rigid variant and with 16x springs; II; III), a
+  table of this run's numbers beside the paper's;
+* ``slopebal margins --out DIR``: stability margins of the reduced model and of the full robot
+  (``margins.json``);
 * ``slopebal sweep SPEC.yaml --out DIR [--workers N] [--scheduler ADDRESS]``: a parameter study
   on Dask (:mod:`slopebal_drake.sweep`).
 
@@ -220,8 +222,10 @@ def _run_scenario(scenario, args) -> dict:
 
 def _stand_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--duration", type=positive_float, default=5.0, help="seconds (5)")
-    parser.add_argument("--contact", choices=("point", "hydroelastic"), default="point")
-    parser.add_argument("--variant", choices=("series_elastic", "rigid"), default="series_elastic")
+    parser.add_argument("--contact", choices=("point", "hydroelastic"), default="point",
+                        help="contact model (point)")
+    parser.add_argument("--variant", choices=("series_elastic", "rigid"), default="series_elastic",
+                        help="robot variant (series_elastic)")
 
 
 def _run_stand(args: argparse.Namespace) -> dict:
@@ -310,8 +314,14 @@ def _main_run(args: argparse.Namespace, rest: list[str]) -> int:
     out = Path(exp_args.out)
     if out.exists() and not out.is_dir():
         raise UsageError(f"argument --out: {str(out)!r} exists and is not a directory")
+    created = not out.exists()
     _check_writable(out)
-    metrics = exp.run(exp_args)
+    try:
+        metrics = exp.run(exp_args)
+    except UsageError:  # refused before anything was written: leave no empty folder behind
+        if created and out.is_dir() and not any(out.iterdir()):
+            out.rmdir()
+        raise
     if exp.name in EXPERIMENTS:  # the demos print their metrics; scenarios print a table
         print(json.dumps(metrics, indent=2))
     failed = bool(metrics.get("errors"))
@@ -345,7 +355,8 @@ def _configure_reproduce(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
-@command("reproduce", "run the paper's three experiments into --out, with the paper's numbers",
+@command("reproduce", "run the paper's three experiments (six scenarios: " + ", ".join(REPRODUCE)
+         + ") into --out, with the paper's numbers",
          _configure_reproduce)
 def _main_reproduce(args: argparse.Namespace, rest: list[str]) -> int:
     from slopebal_drake.experiments import comparison_rows, format_table, run_scenario, write_json

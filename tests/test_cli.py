@@ -85,6 +85,7 @@ def test_run_with_a_replacement_breaking_the_contract_is_one_line(tmp_path, caps
     assert len(lines) == 1 and "Traceback" not in captured.err
     assert ("argument --replace: replace['estimator']: the system has no output port 'gate'"
             in lines[0])
+    assert not (tmp_path / "o").exists()  # refused before a run: no empty folder left
 
 
 def test_run_with_eq12_at_unstable_gains_warns_in_one_line_per_axis(tmp_path, capsys):

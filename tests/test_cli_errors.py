@@ -115,6 +115,16 @@ def test_impact_off_the_torso_shell_is_one_line(tmp_path, capsys):
     path.write_text("impact: {enabled: true, target_height_m: 0.94}\nduration_s: 1.5\n")
     line = _usage_error(["run", path, "--out", tmp_path / "out", "--quiet"], capsys)
     assert "impact.target_height_m = 0.94 m is off the torso shell's front face" in line
+    assert not (tmp_path / "out").exists()  # refused before a run: no empty folder left
+
+
+def test_a_refused_run_keeps_an_existing_output_folder(tmp_path, capsys):
+    """The empty folder a refused run created is removed, but a folder the user made is not."""
+    path = tmp_path / "high.yaml"
+    path.write_text("impact: {enabled: true, target_height_m: 0.94}\nduration_s: 1.5\n")
+    (tmp_path / "mine").mkdir()
+    _usage_error(["run", path, "--out", tmp_path / "mine", "--quiet"], capsys)
+    assert (tmp_path / "mine").is_dir()
 
 
 def test_scenario_file_that_is_not_text(tmp_path, capsys):

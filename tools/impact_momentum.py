@@ -92,4 +92,10 @@ def main(name: str = "experiment_I") -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main(*sys.argv[1:2]))
+    import argparse
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("scenario", nargs="?",
+                        help="a shipped scenario name or a YAML path (experiment_I)")
+    args = parser.parse_args()
+    sys.exit(main(*([args.scenario] if args.scenario else [])))

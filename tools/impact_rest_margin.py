@@ -60,4 +60,10 @@ def main(path: str | Path = DEFAULT_CSV) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main(*sys.argv[1:2]))
+    import argparse
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("csv", nargs="?",
+                        help="a thresholds.csv of an impact study (the default study's)")
+    args = parser.parse_args()
+    sys.exit(main(*([args.csv] if args.csv else [])))
