@@ -6,7 +6,7 @@ COM IK) is linearised about its standing equilibrium, and the loop is analysed w
 of :mod:`slopebal_drake.analysis.margins` (python-control margins, eigenvalue and Bode/Nyquist
 figures, stability maps).
 
-Why finite differences of a Simulator period (``../shared/notes/drake_notes.md`` Sec. 6).  The
+Why finite differences of a Simulator period.  The
 diagram has eight discrete state groups, Python blocks that cannot be scalar-converted (the
 IK, the sensors) and a plant with sampled output ports, which advances in an *unrestricted*
 update with abstract state: ``Linearize`` would abort (``SystemExit``) and

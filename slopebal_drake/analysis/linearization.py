@@ -1,10 +1,10 @@
 """Linearise a discrete Drake system or diagram: the Jacobian of its one-period map.
 
 Drake's ``Linearize`` takes a discrete system only if it is a difference-equation system: one
-discrete state group and one periodic update (``shared/notes/drake_notes.md`` Sec. 6).  A loop
-of two stateful blocks (plant and controller) has two groups, and calling ``Linearize`` on it
-aborts the interpreter with ``SystemExit`` (a C++ ``DRAKE_DEMAND``).  :func:`discrete_linearization`
-never calls it unless ``IsDifferenceEquationSystem()`` holds, and offers two methods that work on
+discrete state group and one periodic update. A loop of two stateful blocks (plant and controller)
+has two groups, and calling ``Linearize`` on it aborts the interpreter with ``SystemExit`` (a C++
+``DRAKE_DEMAND``). :func:`discrete_linearization` never calls it unless
+``IsDifferenceEquationSystem()`` holds, and offers two methods that work on
 any diagram whose discrete updates share one period:
 
 - ``"autodiff"``: exact derivatives of the diagram's unique periodic discrete update

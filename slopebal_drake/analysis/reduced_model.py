@@ -2,7 +2,7 @@ r"""The reduced model of the paper's Fig. 3: a 1-DOF compliant inverted pendulum
 by the same :class:`~slopebal_drake.systems.discrete_admittance.DiscreteAdmittance` the robot uses,
 and the ideal virtual spring-damper of eq. (4) that the closed loop is meant to replicate, eq. (5).
 
-Signs (``docs/design.md``, ``shared/notes/paper_notes.md``): ``q`` is the COM angle about one
+Signs (``docs/design.md``): ``q`` is the COM angle about one
 axis of the base frame B (``q > 0`` leans the COM forward for the sagittal axis, toward -y for
 the lateral axis); gravity ``tau_g = m g l sin(q + alpha)`` pushes toward increasing ``q``; the
 measured torque ``tau = -K_s (q - theta_d)`` is the torque the base applies to the pendulum

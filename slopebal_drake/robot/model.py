@@ -1,6 +1,7 @@
 """COMAN-like humanoid: joint table, series-elastic table, geometry constants and plant helpers.
 
-All numbers come from ``../shared/notes/coman_datasheet.md`` (section numbers cited inline).
+All numbers come from the project's COMAN data sheet notes (compiled from the published COMAN
+papers, not shipped with the package; the sources are cited inline).
 Frames follow ``docs/design.md``: world ``W`` x forward, y left, z up; base frame ``B`` with its
 origin midway between the horizontal projections of the two ankle joints, on the sole plane.
 

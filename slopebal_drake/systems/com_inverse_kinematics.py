@@ -6,7 +6,7 @@ references of the position-controlled motors, with both feet kept at their stanc
 base frame ``B``.  It runs Drake's ``InverseKinematics`` on the controller's kinematic model (the
 rigid URDF, link-side angles), whose world frame *is* ``B``.
 
-Formulation (measured, see ``../shared/notes/drake_notes.md`` §5 and the class docstring): the
+Formulation (measured, see the class docstring): the
 upper body (waist, arms) is locked at its nominal posture, leaving the 12 leg joints and the
 floating pelvis free; each foot is pinned by 6 independent point equalities; the COM by a
 ``ComPositionConstraint`` with a 3-vector slack fixed by a bounding box; and the waist (pelvis)
