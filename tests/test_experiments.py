@@ -373,8 +373,12 @@ def _assert_the_papers_contrast(s, runs):
 
 @pytest.fixture(scope="module")
 def rigid_impact_runs():
+    # The scenario's 6 s (4.6 s after the strike). always_update's fall is chaotic: it came at
+    # t = 4.29 s on the machine these tests were written on and at 4.79 s on a later one
+    # (another CPU: numpy's and OpenBLAS's kernels differ in the last bits), so a window cut
+    # just after one machine's fall time is not a test of "it falls".
     s = load_scenario("experiment_I_rigid")
-    s.duration_s = _impact_time(s) + 3.2  # always_update falls at t = 4.29 s (2.9 s after)
+    assert s.duration_s == 6.0
     return s, _both_variants(s)
 
 

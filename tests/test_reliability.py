@@ -469,6 +469,7 @@ def test_metrics_json_records_where_and_when_faults_happened(tmp_path):
     assert 0.1 <= data["first_fault_time_s"] <= 0.106
 
 
+@pytest.mark.filterwarnings("ignore::slopebal_drake.diagram.AdmittanceStabilityWarning")
 def test_fall_stops_early_and_everything_until_then_is_saved(tmp_path):
     """The default scenario (the paper's printed gains with eq. 12) falls in about 0.5 s: the
     run stops at the next check, records fell and fall_time_s, and saves the logs."""
