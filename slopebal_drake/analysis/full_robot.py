@@ -6,14 +6,13 @@ COM IK) is linearised about its standing equilibrium, and the loop is analysed w
 of :mod:`slopebal_drake.analysis.margins` (python-control margins, eigenvalue and Bode/Nyquist
 figures, stability maps).
 
-Why finite differences of a Simulator period.  The
-diagram has eight discrete state groups, Python blocks that cannot be scalar-converted (the
-IK, the sensors) and a plant with sampled output ports, which advances in an *unrestricted*
-update with abstract state: ``Linearize`` would abort (``SystemExit``) and
-``EvalUniquePeriodicDiscreteUpdate`` would return identity rows for the plant.  So the map
-``z(k+1) = F(z(k), u(k))`` is one ``Simulator.AdvanceTo(t + T)`` of the whole diagram from a
-context whose discrete state is set to ``z(k)``, and its Jacobian is taken by central
-differences (:class:`OnePeriodMap`, :func:`linearize_full`).
+Why finite differences of a Simulator period. The diagram has eight discrete state groups,
+Python blocks that cannot be scalar-converted (the IK, the sensors) and a plant with sampled
+output ports, which advances in an *unrestricted* update with abstract state: ``Linearize``
+would abort (``SystemExit``) and ``EvalUniquePeriodicDiscreteUpdate`` would return identity rows
+for the plant. So the map ``z(k+1) = F(z(k), u(k))`` is one ``Simulator.AdvanceTo(t + T)`` of
+the whole diagram from a context whose discrete state is set to ``z(k)``, and its Jacobian is
+taken by central differences (:class:`OnePeriodMap`, :func:`linearize_full`).
 
 What the state is.  Every discrete state group of the diagram: the plant's ``[q; v]`` and
 the estimator, filter, admittance and IK states.  The plant's sampled output ports (reaction

@@ -6,12 +6,12 @@ references of the position-controlled motors, with both feet kept at their stanc
 base frame ``B``.  It runs Drake's ``InverseKinematics`` on the controller's kinematic model (the
 rigid URDF, link-side angles), whose world frame *is* ``B``.
 
-Formulation (measured, see the class docstring): the
-upper body (waist, arms) is locked at its nominal posture, leaving the 12 leg joints and the
-floating pelvis free; each foot is pinned by 6 independent point equalities; the COM by a
-``ComPositionConstraint`` with a 3-vector slack fixed by a bounding box; and the waist (pelvis)
-orientation by a bounding box on the pelvis quaternion, a linear constraint whose bounds are
-updated in place each tick.  The program is built once; only bounds and the initial guess change.
+Formulation (measured, see the class docstring): the upper body (waist, arms) is locked at its
+nominal posture, leaving the 12 leg joints and the floating pelvis free; each foot is pinned by
+6 independent point equalities; the COM by a ``ComPositionConstraint`` with a 3-vector slack
+fixed by a bounding box; and the waist (pelvis) orientation by a bounding box on the pelvis
+quaternion, a linear constraint whose bounds are updated in place each tick. The program is
+built once; only bounds and the initial guess change.
 
 Solver (``ComIkParams.solver``, default ``"newton"``): with the pelvis quaternion pinned to
 ``R_body``, the problem is square (15 unknowns: pelvis position and the 12 leg joints; 15
