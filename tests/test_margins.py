@@ -179,7 +179,8 @@ def test_paper_gains_unstable_in_analysis_and_simulation(axis):
 @pytest.mark.xfail(
     strict=True,
     reason="measured: max|z| = 1.00145 (sagittal 110/50) and 1.00601 (lateral 225/135); "
-    "the loop is stable only for B_d < sqrt(K_d I), i.e. B_d < 32.9 / 47.0 N m s/rad",
+    "the loop is stable only for B_d < sqrt(K_d I) to first order in T (the fast mode), i.e. "
+    "B_d < 32.9 / 47.0 N m s/rad (32.8 / 46.9 at T = 1 ms)",
 )
 @pytest.mark.parametrize("axis", ["y", "x"])
 def test_paper_gains_are_stable(axis):
