@@ -319,13 +319,18 @@ def _main_run(args: argparse.Namespace, rest: list[str]) -> int:
     try:
         metrics = exp.run(exp_args)
     except UsageError:  # refused before anything was written: leave no empty folder behind
-        if created and out.is_dir() and not any(out.iterdir()):
-            out.rmdir()
+        _remove_if_empty(out, created)
         raise
     if exp.name in EXPERIMENTS:  # the demos print their metrics; scenarios print a table
         print(json.dumps(metrics, indent=2))
     failed = bool(metrics.get("errors"))
     return 1 if failed else 0
+
+
+def _remove_if_empty(out: Path, created: bool) -> None:
+    """Remove ``out`` if this command created it and nothing was written into it."""
+    if created and out.is_dir() and not any(out.iterdir()):
+        out.rmdir()
 
 
 def _check_writable(out: Path) -> None:
@@ -484,7 +489,8 @@ def _configure_sweep(parser: argparse.ArgumentParser) -> None:
                         help="local worker processes (2); ignored with --scheduler")
     parser.add_argument("--scheduler", default=None, metavar="ADDRESS",
                         help="address of an existing Dask scheduler (e.g. tcp://host:8786) "
-                             "instead of a local cluster")
+                             "instead of a local cluster; tried for 10 s before anything "
+                             "is written")
     parser.add_argument("--retry-errors", action="store_true",
                         help="also rerun the runs recorded as errors")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -504,11 +510,13 @@ def _main_sweep(args: argparse.Namespace, rest: list[str]) -> int:
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise UsageError(f"argument --out: {str(out)!r} exists and is not a directory")
+    created = not out.exists()
     _check_writable(out)
     try:
         outcome = run_study(spec, out, workers=args.workers, scheduler=args.scheduler,
                             progress=not args.quiet, retry_errors=args.retry_errors)
-    except SchedulerError as e:
+    except SchedulerError as e:  # raised before anything was written
+        _remove_if_empty(out, created)
         raise UsageError(f"argument --scheduler: {e}") from None
     print(f"{spec.name}: {len(outcome.ran)} run now ({len(outcome.failed)} failed), "
           f"{len(outcome.skipped)} already done, {outcome.wall_s:.1f} s")

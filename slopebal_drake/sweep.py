@@ -117,6 +117,10 @@ class StudyError(ValueError):
     """A study spec field is missing, of the wrong type, or out of range."""
 
 
+#: How long :func:`run_study` tries to reach a ``scheduler`` address before it gives up [s].
+SCHEDULER_CONNECT_TIMEOUT_S = 10.0
+
+
 class SchedulerError(StudyError):
     """The Dask scheduler address given to :func:`run_study` is malformed or unreachable."""
 
@@ -947,7 +951,8 @@ def _is_done(rec: dict | None, retry_errors: bool) -> bool:
 def run_study(spec: StudySpec, out_dir: Path | str, *, workers: int = 2,
               scheduler: str | None = None, progress: bool = True,
               run_fn: Callable[[RunSpec], dict] | None = None, retry_errors: bool = False,
-              crash_retries: int = 1, summarise: bool = True) -> StudyOutcome:
+              crash_retries: int = 1, summarise: bool = True,
+              connect_timeout_s: float | None = None) -> StudyOutcome:
     """Run every run of ``spec`` not yet finished in ``out_dir`` on Dask, then summarise.
 
     Args:
@@ -965,20 +970,63 @@ def run_study(spec: StudySpec, out_dir: Path | str, *, workers: int = 2,
             is recorded as an error (a run that kills its worker is recorded after
             ``1 + crash_retries`` deaths; the others on that worker are re-run).
         summarise: write the tables and figures at the end (:func:`summarise_study`).
+        connect_timeout_s: how long to try to reach ``scheduler`` [s]; None:
+            :data:`SCHEDULER_CONNECT_TIMEOUT_S` (Dask's own default is 30 s).  The connection
+            is made before anything is written: an address that cannot be reached raises
+            :class:`SchedulerError` and leaves ``out_dir`` as it was.
 
     The local workers are started with ``multiprocessing``'s spawn method: a script that calls
     this must do so under ``if __name__ == "__main__":`` (the CLI and notebooks need nothing).
     """
+    import dask
+    from distributed import Client
+
+    out_dir = Path(out_dir)
+    # Reach the scheduler first, so that a wrong address fails before anything is written.
+    client = None
+    if scheduler:
+        with dask.config.set(_dask_config()):
+            try:
+                timeout = (SCHEDULER_CONNECT_TIMEOUT_S if connect_timeout_s is None
+                           else connect_timeout_s)
+                client = Client(scheduler, timeout=f"{timeout}s")
+            except (OSError, ValueError, TypeError) as e:  # unreachable, or not an address
+                raise SchedulerError(f"cannot connect to the Dask scheduler at {scheduler!r} "
+                                     f"({_one_line(e)})") from None
+    try:
+        return _run_study(spec, out_dir, client, workers, progress,
+                          execute_run if run_fn is None else run_fn, retry_errors,
+                          crash_retries, summarise)
+    finally:
+        if client is not None:
+            client.close()
+
+
+def _dask_config() -> dict:
+    """The Dask settings of a study (the driver's and, through the nannies, the workers')."""
+    # A dead worker fails its tasks at once (no silent re-tries by the scheduler): the driver
+    # re-submits such a run itself, up to crash_retries times, and records it after that.
+    # Dask's statistical profiler samples each worker's stack every 10 ms from a second thread,
+    # taking the GIL and a share of the core the run needs: off (the nannies pass this config
+    # on to the worker processes).
+    return {"distributed.scheduler.allowed-failures": 0,
+            "distributed.scheduler.worker-saturation": 1.0,
+            "distributed.worker.profile.enabled": False}
+
+
+def _run_study(spec: StudySpec, out_dir: Path, scheduler_client, workers: int, progress: bool,
+               run_fn: Callable[[RunSpec], dict], retry_errors: bool, crash_retries: int,
+               summarise: bool) -> StudyOutcome:
+    """:func:`run_study` once the scheduler (if any) is reached: ``scheduler_client`` is its
+    ``Client``, or None for a local cluster of ``workers`` processes (closed here)."""
     import dask
     from distributed import Client, KilledWorker, LocalCluster, as_completed
     from tqdm.auto import tqdm
 
     from slopebal_drake.experiments import write_json
 
-    out_dir = Path(out_dir)
     (out_dir / "runs").mkdir(parents=True, exist_ok=True)
     write_json(out_dir / "study.json", dataclasses.asdict(spec))
-    run_fn = execute_run if run_fn is None else run_fn
     start = time.perf_counter()
     outcome = StudyOutcome(out_dir)
     existing = load_results(out_dir)
@@ -994,14 +1042,7 @@ def run_study(spec: StudySpec, out_dir: Path | str, *, workers: int = 2,
         rec = existing.get(run.run_id)
         return run, rec
 
-    # A dead worker fails its tasks at once (no silent re-tries by the scheduler): the driver
-    # re-submits such a run itself, up to crash_retries times, and records it after that.
-    # Dask's statistical profiler samples each worker's stack every 10 ms from a second thread,
-    # taking the GIL and a share of the core the run needs: off (the nannies pass this config
-    # on to the worker processes).
-    config = {"distributed.scheduler.allowed-failures": 0,
-              "distributed.scheduler.worker-saturation": 1.0,
-              "distributed.worker.profile.enabled": False}
+    config = _dask_config()
     counts = {"done": 0, "failed": 0}
     deaths: dict[str, int] = {}
     state: dict = {}
@@ -1060,14 +1101,8 @@ def run_study(spec: StudySpec, out_dir: Path | str, *, workers: int = 2,
         return outcome
     with dask.config.set(config):
         cluster = None
-        if scheduler:
-            try:
-                client = Client(scheduler)
-            except (OSError, ValueError, TypeError) as e:  # unreachable, or not an address
-                bar.leave = False
-                bar.close()
-                raise SchedulerError(f"cannot connect to the Dask scheduler at {scheduler!r} "
-                                     f"({_one_line(e)})") from None
+        if scheduler_client is not None:
+            client = scheduler_client
         else:
             cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                                    dashboard_address=None, silence_logs=50)
@@ -1116,8 +1151,8 @@ def run_study(spec: StudySpec, out_dir: Path | str, *, workers: int = 2,
                 show()
             bar.close()
         finally:
-            client.close()
-            if cluster is not None:
+            if cluster is not None:  # a scheduler's client is closed by run_study
+                client.close()
                 cluster.close()
     outcome.wall_s = time.perf_counter() - start
     if summarise:

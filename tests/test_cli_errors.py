@@ -214,14 +214,24 @@ def test_an_out_of_range_option_creates_no_output_folder(tmp_path, capsys, argv)
 
 @pytest.mark.parametrize("address", ["not an address", "tcp://127.0.0.1:1"],
                          ids=["malformed", "nothing_listening"])
-def test_sweep_scheduler_that_cannot_be_reached_is_one_line(tmp_path, capsys, address):
-    import dask
-    import distributed  # noqa: F401 (its config defaults must load outside the `set` below)
-
-    with dask.config.set({"distributed.comm.timeouts.connect": "1s"}):
-        line = _usage_error(["sweep", "impact_threshold_ci", "--out", tmp_path / "o", "--quiet",
-                             "--scheduler", address], capsys)
+def test_sweep_scheduler_that_cannot_be_reached_is_one_line(tmp_path, capsys, monkeypatch,
+                                                            address):
+    monkeypatch.setattr("slopebal_drake.sweep.SCHEDULER_CONNECT_TIMEOUT_S", 1.0)
+    line = _usage_error(["sweep", "impact_threshold_ci", "--out", tmp_path / "o", "--quiet",
+                         "--scheduler", address], capsys)
     assert f"argument --scheduler: cannot connect to the Dask scheduler at {address!r}" in line
+    assert not (tmp_path / "o").exists()  # nothing written: no study.json, no runs/
+
+
+def test_sweep_unreachable_scheduler_leaves_the_users_folder_as_it_was(tmp_path, capsys,
+                                                                       monkeypatch):
+    monkeypatch.setattr("slopebal_drake.sweep.SCHEDULER_CONNECT_TIMEOUT_S", 1.0)
+    out = tmp_path / "o"
+    out.mkdir()
+    (out / "notes.txt").write_text("mine")
+    _usage_error(["sweep", "impact_threshold_ci", "--out", out, "--quiet",
+                  "--scheduler", "tcp://127.0.0.1:1"], capsys)
+    assert sorted(p.name for p in out.iterdir()) == ["notes.txt"]
 
 
 def _fault_file(tmp_path):
