@@ -391,9 +391,10 @@ def _main_reproduce(args: argparse.Namespace, rest: list[str]) -> int:
 def _markdown_summary(summary: dict) -> str:
     lines = []
     for name, entry in summary.items():
-        lines += [f"### {name}", "", "| quantity | this run | paper |", "|---|---|---|"]
+        # The README's column order: the paper's number before this run's.
+        lines += [f"### {name}", "", "| quantity | paper | this run |", "|---|---|---|"]
         cells = [[str(c).replace("|", "\\|") for c in row] for row in entry["rows"]]
-        lines += [f"| {a} | {b} | {c} |" for a, b, c in cells]
+        lines += [f"| {quantity} | {paper} | {this_run} |" for quantity, this_run, paper in cells]
         lines.append("")
     return "\n".join(lines)
 

@@ -249,8 +249,10 @@ def comparison_rows(data: dict) -> list[tuple[str, str, str]]:
 
 
 def format_table(rows) -> str:
-    """A plain-text table of ``comparison_rows``."""
-    header = ("quantity", "this run", "paper")
+    """A plain-text table of ``comparison_rows``, columns as in the README: quantity, paper,
+    this run."""
+    header = ("quantity", "paper", "this run")
+    rows = [(quantity, paper, this_run) for quantity, this_run, paper in rows]
     widths = [max(len(str(r[i])) for r in [header, *rows]) for i in range(3)]
     line = "  ".join("-" * w for w in widths)
     out = ["  ".join(str(h).ljust(w) for h, w in zip(header, widths, strict=True)), line]

@@ -70,10 +70,25 @@ def test_run_with_a_replaced_block_from_a_file_says_so(tmp_path, capsys):
                        "--quiet", "--replace", block])
     out = capsys.readouterr().out
     assert status == 0
-    assert re.search(r"replaced controller blocks\s+estimator = GateOpenEstimator\s+the paper's",
+    assert re.search(r"replaced controller blocks\s+the paper's\s+estimator = GateOpenEstimator",
                      out), out
     data = json.loads((tmp_path / "o" / "metrics.json").read_text())
     assert data["replaced_blocks"] == {"estimator": "GateOpenEstimator"}
+
+
+def test_run_table_puts_the_papers_column_before_this_runs(tmp_path, capsys):
+    """The printed table reads like the README's tables: quantity, paper, this run."""
+    status = cli.main(["run", "experiment_III", "--out", str(tmp_path / "o"), "--duration", "0.05",
+                       "--quiet"])
+    lines = capsys.readouterr().out.splitlines()
+    assert status == 0
+    header = next(line for line in lines if line.startswith("quantity"))
+    assert header.split() == ["quantity", "paper", "this", "run"], header
+    # The paper's robot did not fall (False), and this 0.05 s run stood: False beside False;
+    # its metrics window has not begun, so this run's bottle column is "-" beside the paper's.
+    row = {line.split("  ")[0].strip(): line.split() for line in lines[lines.index(header) + 2:]}
+    assert row["fell"][1:] == ["False", "False"], row
+    assert row["bottle upright"][2:] == ["True", "-"], row
 
 
 def test_run_with_a_replacement_breaking_the_contract_is_one_line(tmp_path, capsys):
