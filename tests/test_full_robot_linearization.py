@@ -240,10 +240,34 @@ def _assert_push_has_eq4_dynamics(axis, r):
 
 
 @pytest.fixture(scope="module")
-def rigid_pushes():
-    lin = fr.linearize_setting(fr.FullRobotSetup(scenario="flat_balance_rigid"))
-    assert lin.closed.max_abs_eig() < 1.0
-    return {axis: fr.push_response(lin, axis) for axis in fr.AXES}
+def rigid_lin():
+    return fr.linearize_setting(fr.FullRobotSetup(scenario="flat_balance_rigid"))
+
+
+@pytest.fixture(scope="module")
+def rigid_pushes(rigid_lin):
+    assert rigid_lin.closed.max_abs_eig() < 1.0
+    return {axis: fr.push_response(rigid_lin, axis) for axis in fr.AXES}
+
+
+def test_neutral_modes_found_when_the_yaw_couples_into_the_torque_memory(rigid_lin):
+    """On the rigid variant with drake 1.58 the yaw column's entry in the admittance's tau_x
+    memory came out -7.6 N m/rad (the contact solve's kink at ~5e-6 rad, see split_neutral)
+    instead of -0.10 with drake 1.51: the yaw mode's eigenvector is then mostly that torque,
+    and the three neutral modes must still be found at 1, the rest of the spectrum unchanged."""
+    model = rigid_lin.closed
+    A = model.A.copy()
+    A[model.index("controller/admittance[2]"), model.index("pelvis_rz_W")] = -7.6
+    rest, neutral = fr.split_neutral(A, model.state_names)
+    assert neutral.size == 3 and np.abs(neutral - 1.0).max() < 1e-7, neutral
+    # Their eigenvectors lean on the torque memory: in raw units the yaw mode's weight on the
+    # neutral coordinates is far below split_neutral's 0.2 threshold (a check that this test
+    # exercises the case it is about).
+    ev, V = np.linalg.eig(A)
+    k = int(np.argmin(np.abs(ev - neutral[np.argmax(np.abs(neutral - 1.0))])))
+    idx = [model.index(n) for n in fr.NEUTRAL_COORDINATES]
+    assert np.abs(V[idx, k]).max() / np.abs(V[:, k]).max() < 0.2
+    assert abs(np.abs(rest).max() - model.max_abs_eig()) < 1e-9
 
 
 def test_push_rigid_robot_matches_the_virtual_spring_damper(rigid_pushes):

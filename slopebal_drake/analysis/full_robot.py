@@ -647,6 +647,17 @@ def split_neutral(A: np.ndarray, names, tol: float = 1e-5):
     entry at least 0.2 of the largest).  They are 1 to ~1e-9 at a well-settled equilibrium; two
     of them form a nearly defective pair, which a less settled state splits to ~1e-7.
 
+    The eigenvectors are compared in the finite differences' units (each entry divided by its
+    coordinate's :func:`_fd_scale`: 1e-6 rad weighs as much as 1e-4 N m of the admittance's
+    torque memory).  In raw units a coupling of the yaw into that memory decides, and that
+    column is not smooth at the 1e-6 step: on the rigid variant a yaw perturbation below about
+    4e-6 rad leaves the plant's velocities after one step bit-identical (the contact solve,
+    warm-started at the equilibrium, returns the same answer) and moves the torque memory by
+    -0.10 N m/rad, above about 6e-6 rad the velocities move by ~1e-8 and the memory by -0.56
+    N m/rad with a jump of 4e-6 N m between.  On Python 3.13 with drake 1.58 one side of the
+    central difference fell beyond that kink (-7.6 N m/rad), the yaw mode's eigenvector became
+    mostly torque, and its raw weight was 0.04.
+
     Raises:
         RuntimeError: if fewer such eigenvalues are found.
     """
@@ -654,6 +665,7 @@ def split_neutral(A: np.ndarray, names, tol: float = 1e-5):
     idx = _neutral_indices(names)
     if not idx:
         return ev, np.zeros(0, complex)
+    V = V / np.array([_fd_scale(n) for n in names])[:, None]
     weight = np.abs(V[idx]).max(axis=0) / np.abs(V).max(axis=0)
     near = np.flatnonzero((np.abs(ev - 1.0) < tol) & (weight > 0.2))
     chosen = near[np.argsort(np.abs(ev[near] - 1.0))][: len(idx)]
@@ -714,7 +726,11 @@ def reduce_neutral(model: FullLinearModel, tol: float = 1e-5) -> ReducedModel:
     A = model.A
     ev, VL, VR = scipy.linalg.eig(A, left=True, right=True)
     _rest, neutral = split_neutral(A, model.state_names, tol)
-    chosen = [int(np.argmin(np.abs(ev - z))) for z in neutral]
+    chosen: list[int] = []  # scipy's indices of the neutral values, each taken once (two of
+    for z in neutral:       # them are a nearly defective pair, equal to ~1e-9)
+        distance = np.abs(ev - z)
+        distance[chosen] = np.inf
+        chosen.append(int(np.argmin(distance)))
     V = _real_basis(VR[:, chosen])
     W = _real_basis(VL[:, chosen])
     U = scipy.linalg.null_space(W.T)
