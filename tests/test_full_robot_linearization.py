@@ -13,6 +13,7 @@ import pytest
 
 from slopebal_drake.analysis import full_robot as fr
 from slopebal_drake.analysis import margins as mg
+from slopebal_drake.robot import model as robot_model
 
 
 @pytest.fixture(scope="module")
@@ -445,3 +446,50 @@ def test_board_tilt_2deg_matches_linear_model_while_the_cop_stays_firm(tilts_2de
     "the gate must switch)"))
 def test_board_tilt_2deg_matches_linear_model_at_every_frequency(tilts_2deg):
     assert _tilt_ok(tilts_2deg), _tilt_errors(tilts_2deg)
+
+
+# ---- one period of sensing latency: the rigid variant's lateral loop ------------------------
+
+LATENCY_S = 1e-3  # one controller period, on every sensor (sensors.latency_s)
+
+
+def _lateral_cop_swing_with_latency(scenario_name: str) -> float:
+    """Peak-to-peak lateral COP (F/T) over the last second of 2 s standing with every sensor
+    ``LATENCY_S`` late [m]."""
+    from slopebal_drake.diagram import build_diagram
+    from slopebal_drake.run import simulate
+    from slopebal_drake.scenario import load_scenario
+
+    s = load_scenario(scenario_name)
+    s.duration_s = 2.0
+    s.sensors.latency_s = LATENCY_S
+    result = simulate(build_diagram(s), s.duration_s, progress=False)
+    assert not result.fell and result.error is None, (scenario_name, result.error)
+    t, cop = result.logs["t"], result.logs["p_cop"]
+    return float(np.ptp(cop[1][t >= 1.0]))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name, fixture", [("flat_balance_rigid", "rigid_lin"),
+                                           ("flat_balance", "lin")])
+def test_one_period_of_latency_analysis_and_simulation_agree(name, fixture, request):
+    """The lateral loop's delay margin, from the linear model without latency, says on which
+    side of the boundary one period (1 ms) of sensing latency falls, and the simulation with
+    it agrees: on the rigid variant the margin is below one period (0.125 ms; the loop crosses
+    over at about 200 Hz with a 0.34 dB gain margin: the motor PDs are stiff and nothing in the
+    legs gives) and the lateral COP chatters across the soles (more than half the support
+    polygon's 0.245 m width, 0.154 m measured); on the series-elastic robot the margin is 22.8 ms
+    and the COP stays still (within 1 mm; 5e-7 m measured).  The margin is for a delay of the
+    F/T alone and the run delays every sensor: the fast lateral loop is the F/T's."""
+    model = request.getfixturevalue(fixture)
+    L = fr.axis_loop_transfer(model.open.reduced(), "lateral")
+    margin_ms = fr.loop_margins(L, max_abs_eig=model.closed.max_abs_eig()).margins.delay_margin_ms
+    swing = _lateral_cop_swing_with_latency(name)
+    # outer sole edges, the feet at +-HIP_ROLL_Y
+    polygon_width = 2.0 * (robot_model.HIP_ROLL_Y + robot_model.FOOT_Y_HALF)
+    if margin_ms < 1e3 * LATENCY_S:
+        assert swing > 0.5 * polygon_width, (name, margin_ms, swing)
+    else:
+        assert swing < 1e-3, (name, margin_ms, swing)
+    # the two robots fall on opposite sides (the point of the pair)
+    assert (margin_ms < 1e3 * LATENCY_S) == (name == "flat_balance_rigid"), (name, margin_ms)
