@@ -76,6 +76,29 @@ def test_neutral_modes_are_the_robots_position_on_the_board(lin):
     assert abs(red.max_abs_eig() - lin.closed.max_abs_eig()) < 1e-9
 
 
+@pytest.mark.slow
+def test_margins_do_not_depend_on_the_finite_difference_step(lin, margins):
+    """The model at a 10x larger step (1e-5) has the same spectrum and margins: the default
+    step is far enough above the contact solve's tolerance and below the map's nonlinearity
+    (measured: the same to 3-4 digits at 1e-7, 1e-6 and 1e-5)."""
+    other = fr.linearize_setting(fr.FullRobotSetup(h=1e-5))
+    assert abs(other.closed.max_abs_eig() - lin.closed.max_abs_eig()) < 1e-8
+    red = other.open.reduced()
+    for axis, fm in margins.items():
+        m, m2 = fm.margins, fr.loop_margins(fr.axis_loop_transfer(red, axis),
+                                            max_abs_eig=other.closed.max_abs_eig()).margins
+        for name in ("gain_margin_db", "delay_margin_ms", "disk_gain_margin_db",
+                     "disk_phase_margin_deg"):
+            assert getattr(m2, name) == pytest.approx(getattr(m, name), rel=1e-3), (axis, name)
+        assert m2.phase_margin_deg == pytest.approx(m.phase_margin_deg, abs=0.1), axis
+
+
+@pytest.mark.parametrize("h", [1e-7, 1e-4, float("nan")])
+def test_a_finite_difference_step_outside_the_measured_range_is_refused(h):
+    with pytest.raises(ValueError, match=r"FullRobotSetup.h = .* must be in \[1e-06, 1e-05\]"):
+        fr.FullRobotSetup(h=h)
+
+
 def test_gain_swap_reproduces_the_finite_differences(lin):
     swap = fr.GainSwap(lin.closed)
     assert swap.reconstruction_error() < 1e-9

@@ -110,6 +110,12 @@ _INPUT_SCALE = {"tau_x": 100.0, "tau_y": 100.0, "board_pitch": 1.0, "board_pitch
 # ---- set-up ----------------------------------------------------------------------------------
 
 
+#: Range of :attr:`FullRobotSetup.h`, the steps measured to give the same model: at 1e-7 the
+#: point-contact solve's tolerance spoils the rigid variant's Jacobian, at 1e-4 the one-period
+#: map is no longer linear at the step's scale (see ``h``).
+MIN_FD_STEP, MAX_FD_STEP = 1e-6, 1e-5
+
+
 @dataclass(frozen=True)
 class FullRobotSetup:
     """What is linearised, and how.
@@ -127,7 +133,13 @@ class FullRobotSetup:
         ik_tol: the IK's Newton residual tolerance for the analysis [m, rad].
         ik_max_iterations: its Newton step limit.
         h: finite-difference step for angles [rad], lengths [m] and rates; torques and forces
-            use 100 h [N m, N].
+            use 100 h [N m, N].  Allowed: [:data:`MIN_FD_STEP`, :data:`MAX_FD_STEP`].  Measured
+            at ``flat_balance``: max |z|, gain, phase, delay and disk margins agree to 3-4
+            digits at 1e-7, 1e-6 and 1e-5; at 1e-4 the one-step check refuses the model (error
+            4.7).  On the rigid variant 1e-6 and 1e-5 agree (lateral gain margin 0.338 / 0.341
+            dB, delay margin 0.125 / 0.128 ms, a simulation with 1 ms of latency confirming
+            it), while at 1e-7 the model has undamped 8-12 Hz modes and a 10.4 ms delay
+            margin: the contact solve's tolerance is not far enough below that perturbation.
         log_period: period of the diagram's loggers [s].
         max_one_step_error: largest relative error of the linear model's prediction of one
             period (:func:`prediction_check` at the step ``h``) that :func:`linearize_setting`
@@ -145,6 +157,11 @@ class FullRobotSetup:
     h: float = 1e-6
     log_period: float = 2e-3
     max_one_step_error: float = 1e-2
+
+    def __post_init__(self):
+        if not MIN_FD_STEP <= self.h <= MAX_FD_STEP:  # also rejects nan
+            raise ValueError(f"FullRobotSetup.h = {self.h!r} must be in [{MIN_FD_STEP:g}, "
+                             f"{MAX_FD_STEP:g}] (see its docstring for why)")
 
     def replace(self, **changes) -> FullRobotSetup:
         """A copy with some fields changed."""
