@@ -69,6 +69,38 @@ def test_margins_of_a_delayed_discrete_integrator_loop():
     assert m.stable
 
 
+
+def test_a_negative_static_gain_is_a_phase_crossing_at_dc(destabilising_gain):
+    """L = -c (1 - a) / (z - a): L(1) = -c on the negative real axis, the phase at +-180 deg
+    from w = 0 on and nowhere crossing it, so python-control's crossing searches see no phase
+    crossover; the gain 1/c puts a closed-loop pole at z = 1 (1 + k L(1) = 0): GM = 1/c at
+    w = 0, on both margin routes, and it is the destabilising gain found from eigenvalues."""
+    from slopebal_drake.analysis.full_robot import loop_margins
+
+    c, a = 0.4, 0.9
+    L = control.ss(control.tf([-c * (1 - a)], [1.0, -a], T))
+    expected = 20 * math.log10(1.0 / c)  # 7.96 dB
+    for m in (compute_margins(L), loop_margins(L).margins):
+        assert m.stable
+        assert m.gain_margin_db == pytest.approx(expected, rel=1e-9)
+        assert m.phase_crossover_rad_s == 0.0
+    assert 20 * math.log10(destabilising_gain(L)) == pytest.approx(expected, abs=1e-5)
+
+
+@pytest.mark.parametrize("axis", ["y", "x"])
+@pytest.mark.parametrize("zeta", [0.3, 0.45])
+def test_reduced_gain_margin_is_the_destabilising_gain(axis, zeta, destabilising_gain):
+    """On the reduced model (stable settings), the reported gain margin is the loop-gain factor
+    at which the eigenvalues leave the unit circle, whichever crossing (DC or high frequency)
+    sets it."""
+    p = ReducedModelParams.paper(axis)
+    p = p.replace(B_d=2 * zeta * math.sqrt(p.K_d * p.I))
+    L = reduced_loop_transfer(p, method="closed_form")
+    m = compute_margins(L)
+    assert m.stable
+    assert m.gain_margin_db == pytest.approx(20 * math.log10(destabilising_gain(L)), abs=1e-3)
+
+
 def test_disk_margins_of_the_integrator_loop():
     """Balanced disk margin of L = k / (z (z - 1)): alpha = 1 / max |(S - T) / 2| with
     (S - T) / 2 = (z^2 - z - k) / (2 (z^2 - z + k)) on the unit circle (a dense grid here);
@@ -87,6 +119,20 @@ def test_disk_margins_of_the_integrator_loop():
                                                     rel=1e-4)
     assert 0 < m.disk_gain_margin_db <= m.gain_margin_db
     assert 0 < m.disk_phase_margin_deg <= m.phase_margin_deg
+
+
+
+def test_disk_margin_of_a_lightly_damped_loop_is_not_beyond_the_classical_one():
+    """The reduced model at damping ratio 0.3 has a narrow resonance (~180 rad/s): the disk
+    margin on the default grid must agree with a 300 000-point grid (the peak found, not
+    stepped over) and stay inside the classical gain margin."""
+    p = ReducedModelParams.paper("y")
+    L = reduced_loop_transfer(p.replace(B_d=0.6 * math.sqrt(p.K_d * p.I)), method="closed_form")
+    m = compute_margins(L)
+    dense = np.geomspace(1e-3, 0.9999 * math.pi / T, 300_000)
+    alpha, _gm, _pm = control.disk_margins(L, dense, skew=0.0)
+    assert m.disk_margin == pytest.approx(float(alpha), rel=1e-4)
+    assert m.disk_gain_margin_db <= m.gain_margin_db
 
 
 def test_disk_margins_are_zero_on_an_unstable_loop():

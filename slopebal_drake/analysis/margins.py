@@ -93,13 +93,69 @@ def max_abs_eig(L: LoopLike) -> float:
     return float(np.abs(np.linalg.eigvals(closed_loop_matrix(L))).max())
 
 
+#: A python-control phase crossing below this frequency [rad/s] is taken for the DC one and
+#: replaced by :func:`edge_phase_crossings`' exact value (its polynomial route finds z = 1 only
+#: approximately, its sampled route not at all).
+DC_CROSSING_RAD_S = 1e-3
+
+
+def loop_value(L: LoopLike, z: complex) -> complex:
+    """``L(z) = C (z I - A)^-1 B + D`` of a SISO loop (a linear solve, any order)."""
+    L = as_state_space(L)
+    n = L.A.shape[0]
+    x = np.linalg.solve(z * np.eye(n) - L.A, L.B[:, 0])
+    return complex(L.C[0] @ x + L.D[0, 0])
+
+
+def edge_phase_crossings(L: LoopLike) -> list[tuple[float, float]]:
+    """``(gm, w)`` for the phase crossings at the ends of the frequency axis: ``z = 1``
+    (``w = 0``) and ``z = -1`` (Nyquist, ``w = pi / dt``), where ``L`` is real; each counts
+    where ``L < 0`` (the negative real axis, ``gm = 1 / |L|``).
+
+    A gain margin is read where the Nyquist curve crosses the negative real axis.  At the two
+    ends the curve starts or stops on the real axis instead of crossing it, so neither a sign
+    change of the phase on a grid (python-control's route for sampled responses) nor a
+    bracketed root can find it; yet a loop whose static gain is negative (gravity: a positive
+    feedback at DC, as here) is destabilised by a gain of ``1 / |L(1)|``, which puts a
+    closed-loop pole at ``z = 1``.  ``L`` with a pole at ``z = +-1`` has no finite value there
+    and no entry.
+    """
+    L = as_state_space(L)
+    out = []
+    for z, w in ((1.0, 0.0), (-1.0, math.pi / L.dt)):
+        try:
+            value = loop_value(L, z)
+        except np.linalg.LinAlgError:
+            continue
+        if math.isfinite(abs(value)) and value.real < 0.0 and abs(value) > 0.0:
+            out.append((1.0 / abs(value), w))
+    return out
+
+
+def closest_gain_margin(gms, wpcs, L: LoopLike) -> tuple[float, float]:
+    """python-control's rule over its crossings ``gms`` at ``wpcs`` [rad/s] and the edge
+    crossings of :func:`edge_phase_crossings`: the ``gm`` closest to 1 (``min |log gm|``) and its
+    frequency; ``(inf, nan)`` without any.  Crossings python-control reports below
+    :data:`DC_CROSSING_RAD_S` are dropped for the exact one at ``z = 1``."""
+    pairs = [(float(g), float(w)) for g, w in zip(np.atleast_1d(gms), np.atleast_1d(wpcs),
+                                                   strict=True)
+             if float(w) >= DC_CROSSING_RAD_S and 0.0 < float(g) and math.isfinite(float(g))]
+    pairs += edge_phase_crossings(L)
+    if not pairs:
+        return math.inf, math.nan
+    return min(pairs, key=lambda gw: abs(math.log(gw[0])))
+
+
 @dataclass(frozen=True)
 class Margins:
     """Classical margins of a loop transfer ``L`` (negative feedback), from python-control.
 
     Attributes:
-        gain_margin_db: python-control's gain margin (the phase crossover whose gain is
-            closest to 0 dB), ``20 log10(gm)`` [dB]; ``inf`` without phase crossover.
+        gain_margin_db: the gain margin at the phase crossover whose gain is closest to 0 dB
+            (python-control's rule), ``20 log10(gm)`` [dB], over python-control's crossings and
+            the two at the ends of the frequency axis, ``z = 1`` and ``z = -1``
+            (:func:`edge_phase_crossings`, which python-control misses); ``inf`` without phase
+            crossover.
         phase_margin_deg: python-control's phase margin [deg] (the gain crossover with the
             smallest ``|pm|``).
         delay_margin_ms: smallest added pure delay that destabilises a stable loop [ms]:
@@ -108,11 +164,13 @@ class Margins:
         max_abs_eig: largest closed-loop ``|z|``.
         stable: ``max_abs_eig < 1``.
         gain_crossover_rad_s: frequency of the reported phase margin [rad/s] (nan if none).
-        phase_crossover_rad_s: frequency of the reported gain margin [rad/s] (nan if none).
+        phase_crossover_rad_s: frequency of the reported gain margin [rad/s] (0 for the
+            static crossing at ``z = 1``; nan if none).
         delay_crossover_rad_s: frequency of the crossover that sets the delay margin [rad/s].
         disk_margin: python-control's balanced disk margin ``alpha = 1 / max_w |(S - T) / 2|``
-            (``S = 1 / (1 + L)``, ``T = L / (1 + L)``, skew 0), on :func:`margin_omega`; 0 if
-            the closed loop is unstable (the disk margin presupposes a stable loop).  Unlike the
+            (``S = 1 / (1 + L)``, ``T = L / (1 + L)``, skew 0), on :func:`margin_omega`
+            refined near its peak; 0 if the closed loop is unstable (the disk margin
+            presupposes a stable loop).  Unlike the
             classical margins it does not depend on which crossover is read or on how a phase
             is wrapped.
         disk_gain_margin_db: the loop stays stable for any gain in ``[1/g, g]`` [dB of g],
@@ -151,19 +209,39 @@ def margin_omega(dt: float, n: int = 3000) -> np.ndarray:
     return np.geomspace(1e-3, 0.9999 * math.pi / dt, n)
 
 
-def disk_margins(L: LoopLike, *, omega=None, stable: bool | None = None) -> tuple[float, ...]:
+def disk_margins(L: LoopLike, *, omega=None, stable: bool | None = None,
+                 response=None) -> tuple[float, ...]:
     """``(disk_margin, disk_gain_margin_db, disk_phase_margin_deg)`` of ``L`` from python-control
     (``control.disk_margins``, balanced: skew 0), over ``omega`` [rad/s] (default
-    :func:`margin_omega`); all 0 if the closed loop is unstable (``stable`` False, or
-    ``max_abs_eig(L) >= 1`` when not given)."""
+    :func:`margin_omega`) refined near its peak; all 0 if the closed loop is unstable
+    (``stable`` False, or ``max_abs_eig(L) >= 1`` when not given).  ``response``: ``L`` on
+    ``omega`` (SISO, complex), if the caller has it (it only locates the peak)."""
     L = as_state_space(L)
     if stable is None:
         stable = max_abs_eig(L) < 1.0
     if not stable:
         return 0.0, 0.0, 0.0
     omega = margin_omega(L.dt) if omega is None else np.asarray(omega, float)
+    omega = _refined_near_peak(L, omega, response)
     dm, dgm, dpm = control.disk_margins(L, omega, skew=0.0)
     return float(dm), float(dgm), float(dpm)
+
+
+def _refined_near_peak(L: control.StateSpace, omega: np.ndarray, response=None,
+                       n: int = 2001) -> np.ndarray:
+    """``omega`` with ``n`` more points between the neighbours of its sample where
+    ``|S - 1/2|`` (the balanced disk margin's ``1 / alpha``) peaks: a lightly damped resonance
+    is narrower than a log grid's spacing, and on the grid alone the disk margin came out
+    0.55 % too large (above the classical gain margin, which it cannot exceed) on the reduced
+    model at damping ratio 0.3."""
+    if omega.size < 3:
+        return omega
+    if response is None:
+        response = L(np.exp(1j * omega * L.dt))
+    Lz = np.asarray(response).reshape(-1)
+    k = int(np.argmax(np.abs(1.0 / (1.0 + Lz) - 0.5)))
+    lo, hi = omega[max(k - 1, 0)], omega[min(k + 1, omega.size - 1)]
+    return np.union1d(omega, np.linspace(lo, hi, n))
 
 
 def compute_margins(L: LoopLike) -> Margins:
@@ -176,12 +254,12 @@ def compute_margins(L: LoopLike) -> Margins:
         :class:`Margins`.
     """
     L = as_state_space(L)
-    gm, pm, _sm, wpc, wgc, _wms = control.stability_margins(L)
-    _gms, pms, _sms, _wpcs, wgcs, _wmss = control.stability_margins(L, returnall=True)
+    _gm, pm, _sm, _wpc, wgc, _wms = control.stability_margins(L)
+    gms, pms, _sms, wpcs, wgcs, _wmss = control.stability_margins(L, returnall=True)
     rho = max_abs_eig(L)
     stable = rho < 1.0
-    gm = float(gm)
-    gain_margin_db = 20.0 * math.log10(gm) if gm > 0 and math.isfinite(gm) else math.inf
+    gm, wpc = closest_gain_margin(gms, wpcs, L)
+    gain_margin_db = 20.0 * math.log10(gm) if math.isfinite(gm) else math.inf
     delay_margin_s, w_delay = math.inf, math.nan
     pms, wgcs = np.atleast_1d(pms), np.atleast_1d(wgcs)
     for pm_k, w_k in zip(pms, wgcs, strict=True):
