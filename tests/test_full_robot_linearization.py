@@ -122,12 +122,27 @@ def test_default_gains_stable_with_positive_margins(lin, margins):
         assert fm.phase_margin_lag_deg > 0.0, (axis, fm)
 
 
+
+def test_full_gain_margin_is_the_destabilising_gain(lin, margins, destabilising_gain):
+    """The reported gain margin per axis is the loop-gain factor at which the closed loop's
+    eigenvalues leave the unit circle (scaling the F/T torque the admittance reads), found
+    from the eigenvalues alone; with gravity the static gain is negative, so it can be the
+    crossing at w = 0 that the sampled response cannot show."""
+    red = lin.open.reduced()
+    for axis, fm in margins.items():
+        L = fr.axis_loop_transfer(red, axis)
+        k = destabilising_gain(L)
+        assert fm.margins.gain_margin_db == pytest.approx(20 * math.log10(k), abs=0.01), (
+            axis, fm.margins, k)
+
+
 @pytest.mark.xfail(strict=True, reason=(
     "python-control's phase margin (arg L + 180 wrapped to [-180, 180)) is negative at the "
     "experiments' gains although the loop is stable: measured -75.6 deg lateral (crossover "
-    "10.2 rad/s, arg L = +104 deg) and -41.2 deg sagittal (3.92 rad/s, arg L = +139 deg); the "
-    "phase leads there, the smallest destabilising lag over all crossovers is 138.8 deg and "
-    "120.8 deg, delay margins 22.8 ms and 46.8 ms, gain margins 5.7 dB and 29.1 dB; "
+    "10.2 rad/s, arg L = +104 deg) and -41.2 deg sagittal (3.92 rad/s, arg L = +139 deg): "
+    "-1 lies that far in the lead direction; the smallest destabilising lag over all "
+    "crossovers is 138.8 deg and 120.8 deg, delay margins 22.8 ms and 46.8 ms, gain margins "
+    "5.7 dB and 8.2 dB (sagittal: the static crossing); "
     "python-control's disk margins are positive (34.3 deg / 5.5 dB and 38.9 deg / 6.4 dB)"))
 def test_python_control_phase_margin_positive(margins):
     for axis, fm in margins.items():
@@ -219,6 +234,7 @@ def test_push_linear_model_matches_simulation(pushes):
         assert not r["diverged"]
         e = r["errors"]["linear_model"]
         assert e["omega_error"] < 0.05 and e["zeta_error"] < 0.05, (axis, e)
+        assert e["peak_error"] < 0.05, (axis, e)  # measured 1e-5 lateral, 0.022 sagittal
 
 
 def test_push_lateral_matches_the_virtual_spring_damper(pushes):
@@ -300,6 +316,17 @@ def test_push_rigid_robot_matches_the_virtual_spring_damper(rigid_pushes):
     ratio (K_d, B_d, the robot's inertia about B's axis) within 25 %, both axes."""
     for axis, r in rigid_pushes.items():
         _assert_push_has_eq4_dynamics(axis, r)
+
+
+def test_push_rigid_linear_model_matches_simulation(rigid_pushes):
+    """The rigid variant's linear model predicts the simulated push: natural frequency,
+    damping ratio and peak COM angle within 10 % (measured: lateral 1.8 / 1.9 / 1.6 %, sagittal
+    6.8 / 1.4 / 4.3 %).  With a 1e-4 N finite-difference push the contact solve returned the
+    same iterate and the lateral push column was all zero (a flat linear response)."""
+    for axis, r in rigid_pushes.items():
+        assert not r["diverged"]
+        e = r["errors"]["linear_model"]
+        assert max(e["omega_error"], e["zeta_error"], e["peak_error"]) < 0.10, (axis, e)
 
 
 def test_push_with_16x_stiffer_springs_matches_the_virtual_spring_damper(tmp_path):

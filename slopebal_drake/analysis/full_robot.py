@@ -59,8 +59,8 @@ linearisation of a diagram built with the paper's gains to 1e-9).
 
 Measured at the experiments' gains (``flat_balance``; numbers in ``margins.json`` and notebook
 05): closed loop stable, max |z| 0.9999965 (a 280 s creep mode); margins lateral 5.7 dB, delay
-22.8 ms, sagittal 29.1 dB, 46.8 ms; the paper's printed gains (eq. 12) give max |z| 2.11 and
-the simulation diverges.
+22.8 ms, sagittal 8.2 dB (the static crossing, w = 0), 46.8 ms; the paper's printed gains
+(eq. 12) give max |z| 2.11 and the simulation diverges.
 """
 
 from __future__ import annotations
@@ -103,8 +103,12 @@ INPUT_NAMES = ("tau_x", "tau_y", "board_pitch", "board_pitch_rate", "push_x", "p
 #: the rest (the board's drives deflect under the shifted load), so they are projected out as a
 #: modal subspace (:meth:`FullLinearModel.reduced`) rather than deleted.
 NEUTRAL_COORDINATES: tuple[str, ...] = ("pelvis_x", "pelvis_y", "pelvis_rz_W")
+# Input steps are h times these [N m, rad, rad/s, N].  The pushes' 1e-2 N: at 1e-4 N (a scale of
+# 100) the rigid variant's contact solve returns the same iterate, so its push columns came out
+# wrong (push_y all zero); from 1e-3 to 1e-1 N they agree to every printed digit, as do the
+# series-elastic robot's at 1e-4 and 1e-2 N (measured).
 _INPUT_SCALE = {"tau_x": 100.0, "tau_y": 100.0, "board_pitch": 1.0, "board_pitch_rate": 1.0,
-                "push_x": 100.0, "push_y": 100.0}
+                "push_x": 1e4, "push_y": 1e4}
 
 
 # ---- set-up ----------------------------------------------------------------------------------
@@ -1178,9 +1182,9 @@ class FullMargins:
     margin as the smallest destabilising phase *lag*.
 
     python-control reports a crossover's phase margin as ``arg L + 180`` wrapped to
-    [-180, 180); a crossover whose phase is between 0 and 180 deg (the loop's phase leads
-    there) then has a negative margin although a phase *lead* of that size, not a lag, would
-    reach -1.  ``phase_margin_lag_deg`` = ``min_k (pm_k mod 360)`` over all gain crossovers is
+    [-180, 180); a crossover where ``arg L`` is between 0 and 180 deg then has a negative
+    margin: -1 lies that far in the lead direction, so a phase *lead* of that size, not a lag,
+    would reach it.  ``phase_margin_lag_deg`` = ``min_k (pm_k mod 360)`` over all gain crossovers is
     the lag a delay would have to add (what the delay margin divides by the frequency).
     The disk margins in ``margins`` (python-control's ``disk_margins``) bound lead and lag alike.
 
@@ -1242,12 +1246,14 @@ def loop_margins(L: control.StateSpace, *, omega=None,
     omega = margin_omega(L.dt) if omega is None else np.asarray(omega)
     H = frequency_response(L, omega)[:, 0, 0]
     F = control.frd(H, omega, smooth=True)
-    gm, pm, sm, wpc, wgc, _wms = control.stability_margins(F)
-    _gms, pms, _sms, _wpcs, wgcs, _w = control.stability_margins(F, returnall=True)
+    _gm, pm, sm, _wpc, wgc, _wms = control.stability_margins(F)
+    gms, pms, _sms, wpcs, wgcs, _w = control.stability_margins(F, returnall=True)
     rho = mg.max_abs_eig(L) if max_abs_eig is None else float(max_abs_eig)
     stable = rho < 1.0
-    gm = float(gm)
-    gain_margin_db = 20.0 * math.log10(gm) if gm > 0 and math.isfinite(gm) else math.inf
+    # The grid cannot show the crossings at z = +-1 (the static one is this loop's, gravity
+    # making the DC gain negative): mg.closest_gain_margin adds them from L itself.
+    gm, wpc = mg.closest_gain_margin(gms, wpcs, L)
+    gain_margin_db = 20.0 * math.log10(gm) if math.isfinite(gm) else math.inf
     delay_s, w_delay, lag = math.inf, math.nan, math.inf
     pms, wgcs = np.atleast_1d(pms), np.atleast_1d(wgcs)
     for pm_k, w_k in zip(pms, wgcs, strict=True):
@@ -1259,9 +1265,10 @@ def loop_margins(L: control.StateSpace, *, omega=None,
             delay_s, w_delay = math.radians(lag_k) / float(w_k), float(w_k)
     if not stable:
         delay_s = 0.0
-    dm, dgm, dpm = mg.disk_margins(L, omega=omega, stable=stable)
+    dm, dgm, dpm = mg.disk_margins(L, omega=omega, stable=stable, response=H)
     n_enc = int(control.nyquist_response(L, omega=omega, warn_encirclements=False).count)
-    n_ol = int(np.sum(np.abs(np.linalg.eigvals(L.A)) > 1.0))
+    # Poles on the unit circle (e.g. an undamped mode at 1 + 2e-16) are not outside it.
+    n_ol = int(np.sum(np.abs(np.linalg.eigvals(L.A)) > 1.0 + 1e-9))
     margins = mg.Margins(
         gain_margin_db=gain_margin_db,
         phase_margin_deg=float(pm) if math.isfinite(float(pm)) else math.inf,
@@ -1619,8 +1626,13 @@ def push_response(result: FullRobotLinearization, axis: str = "sagittal", *,
     errors = {name: {"omega_error": abs(fit_sim["omega_n"] / p["omega_n"] - 1.0),
                      "zeta_error": abs(fit_sim["zeta"] / p["zeta"] - 1.0)}
               for name, p in predicted.items()}
+    # The peak too: a frequency and a damping ratio can be fitted to a wrong-sized (even a
+    # zero) linear response.
+    peak_sim = float(np.abs(theta[sel] - theta0).max())
+    peak_lin = float(np.abs(y_lin[sel_lin]).max())
     errors["linear_model"] = {"omega_error": abs(fit_sim["omega_n"] / fit_lin["omega_n"] - 1.0),
-                              "zeta_error": abs(fit_sim["zeta"] / fit_lin["zeta"] - 1.0)}
+                              "zeta_error": abs(fit_sim["zeta"] / fit_lin["zeta"] - 1.0),
+                              "peak_error": abs(peak_lin / peak_sim - 1.0)}
     return {
         "axis": axis, "force_n": force, "duration_s": duration, "impulse_n_s": force * duration,
         "K_d": K_d, "B_d": B_d, "compliant": params.compliant,
