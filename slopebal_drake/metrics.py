@@ -92,11 +92,15 @@ def slope_metrics(log: dict, t_start: float) -> dict:
 
 def surfboard_metrics(log: dict, t_start: float, *, max_tilt_deg: float = 20.0,
                       tray_half_size: float = 0.07) -> dict:
-    """Experiment III's numbers over ``t >= t_start``.
+    """Experiment III's numbers over ``t >= t_start`` (the surfboard motion after its ramp-in).
 
     ``bottle_upright`` is True when the bottle never tilted past ``max_tilt_deg`` and its centre
     never left the tray (horizontal distance from the tray centre below ``tray_half_size``) over
-    the whole run.
+    the whole run.  ``bottle_max_tilt_deg`` and ``bottle_max_offset_m`` [deg, m] are the largest
+    tilt from the vertical and distance from the tray centre over the window, the response to the
+    surfboard; ``bottle_max_tilt_whole_run_deg`` includes the start, where the bottle rocks on
+    its tray while the robot settles from its rest pose into the closed loop's (2.8 deg at
+    0.3 s in ``experiment_III``, on the level board).
     """
     t = log["t"]
     w = _window(t, t_start)
@@ -104,8 +108,9 @@ def surfboard_metrics(log: dict, t_start: float, *, max_tilt_deg: float = 20.0,
     offset = log["bottle_offset"][0]
     return {
         "bottle_upright": bool(np.max(tilt) < max_tilt_deg and np.max(offset) < tray_half_size),
-        "bottle_max_tilt_deg": float(np.max(tilt)),
-        "bottle_max_offset_m": float(np.max(offset)),
+        "bottle_max_tilt_deg": float(np.max(tilt[w])),
+        "bottle_max_offset_m": float(np.max(offset[w])),
+        "bottle_max_tilt_whole_run_deg": float(np.max(tilt)),
         "waist_roll_range_deg": value_range(log["pelvis_rpy"][0][w] * DEG),
         "waist_pitch_range_deg": value_range(log["pelvis_rpy"][1][w] * DEG),
         "alpha_rms_error_deg": [

@@ -1,6 +1,7 @@
-"""Experiment I's recovery metrics on synthetic logs whose answers follow from their definitions
-(``slopebal_drake.metrics``): the recovery band is 1 deg around the pitch before the impact, and
-the settled offset is the last 0.2 s's mean minus that pitch."""
+"""Experiment I's recovery metrics and Experiment III's bottle metrics on synthetic logs whose
+answers follow from their definitions (``slopebal_drake.metrics``): the recovery band is 1 deg
+around the pitch before the impact, the settled offset is the last 0.2 s's mean minus that
+pitch, and the bottle's maxima are the window's while ``bottle_upright`` is the whole run's."""
 
 from __future__ import annotations
 
@@ -64,3 +65,26 @@ def test_a_log_that_ends_before_the_impact_has_no_recovery():
     m = mt.impact_metrics(_log(pitch[early], t[early]), T_IMPACT, fell=False)
     assert m["reached_impact"] is False
     assert m["recovery_time_s"] is None and m["final_waist_pitch_offset_deg"] is None
+
+
+def _surfboard_log(tilt_deg: np.ndarray, offset_m: np.ndarray, t: np.ndarray) -> dict:
+    n = t.size
+    return {"t": t, "bottle_tilt": np.radians(tilt_deg)[None, :],
+            "bottle_offset": offset_m[None, :], "pelvis_rpy": np.zeros((3, n)),
+            "alpha_filter": np.zeros((2, n)), "board_angles": np.zeros((2, n))}
+
+
+def test_bottle_tilt_is_the_windows_and_upright_is_the_whole_runs():
+    # A 3 deg rock at 0.3 s (before the window at 2.4 s), 2 deg at 5 s inside it, and a 4 cm
+    # slide at 0.5 s: the window's maxima are 2 deg and 1 cm, the whole run's tilt 3 deg;
+    # a 25 deg tilt before the window still makes the bottle not upright.
+    t = np.arange(0.0, 8.0, 0.005)
+    tilt = np.where(np.abs(t - 0.3) < 0.01, 3.0, np.where(np.abs(t - 5.0) < 0.01, 2.0, 0.5))
+    offset = np.where(np.abs(t - 0.5) < 0.01, 0.04, 0.01)
+    m = mt.surfboard_metrics(_surfboard_log(tilt, offset, t), 2.4)
+    assert m["bottle_max_tilt_deg"] == pytest.approx(2.0)
+    assert m["bottle_max_offset_m"] == pytest.approx(0.01)
+    assert m["bottle_max_tilt_whole_run_deg"] == pytest.approx(3.0)
+    assert m["bottle_upright"] is True
+    tipped = np.where(np.abs(t - 0.3) < 0.01, 25.0, tilt)
+    assert mt.surfboard_metrics(_surfboard_log(tipped, offset, t), 2.4)["bottle_upright"] is False
