@@ -25,10 +25,28 @@ def _shade_gate(ax, log):
                     color="0.85", step="mid", label="estimate held (gate closed)")
 
 
+#: The F/T COP is drawn only while the feet carry at least this fraction of the vertical force
+#: they carry most of the run (its upper quartile; the first sample reads 0, before the plant's
+#: first step): with the feet unloaded (a fall) ``x_cop = -tau_y / f_z`` runs off to metres and
+#: would squash the trace.
+COP_MIN_LOAD_FRACTION = 0.1
+
+
+def _loaded_cop(log) -> np.ndarray:
+    """``p_cop`` (2, N) with NaN where ``f_z`` is below :data:`COP_MIN_LOAD_FRACTION` of its
+    upper quartile (no ``f_z`` channel: unchanged)."""
+    cop = np.array(log["p_cop"], dtype=float)
+    if "f_z" in log and np.size(log["f_z"]):
+        f_z = np.asarray(log["f_z"])[0]
+        cop[:, f_z < COP_MIN_LOAD_FRACTION * np.percentile(f_z, 75)] = np.nan
+    return cop
+
+
 def fig8_impact(logs_by_mode: dict, region=_REGION, t_impact: float | None = None):
     """Paper Fig. 8: foot vs estimated inclination and the COP, one column per estimator mode;
     with the ``bob_push`` channel a third row: the impulse the bob has given the robot and the
-    force it pushes with (the strike, then its lean on the torso)."""
+    force it pushes with (the strike, then its lean on the torso).  The COP is drawn only while
+    the feet are loaded (:data:`COP_MIN_LOAD_FRACTION`)."""
     modes = list(logs_by_mode)
     rows = 3 if all("bob_push" in log for log in logs_by_mode.values()) else 2
     fig, axes = plt.subplots(rows, len(modes), figsize=(6 * len(modes), 3.25 * rows),
@@ -45,11 +63,13 @@ def fig8_impact(logs_by_mode: dict, region=_REGION, t_impact: float | None = Non
         ax.set_title(f"{mode}")
         ax.legend(loc="best", fontsize=8)
         ax = axes[1, col]
-        ax.plot(t, log["p_cop"][0], label=r"$x_{cop}$ (F/T)")
-        ax.plot(t, log["p_cop"][1], label=r"$y_{cop}$ (F/T)")
-        for bound in region[:2]:
-            ax.axhline(bound, color="C0", lw=0.8, ls=":")
-        ax.axhline(-0.06, color="k", lw=0.8)
+        cop = _loaded_cop(log)
+        ax.plot(t, cop[0], label=r"$x_{cop}$ (F/T)")
+        ax.plot(t, cop[1], label=r"$y_{cop}$ (F/T)")
+        for i, bound in enumerate(region[:2]):
+            ax.axhline(bound, color="C0", lw=0.8, ls=":",
+                       label="firm region, x" if i == 0 else None)
+        ax.axhline(-0.06, color="k", lw=0.8, label="support polygon, x")
         ax.axhline(0.13, color="k", lw=0.8)
         ax.set_ylabel("COP in B [m]")
         ax.legend(loc="best", fontsize=8)
@@ -66,18 +86,26 @@ def fig8_impact(logs_by_mode: dict, region=_REGION, t_impact: float | None = Non
             ax.legend(lines, [line.get_label() for line in lines], loc="upper left", fontsize=8)
         axes[-1, col].set_xlabel("time [s]")
         if t_impact is not None:
-            for a in axes[:, col]:
-                a.axvline(t_impact, color="r", lw=0.8, ls="--")
+            for row, a in enumerate(axes[:, col]):
+                a.axvline(t_impact, color="r", lw=0.8, ls="--",
+                          label="strike" if row == 0 else None)
+            axes[0, col].legend(loc="best", fontsize=8)
     fig.suptitle("Experiment I: foot/estimated inclination and COP (cf. paper Fig. 8)")
     fig.tight_layout()
     return fig
 
 
-def fig10_inclination(log: dict, t_start: float | None = None):
-    """Paper Fig. 10: the filtered estimate of the sagittal inclination and its rate."""
+def fig10_inclination(log: dict, t_start: float | None = None, name: str = "Experiment II"):
+    """Paper Fig. 10: the filtered estimate of the sagittal inclination and its rate.
+
+    ``t_start``: the metrics window's start, drawn as a dashed line if the log reaches it;
+    ``name``: the run named in the title."""
     t = log["t"]
     fig, axes = plt.subplots(2, 1, figsize=(8, 5.5), sharex=True)
     ax = axes[0]
+    if "gate" in log:  # where the estimate was held: the rate's chatter when the gate toggles
+        for a in axes:
+            _shade_gate(a, log)
     ax.plot(t, log["board_angles"][1] * DEG, "k:", label="true board pitch")
     ax.plot(t, log["alpha_filter"][1] * DEG, label=r"$\alpha_y^{filter}$")
     ax.set_ylabel("inclination [deg]")
@@ -87,10 +115,12 @@ def fig10_inclination(log: dict, t_start: float | None = None):
     ax.set_ylabel("rate [deg/s]")
     ax.set_xlabel("time [s]")
     ax.legend(loc="best", fontsize=8)
-    if t_start is not None:
-        for a in axes:
-            a.axvline(t_start, color="0.5", lw=0.8, ls="--")
-    fig.suptitle("Experiment II: estimated inclination and its rate (cf. paper Fig. 10)")
+    if t_start is not None and t.size and t_start <= t[-1]:
+        for i, a in enumerate(axes):
+            a.axvline(t_start, color="0.5", lw=0.8, ls="--",
+                      label="metrics from here (after the ramp-in)" if i == 0 else None)
+        axes[0].legend(loc="best", fontsize=8)
+    fig.suptitle(f"{name}: estimated inclination and its rate (cf. paper Fig. 10)")
     fig.tight_layout()
     return fig
 

@@ -1,0 +1,47 @@
+"""The figures (``slopebal_drake.plotting``) on synthetic logs: what they draw follows from the
+logs by the rules their docstrings state."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from slopebal_drake import plotting
+
+
+def _impact_log(n: int = 400) -> dict:
+    t = np.linspace(0.0, 2.0, n)
+    f_z = np.full(n, 300.0)
+    f_z[0] = 0.0  # the sampled F/T port before the plant's first step
+    f_z[-40:] = -14.0  # the feet unloaded: a fall
+    cop = np.vstack([0.01 * np.sin(t), np.zeros(n)])
+    cop[0, -40:] = -1.16  # -tau_y / f_z with f_z near zero
+    return {"t": t, "f_z": f_z[None, :], "p_cop": cop, "gate": np.ones((1, n)),
+            "alpha_foot": np.zeros((2, n)), "alpha_est": np.zeros((2, n)),
+            "board_angles": np.zeros((2, n))}
+
+
+def test_fig8_draws_the_cop_only_while_the_feet_are_loaded():
+    log = _impact_log()
+    fig = plotting.fig8_impact({"always_update": log}, t_impact=1.0)
+    ax = fig.axes[1]
+    x_line = next(line for line in ax.get_lines() if line.get_label() == r"$x_{cop}$ (F/T)")
+    y = np.asarray(x_line.get_ydata(), float)
+    loaded = log["f_z"][0] >= 0.1 * 300.0
+    assert np.all(np.isnan(y[~loaded])) and np.allclose(y[loaded], log["p_cop"][0][loaded])
+    assert ax.get_ylim()[0] > -0.2  # the axis is the polygon's scale, not the fall's metres
+    labels = {text.get_text() for text in ax.get_legend().get_texts()}
+    assert {"firm region, x", "support polygon, x"} <= labels
+    assert "strike" in {text.get_text() for text in fig.axes[0].get_legend().get_texts()}
+
+
+def test_fig10_shades_where_the_gate_held_the_estimate_and_marks_the_window():
+    n = 200
+    t = np.linspace(0.0, 4.0, n)
+    gate = np.ones(n)
+    gate[(t > 2.0) & (t < 2.2)] = 0.0
+    log = {"t": t, "gate": gate[None, :], "board_angles": np.zeros((2, n)),
+           "alpha_filter": np.zeros((2, n)), "alpha_filter_dot": np.zeros((2, n))}
+    fig = plotting.fig10_inclination(log, t_start=2.4, name="experiment_II")
+    labels = {text.get_text() for text in fig.axes[0].get_legend().get_texts()}
+    assert {"estimate held (gate closed)", "metrics from here (after the ramp-in)"} <= labels
+    assert fig.get_suptitle().startswith("experiment_II:")
