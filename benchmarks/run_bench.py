@@ -10,4 +10,4 @@ import sys
 from slopebal_drake.cli import main
 
 if __name__ == "__main__":
-    sys.exit(main(["bench", *sys.argv[1:]]))
+    sys.exit(main(sys.argv[1:], command="bench", prog="python benchmarks/run_bench.py"))

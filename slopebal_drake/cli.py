@@ -23,6 +23,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
 import warnings
 from collections.abc import Callable
@@ -30,6 +31,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 EXIT_USAGE = 2
+EXIT_INTERRUPTED = 130  # Ctrl-C (128 + SIGINT), as a shell reports it
 
 
 class UsageError(Exception):
@@ -53,7 +55,7 @@ def positive_float(text: str) -> float:
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
     if not (value > 0.0 and math.isfinite(value)):
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
+        raise argparse.ArgumentTypeError(f"expected a finite positive number, got {text!r}")
     return value
 
 
@@ -318,7 +320,7 @@ def _main_run(args: argparse.Namespace, rest: list[str]) -> int:
     _check_writable(out)
     try:
         metrics = exp.run(exp_args)
-    except UsageError:  # refused before anything was written: leave no empty folder behind
+    except (UsageError, KeyboardInterrupt):  # refused, or Ctrl-C: leave no empty folder behind
         _remove_if_empty(out, created)
         raise
     if exp.name in EXPERIMENTS:  # the demos print their metrics; scenarios print a table
@@ -348,6 +350,10 @@ REPRODUCE = ("experiment_I", "experiment_I_slow", "experiment_I_rigid",
              "experiment_I_stiff_springs", "experiment_II", "experiment_III")
 
 
+#: Default of ``reproduce --jobs``: each scenario is one single-threaded simulation.
+DEFAULT_REPRODUCE_JOBS = max(1, min(2, os.cpu_count() or 1))
+
+
 def _configure_reproduce(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", type=out_dir, required=True, metavar="DIR",
                         help="output folder")
@@ -357,39 +363,78 @@ def _configure_reproduce(parser: argparse.ArgumentParser) -> None:
                         help="scale every scenario's duration (1.0)")
     parser.add_argument("--no-html", action="store_true",
                         help="skip the replay.html written for each experiment")
+    parser.add_argument("--jobs", type=int_in_range(1, 16), default=DEFAULT_REPRODUCE_JOBS,
+                        help="scenarios run at once, each in its own process (min(2, CPUs) = "
+                             f"{DEFAULT_REPRODUCE_JOBS}); 1 runs them here, one after another, "
+                             "with a progress bar per run")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def _worker_init() -> None:
+    """A reproduce worker process prints the package's warnings as the CLI does."""
+    warnings.showwarning = _show_warning
+
+
+def _run_reproduce(scenarios: dict, out: Path, args: argparse.Namespace) -> dict:
+    """Run the scenarios into ``out/<name>``; returns their ``metrics.json`` contents by name,
+    in the order given.  With ``args.jobs > 1`` they run in that many spawned processes (each
+    run is deterministic and independent, so the numbers are the same as one by one)."""
+    from slopebal_drake.experiments import run_scenario
+
+    html = not args.no_html
+    if args.jobs == 1:
+        return {name: run_scenario(s, out / name, progress=not args.quiet, html=html)
+                for name, s in scenarios.items()}
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    from tqdm.auto import tqdm
+
+    context = multiprocessing.get_context("spawn")  # no forked copy of a running Drake
+    with ProcessPoolExecutor(max_workers=args.jobs, mp_context=context,
+                             initializer=_worker_init) as pool:
+        futures = {name: pool.submit(run_scenario, s, out / name, progress=False, html=html)
+                   for name, s in scenarios.items()}
+        with tqdm(total=len(futures), unit="scenario", disable=args.quiet,
+                  desc=f"reproduce ({args.jobs} processes)") as bar:
+            for future in as_completed(futures.values()):
+                future.result()  # a worker's exception is raised here
+                bar.update()
+        return {name: future.result() for name, future in futures.items()}
 
 
 @command("reproduce", "run the paper's three experiments (six scenarios: " + ", ".join(REPRODUCE)
          + ") into --out, with the paper's numbers",
          _configure_reproduce)
 def _main_reproduce(args: argparse.Namespace, rest: list[str]) -> int:
-    from slopebal_drake.experiments import comparison_rows, format_table, run_scenario, write_json
+    from slopebal_drake.experiments import comparison_rows, format_table, write_json
     from slopebal_drake.scenario import load_scenario
 
     out = Path(args.out)
     _check_writable(out)
-    summary, failed = {}, False
-    for name in REPRODUCE:
+    scenarios = {}
+    for name in REPRODUCE:  # every scenario checked before any runs
         scenario = load_scenario(name)
         scenario.duration_s *= args.duration_scale
         ns = argparse.Namespace(duration=None, contact=args.contact)
-        scenario = _apply_overrides(scenario, ns)
-        metrics = run_scenario(scenario, out / name, progress=not args.quiet,
-                               html=not args.no_html)
+        scenarios[name] = _apply_overrides(scenario, ns)
+    summary, failed = {}, False
+    for name, metrics in _run_reproduce(scenarios, out, args).items():
         rows = comparison_rows(metrics)
         summary[name] = {"rows": rows, "fell": metrics["fell"]}
         failed |= bool(metrics.get("errors"))
-        print(f"\n{name}: {scenario.description}")
+        print(f"\n{name}: {scenarios[name].description}")
         print(format_table(rows))
-    write_json(out / "summary.json", summary)
-    (out / "summary.md").write_text(_markdown_summary(summary))
+    options = {"contact": args.contact or "each scenario's", "duration_scale": args.duration_scale}
+    write_json(out / "summary.json", {"options": options, "experiments": summary})
+    (out / "summary.md").write_text(_markdown_summary(summary, options))
     print(f"\nwrote {out / 'summary.md'}")
     return 1 if failed else 0
 
 
-def _markdown_summary(summary: dict) -> str:
-    lines = []
+def _markdown_summary(summary: dict, options: dict) -> str:
+    lines = [f"`slopebal reproduce`: contact {options['contact']}, durations x "
+             f"{options['duration_scale']:g}", ""]
     for name, entry in summary.items():
         # The README's column order: the paper's number before this run's.
         lines += [f"### {name}", "", "| quantity | paper | this run |", "|---|---|---|"]
@@ -500,7 +545,13 @@ def _configure_sweep(parser: argparse.ArgumentParser) -> None:
 @command("sweep", "run a parameter study (Dask) into --out: one file per run, CSV tables, "
          "figures", _configure_sweep)
 def _main_sweep(args: argparse.Namespace, rest: list[str]) -> int:
-    from slopebal_drake.sweep import SchedulerError, StudyError, load_study, run_study
+    from slopebal_drake.sweep import (
+        SchedulerError,
+        StudyError,
+        load_study,
+        run_study,
+        stale_runs,
+    )
 
     try:
         spec = load_study(args.spec)
@@ -521,6 +572,11 @@ def _main_sweep(args: argparse.Namespace, rest: list[str]) -> int:
         raise UsageError(f"argument --scheduler: {e}") from None
     print(f"{spec.name}: {len(outcome.ran)} run now ({len(outcome.failed)} failed), "
           f"{len(outcome.skipped)} already done, {outcome.wall_s:.1f} s")
+    stale = stale_runs(spec, out)
+    if stale:
+        print(f"{len(stale)} recorded run(s) in {out / 'runs'} are not runs of this spec "
+              "(another study, or an earlier version of this one) and are left out of its "
+              "tables")
     for path in outcome.tables:
         if path.suffix == ".csv":
             print(f"wrote {path}")
@@ -539,6 +595,16 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def build_command_parser(name: str, prog: str) -> argparse.ArgumentParser:
+    """The parser of one command on its own, for a script that runs only that command
+    (``benchmarks/run_bench.py``): its usage line and errors name ``prog``."""
+    cmd = COMMANDS[name]
+    parser = _Parser(prog=prog, description=cmd.help, add_help=name != "run")
+    cmd.configure(parser)
+    parser.set_defaults(command=name)
+    return parser
+
+
 def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
     """The package's own warnings as one line on stderr; others as Python prints them."""
     if category.__module__.startswith("slopebal_drake"):
@@ -550,10 +616,15 @@ def _show_warning(message, category, filename, lineno, file=None, line=None) -> 
 _PYTHON_SHOWWARNING = warnings.showwarning
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Entry point of the ``slopebal`` console script; returns the exit status."""
+def main(argv: list[str] | None = None, *, command: str | None = None,
+         prog: str = "slopebal") -> int:
+    """Entry point of the ``slopebal`` console script; returns the exit status.
+
+    With ``command`` (e.g. ``"bench"``), ``argv`` holds that command's options only and the
+    usage line and error messages name ``prog`` instead of ``slopebal COMMAND``.
+    """
     argv = sys.argv[1:] if argv is None else argv
-    parser = build_parser()
+    parser = build_parser() if command is None else build_command_parser(command, prog)
     try:
         args, rest = parser.parse_known_args(argv)
         cmd = COMMANDS[args.command]
@@ -563,11 +634,14 @@ def main(argv: list[str] | None = None) -> int:
             warnings.showwarning = _show_warning
             return cmd.main(args, rest)
     except UsageError as exc:
-        print(f"slopebal: error: {exc}", file=sys.stderr)
+        print(f"{prog}: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
     except BrokenPipeError:  # stdout closed early (e.g. piped into head): not an error
         sys.stderr.close()
         return 0
+    except KeyboardInterrupt:  # Ctrl-C: one line, the shell's status for SIGINT
+        print(f"\n{prog}: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
 
 
 if __name__ == "__main__":  # pragma: no cover

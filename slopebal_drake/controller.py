@@ -287,6 +287,12 @@ def build_controller(params: ControllerParams, actuated_joint_names: list[str],
                       foot_estimator)
 
 
+def _first_line(e: Exception) -> str:
+    """The first non-empty line of an exception's message (pybind11's are several lines)."""
+    lines = [line.strip() for line in str(e).splitlines() if line.strip()]
+    return lines[0] if lines else ""
+
+
 def _check_replacements(replace: Mapping, n_actuated: int) -> dict[str, System]:
     """The replacement systems by block name, checked against :data:`REPLACEABLE`."""
     out = {}
@@ -294,7 +300,17 @@ def _check_replacements(replace: Mapping, n_actuated: int) -> dict[str, System]:
         if name not in REPLACEABLE:
             raise ReplacementError(f"replace: {name!r} is not a replaceable controller block "
                                    f"(allowed: {', '.join(REPLACEABLE)})")
-        system = given if isinstance(given, System) else given()
+        if isinstance(given, System):
+            system = given
+        else:
+            try:
+                system = given()
+            except Exception as e:  # the user's factory: whatever it raises, named in one line
+                raise ReplacementError(
+                    f"replace[{name!r}]: calling {getattr(given, '__name__', given)!r} with no "
+                    f"arguments failed ({type(e).__name__}: {_first_line(e)}); give a System "
+                    "class or a callable that takes no arguments and returns a System"
+                ) from None
         if not isinstance(system, System):
             raise ReplacementError(f"replace[{name!r}] must be a Drake System or a callable "
                                    f"returning one (got {type(system).__name__})")

@@ -20,6 +20,7 @@ import os
 import platform
 import subprocess
 import tempfile
+import warnings
 from collections.abc import Callable, Mapping
 from pathlib import Path
 
@@ -130,6 +131,8 @@ def _mode_metrics(kind: str, s: Scenario, result: RunResult, loop) -> dict:
         out = mt.slope_metrics(logs, t0)
     elif kind == "surfboard":
         out = mt.surfboard_metrics(logs, t0, tray_half_size=loop.bottle.tray_half_size)
+    if kind in ("slope", "surfboard") and "metrics_window_start_s" not in out:
+        out["metrics_window_s"] = [t0, float(logs["t"][-1])]  # [s], up to the end or the fall
     out["ik_failures"] = int(logs["ik_failures"][0][-1])
     out.update(faults.fault_metrics(logs))
     return out
@@ -234,7 +237,7 @@ def comparison_rows(data: dict) -> list[tuple[str, str, str]]:
         rows += [
             ("fell", str(data["fell"]), "False"),
             ("bottle upright", "-" if upright is None else str(upright), "True"),
-            ("bottle max tilt", num(data, "bottle_max_tilt_deg", "deg"), "-"),
+            ("bottle max tilt (in the window)", num(data, "bottle_max_tilt_deg", "deg"), "-"),
             ("waist roll range", rng(data.get("waist_roll_range_deg"), "deg", ".2f"), "level"),
             ("waist pitch range", rng(data.get("waist_pitch_range_deg"), "deg", ".2f"),
              "level"),
@@ -244,6 +247,16 @@ def comparison_rows(data: dict) -> list[tuple[str, str, str]]:
     window = data.get("metrics_window_start_s")
     if window is not None:
         rows.append(("metrics", f"none: the run ended before the window ({window:g} s on)", "-"))
+    span = data.get("metrics_window_s")
+    if span is not None:  # a short run's numbers cover less of the motion than the paper's
+        rows.append(("metrics over", f"{span[0]:g}-{span[1]:.3f} s ({span[1] - span[0]:.3f} s "
+                     "logged)", "after the ramp-in"))
+    for mode, d in (data["variants"].items() if kind == "impact" else [(None, data)]):
+        held = [f"{block} {r['ticks']} ticks from {r['first_time_s']:.2f} s"
+                for block, r in d.get("faults", {}).items() if r.get("ticks")]
+        if held:  # blocks that held their outputs on a non-finite input, or failed IK solves
+            label = "faults (held ticks)" if mode is None else f"{mode}: faults (held ticks)"
+            rows.append((label, "; ".join(held), "-"))
     rows.append(("real-time factor", f"{data['realtime_factor']:.2f}", "-"))
     return rows
 
@@ -260,6 +273,34 @@ def format_table(rows) -> str:
     return "\n".join(out)
 
 
+#: The files a run writes into its folder (``run_scenario``, the stand demo): a run first removes
+#: any of these an earlier run left there, so that the folder holds one run's outputs only.
+RUN_OUTPUTS = ("metrics.json", "logs_*.npz", "fig8_impact.png", "fig10_inclination.png",
+               "fig11_cop_attitude.png", "fig12_surfboard.png", "replay.html", "replay_*.html",
+               "stand.png")
+
+
+class StaleOutputsWarning(UserWarning):
+    """A run's folder held outputs of an earlier run; they were removed."""
+
+
+def remove_previous_outputs(out_dir: Path | str) -> list[Path]:
+    """Remove the files named in :data:`RUN_OUTPUTS` from ``out_dir`` (not its subfolders),
+    with one :class:`StaleOutputsWarning` naming them; returns the removed paths.  Other files
+    are left alone."""
+    out_dir = Path(out_dir)
+    if not out_dir.is_dir():
+        return []
+    removed = sorted({f for pattern in RUN_OUTPUTS for f in out_dir.glob(pattern) if f.is_file()})
+    for f in removed:
+        f.unlink()
+    if removed:
+        names = ", ".join(f.name for f in removed)
+        warnings.warn(f"removed {len(removed)} output(s) of an earlier run from {out_dir}: "
+                      f"{names}", StaleOutputsWarning, stacklevel=2)
+    return removed
+
+
 def run_scenario(s: Scenario, out_dir: Path | str, *, progress: bool = True,
                  plots: bool = True, html: bool = False,
                  replace: Mapping[str, Callable[[], System]] | None = None) -> dict:
@@ -270,6 +311,9 @@ def run_scenario(s: Scenario, out_dir: Path | str, *, progress: bool = True,
     blocks for your own systems (``{block name: factory}``, see
     :func:`slopebal_drake.diagram.build_diagram`); ``metrics.json`` then names them under
     ``replaced_blocks`` (with an estimator replaced, the estimator mode only labels the run).
+
+    Outputs an earlier run left in ``out_dir`` (:data:`RUN_OUTPUTS`) are removed first, with a
+    :class:`StaleOutputsWarning`: the folder then holds this run's only.
 
     Returns:
         The ``metrics.json`` content.
@@ -282,6 +326,8 @@ def run_scenario(s: Scenario, out_dir: Path | str, *, progress: bool = True,
     results, per_mode, loops = {}, {}, {}
     for mode in modes:
         loop = build_diagram(s, estimator_mode=mode, replay=html, replace=replace)
+        if mode == modes[0]:  # after the first build: a refused replacement removes nothing
+            remove_previous_outputs(out_dir)
         result = simulate(loop, s.duration_s, progress=progress, label=f"{s.name} [{mode}]")
         if html:
             name = "replay.html" if mode == modes[0] else f"replay_{mode}.html"
@@ -315,7 +361,7 @@ def make_plots(kind: str, logs_by_mode: dict, s: Scenario, out_dir: Path, per_mo
         paths.append(out_dir / "fig8_impact.png")
         plotting.save(fig, paths[-1])
     if kind in ("slope", "surfboard", "stand"):
-        fig = plotting.fig10_inclination(first, t_start=metrics_window_start(s))
+        fig = plotting.fig10_inclination(first, t_start=metrics_window_start(s), name=s.name)
         paths.append(out_dir / "fig10_inclination.png")
         plotting.save(fig, paths[-1])
         fig = plotting.fig11_cop_attitude(first)

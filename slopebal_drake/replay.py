@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import base64
 import json
+import logging
 import math
 import os
 import select
@@ -168,7 +169,15 @@ def add_replay_recorder(
     """
     if not (publish_period > 0.0 and math.isfinite(publish_period)):
         raise ValueError(f"publish_period must be > 0, got {publish_period}")
-    meshcat = Meshcat(MeshcatParams(host="localhost", port=0, show_stats_plot=False))
+    # Meshcat always starts its local server and logs its address at INFO; the replay is only
+    # ever written to a file, so that line would be noise (one per run in `reproduce`).
+    drake_logger = logging.getLogger("drake")
+    level = drake_logger.level
+    drake_logger.setLevel(max(level, logging.WARNING))
+    try:
+        meshcat = Meshcat(MeshcatParams(host="localhost", port=0, show_stats_plot=False))
+    finally:
+        drake_logger.setLevel(level)
     if camera is not None:
         meshcat.SetCameraPose(np.asarray(camera, float), np.asarray(target, float))
     params = MeshcatVisualizerParams(role=Role.kIllustration, publish_period=publish_period)

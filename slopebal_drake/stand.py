@@ -209,13 +209,18 @@ def plot_stand(result: StandResult):
 
 
 def run_stand(out_dir, config: StandConfig = StandConfig()) -> dict:
-    """Simulate, then write ``out_dir/metrics.json`` and ``out_dir/stand.png``; return metrics."""
+    """Simulate, then write ``out_dir/metrics.json`` and ``out_dir/stand.png``; return metrics.
+    An earlier run's outputs in ``out_dir`` are removed first
+    (:func:`slopebal_drake.experiments.remove_previous_outputs`)."""
     import matplotlib
 
     matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
 
+    from slopebal_drake.experiments import remove_previous_outputs
+
     out = Path(out_dir)
+    remove_previous_outputs(out)
     out.mkdir(parents=True, exist_ok=True)
     result = simulate_stand(config)
     cfg = asdict(config)

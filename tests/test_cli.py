@@ -103,6 +103,46 @@ def test_run_with_a_replacement_breaking_the_contract_is_one_line(tmp_path, caps
     assert not (tmp_path / "o").exists()  # refused before a run: no empty folder left
 
 
+@pytest.mark.parametrize("target, expected", [
+    ("pydrake.systems.primitives:Adder", "calling 'Adder' with no arguments failed (TypeError: "),
+    ("{tmp}/factory.py:make", "calling 'make' with no arguments failed (RuntimeError: boom)"),
+], ids=["needs_arguments", "raises"])
+def test_run_with_a_replacement_factory_that_fails_is_one_line(tmp_path, capsys, target,
+                                                               expected):
+    # The factory is the user's code: whatever it raises when called with no arguments is
+    # one line naming the block and the factory, exit 2, no folder left.
+    (tmp_path / "factory.py").write_text("def make():\n    raise RuntimeError('boom')\n")
+    status = cli.main(["run", "experiment_II", "--out", str(tmp_path / "o"), "--duration", "0.3",
+                       "--quiet", "--replace", "estimator=" + target.format(tmp=tmp_path)])
+    captured = capsys.readouterr()
+    assert status == cli.EXIT_USAGE
+    lines = captured.err.splitlines()
+    assert len(lines) == 1 and "Traceback" not in captured.err, captured.err
+    assert lines[0].startswith("slopebal: error: argument --replace: replace['estimator']: ")
+    assert expected in lines[0]
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_second_run_into_a_folder_removes_the_firsts_outputs_only(tmp_path, capsys):
+    # The first run (experiment_I's two modes, with the replay) leaves logs, a replay and
+    # Fig. 8; the second (experiment_II, logic, no replay) must not leave them beside its own.
+    out = tmp_path / "o"
+    assert cli.main(["run", "experiment_I", "--out", str(out), "--duration", "0.05", "--quiet",
+                     "--html"]) == 0
+    first = {p.name for p in out.iterdir()}
+    assert {"logs_always_update.npz", "replay.html", "fig8_impact.png"} <= first, first
+    (out / "notes.txt").write_text("mine")
+    capsys.readouterr()
+    assert cli.main(["run", "experiment_II", "--out", str(out), "--duration", "0.05",
+                     "--quiet"]) == 0
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 1 and err[0].startswith("slopebal: warning: removed "), err
+    left = {p.name for p in out.iterdir()}
+    assert left == {"metrics.json", "logs_logic.npz", "fig10_inclination.png",
+                    "fig11_cop_attitude.png", "notes.txt"}, left
+    assert json.loads((out / "metrics.json").read_text())["scenario"]["name"] == "experiment_II"
+
+
 def test_run_with_eq12_at_unstable_gains_warns_in_one_line_per_axis(tmp_path, capsys):
     """experiment_II_paper_gains runs (it exists to show the instability), and stderr says
     beforehand, one line per axis, that its eq. (12) gains are above damping ratio 1/2."""
@@ -115,3 +155,48 @@ def test_run_with_eq12_at_unstable_gains_warns_in_one_line_per_axis(tmp_path, ca
     for line, axis in zip(lines, ("lateral", "sagittal"), strict=True):
         assert line.startswith(f"slopebal: warning: controller.compliant: true (eq. (12)) with "
                                f"{axis} K_d"), line
+
+
+def test_reproduce_summary_records_its_options_and_the_papers_column_first(tmp_path, capsys):
+    # A scaled or hydroelastic summary must say so: it is not the README's default run.
+    out = tmp_path / "r"
+    assert cli.main(["reproduce", "--out", str(out), "--duration-scale", "0.01", "--contact",
+                     "hydroelastic", "--no-html", "--quiet", "--jobs", "2"]) == 0
+    md = (out / "summary.md").read_text().splitlines()
+    assert md[0] == "`slopebal reproduce`: contact hydroelastic, durations x 0.01", md[0]
+    assert "| quantity | paper | this run |" in md
+    data = json.loads((out / "summary.json").read_text())
+    assert data["options"] == {"contact": "hydroelastic", "duration_scale": 0.01}
+    assert list(data["experiments"]) == list(cli.REPRODUCE)
+    ran = json.loads((out / "experiment_II" / "metrics.json").read_text())
+    assert ran["scenario"]["contact"] == "hydroelastic"
+    assert ran["duration_s"] == pytest.approx(0.01 * 15.0)
+    # The worker process's run gives the numbers this process gives for the same scenario.
+    here = tmp_path / "here"
+    assert cli.main(["run", "experiment_II", "--out", str(here), "--duration", "0.15",
+                     "--contact", "hydroelastic", "--quiet"]) == 0
+    mine = json.loads((here / "metrics.json").read_text())
+    for key in ("realtime_factor", "metadata"):
+        ran.pop(key), mine.pop(key)
+    assert ran == mine
+
+
+def test_run_table_says_what_its_window_covers_and_which_blocks_held(tmp_path, capsys):
+    # A 2.8 s Experiment II has 0.4 s of metrics after the 2.4 s ramp-in, and a NaN on the
+    # encoders from 2.6 s makes the blocks hold: both must be in the printed table.
+    from slopebal_drake.scenario import SCENARIO_DIR
+
+    text = (SCENARIO_DIR / "experiment_II.yaml").read_text()
+    path = tmp_path / "short_faulty.yaml"
+    path.write_text(text + "\nfaults: [{signal: q, kind: nan, start_s: 2.6, duration_s: 0.05}]\n")
+    assert cli.main(["run", str(path), "--out", str(tmp_path / "o"), "--duration", "2.8",
+                     "--quiet"]) == 0
+    out = capsys.readouterr().out
+    window = next(line for line in out.splitlines() if line.startswith("metrics over"))
+    data = json.loads((tmp_path / "o" / "metrics.json").read_text())
+    start, end = data["metrics_window_s"]  # the logged samples: the last is within 5 ms of 2.8
+    assert start == pytest.approx(2.4) and 2.795 - 1e-9 <= end <= 2.8 + 1e-9
+    assert f"2.4-{end:.3f} s ({end - 2.4:.3f} s logged)" in window, window
+    faults = next(line for line in out.splitlines() if line.startswith("faults (held ticks)"))
+    held = {b: r for b, r in data["faults"].items() if r["ticks"]}
+    assert held and all(f"{b} {r['ticks']} ticks" in faults for b, r in held.items()), faults

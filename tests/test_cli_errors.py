@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -264,3 +265,32 @@ def test_the_real_process_prints_one_line_and_exits_2(tmp_path, argv):
     assert proc.returncode == 2
     assert proc.stdout == "" and "Traceback" not in proc.stderr
     assert len(proc.stderr.splitlines()) == 1 and proc.stderr.startswith("slopebal: error:")
+
+
+def test_the_bench_script_names_itself_in_its_usage_and_errors(capsys):
+    # benchmarks/run_bench.py runs `slopebal bench` alone: its help and its one-line errors
+    # name the script the user typed, not `slopebal bench`.
+    script = Path(__file__).resolve().parents[1] / "benchmarks" / "run_bench.py"
+    proc = subprocess.run([sys.executable, str(script), "--seconds", "-1", "--out", "unused"],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2 and proc.stdout == ""
+    assert proc.stderr.splitlines() == [
+        "python benchmarks/run_bench.py: error: argument --seconds: expected a finite "
+        "positive number, got '-1'"]
+    with pytest.raises(SystemExit):
+        cli.main(["--help"], command="bench", prog="python benchmarks/run_bench.py")
+    assert capsys.readouterr().out.startswith("usage: python benchmarks/run_bench.py [-h] --out")
+
+
+def test_ctrl_c_is_one_line_exit_130_and_leaves_no_empty_folder(tmp_path, capsys, monkeypatch):
+    from slopebal_drake import experiments
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(experiments, "run_scenario", interrupted)
+    status = cli.main(["run", "flat_balance", "--out", str(tmp_path / "o"), "--quiet"])
+    err = capsys.readouterr().err
+    assert status == cli.EXIT_INTERRUPTED == 130
+    assert "Traceback" not in err and err.strip() == "slopebal: interrupted"
+    assert not (tmp_path / "o").exists()

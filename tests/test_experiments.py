@@ -436,7 +436,8 @@ def test_experiment_I_hydroelastic_pads_logic_survives_where_always_update_falls
     "its initial waist pitch: 3.10 s at 0.48 m/s, 3.18 s at 0.49 m/s; on point contact it "
     "takes 2.58-2.75 s at 0.62-0.66 m/s. The bob then leans on the torso and the robot "
     "settles 0.91 deg behind its initial pitch, so the band leaves 0.09 deg around its rest; "
-    "the 3.18 s is its second sway (1.26 deg at 2.75 s) coming back inside"))
+    "the 3.18 s is its second sway (1.26 deg at 2.75 s) coming back inside; with the bob "
+    "released at 3.0 s, after the closed loop's start-up transient, 3.06 s"))
 def test_experiment_I_hydroelastic_pads_show_the_papers_contrast(hydroelastic_impact_runs):
     """Exp. I on the pads between the variants' limits: the full contrast, recovery within 3 s
     included."""
