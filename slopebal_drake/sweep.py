@@ -804,6 +804,15 @@ def _window_start(s: Scenario, kind: str) -> float:
     return s.impact.release_time_s if kind == "impact" else metrics_window_start(s)
 
 
+def _simulated_s(data: dict, t: np.ndarray) -> float:
+    """The run's simulated time [s] from ``metrics.json`` (one mode per study run); the last
+    log sample's time for a record without it."""
+    sim = data.get("simulated_s")
+    if isinstance(sim, dict) and len(sim) == 1:
+        return float(next(iter(sim.values())))
+    return float(t[-1]) if t.size else 0.0
+
+
 def study_metrics(s: Scenario, kind: str, data: dict, logs: dict) -> dict:
     """The numbers a study tabulates, from a run's ``metrics.json`` content and logs.
 
@@ -827,7 +836,8 @@ def study_metrics(s: Scenario, kind: str, data: dict, logs: dict) -> dict:
         "fell": bool(data["fell"]),
         "fall_time_s": data.get("fall_time_s"),
         "solver_error": next(iter(errors.values()), None),
-        "simulated_s": float(t[-1]) if t.size else 0.0,
+        # The simulator's end time (to the end, or the fall), not the last log sample's.
+        "simulated_s": _simulated_s(data, t),
         "realtime_factor": data.get("realtime_factor"),
     }
     if t.size:
@@ -1261,12 +1271,38 @@ def _write_csv(path: Path, rows: list[dict]) -> Path:
     return path
 
 
+def belongs_to(spec: StudySpec, rec: dict, static_ids: set[str] | None = None) -> bool:
+    """True if the recorded run ``rec`` is a run of ``spec`` as it is now: its id is one of the
+    spec's grid or Monte Carlo runs, or the id a bisection of the spec gives at the recorded
+    value.  A record left in the folder by an earlier version of the spec (another duration,
+    grid, base or setting: another id) is not.  ``static_ids``: the ids of
+    ``expand_study(spec)``, if already computed."""
+    if rec.get("study") != spec.name or rec.get("mode") not in spec.estimator_modes:
+        return False
+    if static_ids is None:
+        static_ids = {r.run_id for r in expand_study(spec)}
+    run_id = rec.get("run_id")
+    if run_id in static_ids:
+        return True
+    for b in spec.bisection:
+        value = rec.get("params", {}).get(b.parameter)
+        if rec.get("group") == b.name and isinstance(value, (int, float)):
+            return bisection_run(spec, b, rec["mode"], float(value)).run_id == run_id
+    return False
+
+
 def study_rows(spec: StudySpec, out_dir: Path | str) -> list[dict]:
-    """One flat row per recorded run of ``spec`` (the content of ``runs.csv``)."""
+    """One flat row per recorded run of ``spec`` (the content of ``runs.csv``).
+
+    Only runs of the spec as it is now count (:func:`belongs_to`): re-running a changed spec
+    into the same folder keeps the old results on disk (running the old spec again resumes
+    them) but leaves them out of the tables; :func:`stale_runs` counts them.
+    """
     results = load_results(out_dir)
+    static_ids = {r.run_id for r in expand_study(spec)}
     rows = []
     for rec in results.values():
-        if rec.get("study") != spec.name:
+        if not belongs_to(spec, rec, static_ids):
             continue
         row = {"run_id": rec["run_id"], "group": rec["group"], "mode": rec["mode"],
                **rec.get("params", {}), "status": rec["status"]}
@@ -1278,6 +1314,14 @@ def study_rows(spec: StudySpec, out_dir: Path | str) -> list[dict]:
     rows.sort(key=lambda r: (r["group"], spec.estimator_modes.index(r["mode"])
                              if r["mode"] in spec.estimator_modes else 99, r["run_id"]))
     return rows
+
+
+def stale_runs(spec: StudySpec, out_dir: Path | str) -> list[str]:
+    """Ids of the recorded runs in ``out_dir/runs`` that are not runs of ``spec`` as it is now
+    (another study, or an earlier version of this one): left out of its tables."""
+    static_ids = {r.run_id for r in expand_study(spec)}
+    return [run_id for run_id, rec in load_results(out_dir).items()
+            if not belongs_to(spec, rec, static_ids)]
 
 
 def summarise_study(spec: StudySpec, out_dir: Path | str) -> list[Path]:

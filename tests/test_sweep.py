@@ -3,6 +3,7 @@ tolerance and resumption (with injected run functions), and the shipped _ci spec
 with two workers."""
 
 import csv
+import dataclasses
 import json
 import math
 import os
@@ -474,6 +475,41 @@ def test_failures_are_recorded_and_rerun_completes_only_the_missing(tmp_path, wo
     assert sorted(_results(out)) == [1, 2, 3, 4, 5, 6]
 
 
+
+def test_a_changed_spec_rerun_into_the_same_folder_tables_only_its_own_runs(tmp_path,
+                                                                              worker_env):
+    # The first spec's results stay on disk (running it again resumes them) but a changed
+    # spec (here its duration, so every run id changes) must not count them in its tables.
+    first = sweep.study_from_yaml_text(FAULTY_SPEC.replace("[1, 2, 3, 4, 5, 6]", "[1, 4]"))
+    changed = sweep.study_from_yaml_text(
+        FAULTY_SPEC.replace("[1, 2, 3, 4, 5, 6]", "[1, 4]") + "duration_s: 0.5\n")
+    out = tmp_path / "out"
+    sweep.run_study(first, out, workers=1, run_fn=fake_run, progress=False)
+    old_ids = set(sweep.load_results(out))
+    again = sweep.run_study(changed, out, workers=1, run_fn=fake_run, progress=False)
+    assert len(again.ran) == 2 and not again.skipped and not set(again.ran) & old_ids
+    rows = list(csv.DictReader(open(out / "runs.csv")))
+    assert sorted(r["run_id"] for r in rows) == sorted(again.ran)
+    summary = list(csv.DictReader(open(out / "g_summary.csv")))
+    assert [int(r["runs"]) for r in summary] == [2]
+    assert sorted(sweep.stale_runs(changed, out)) == sorted(old_ids)
+    assert len(sweep.load_results(out)) == 4  # nothing deleted
+    resumed = sweep.run_study(first, out, workers=1, run_fn=fake_run, progress=False)
+    assert not resumed.ran and sorted(resumed.skipped) == sorted(old_ids)
+
+
+def test_a_bisection_run_belongs_to_its_spec_at_any_value_and_not_to_a_changed_one():
+    spec = sweep.load_study("impact_threshold_ci")
+    b = spec.bisection[0]
+    run = sweep.bisection_run(spec, b, "logic", 0.8125)  # a midpoint, not a bracket end
+    rec = {"run_id": run.run_id, "study": spec.name, "group": b.name, "mode": "logic",
+           "params": dict(run.params)}
+    assert sweep.belongs_to(spec, rec)
+    assert not sweep.belongs_to(spec, {**rec, "mode": "imu_pi"})  # a mode it does not run
+    longer = dataclasses.replace(spec, duration_s=9.0)
+    assert not sweep.belongs_to(longer, rec)
+
+
 def sleep_run(run):
     """A stand-in for a simulation that takes 1 s of one core's time, whatever the worker.
 
@@ -574,6 +610,10 @@ def test_envelope_ci_end_to_end(tmp_path, capsys):
     lo, hi = rec["metrics"]["cop_x_range_m"]
     assert cop_x.size > 0 and lo - 1e-5 <= cop_x.min() <= cop_x.max() <= hi + 1e-5
     assert hi - lo > 1e-3  # the board moved the COP
+    # A run that stood simulated the spec's whole duration (1 s), not to its last log sample.
+    assert not rec["metrics"]["fell"]
+    assert rec["metrics"]["simulated_s"] == pytest.approx(sweep.load_study("envelope_ci")
+                                                          .duration_s, abs=1e-9)
     # Running the same command again runs nothing.
     capsys.readouterr()
     assert cli_main(["sweep", "envelope_ci", "--out", str(out), "--workers", "2",
