@@ -145,7 +145,9 @@ class FaultScenario:
 class ControllerScenario:
     """The controller's parameters (defaults are the paper's, Section III)."""
 
-    estimator_mode: str = "logic"  # "logic" | "always_update" | "none" (flat assumption)
+    # "logic" | "always_update" | "none" (flat assumption) | "imu_pi" | "cop_integral"
+    # (the two baselines); ESTIMATOR_MODES
+    estimator_mode: str = "logic"
     K_d: list[float] = field(default_factory=lambda: [225.0, 110.0])  # [x, y] [N m/rad]
     B_d: list[float] = field(default_factory=lambda: [135.0, 50.0])  # [x, y] [N m s/rad]
     K_s: list[float] | None = None  # [x, y] [N m/rad]; None = identified value of the variant

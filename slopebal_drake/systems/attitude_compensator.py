@@ -35,8 +35,8 @@ class CompensatorParams:
 
     ``tilt_model`` defaults to the paper's formula; ``T`` is this project's choice.  Checked on
     construction (``ValueError`` naming the field): ``tilt_model`` in :data:`TILT_MODELS`,
-    ``T > 0``.  Note: :func:`slopebal_drake.controller.build_controller` builds the compensator
-    with these defaults (``ControllerParams`` has no compensator field).
+    ``T > 0``.  :func:`slopebal_drake.controller.build_controller` builds the compensator from
+    ``ControllerParams.compensator``; a scenario sets only ``T`` (its ``controller.period_s``).
     """
 
     tilt_model: str = "paper"  # [-] "paper" (eqs. 23-25, default) | "roll_pitch"; TILT_MODELS

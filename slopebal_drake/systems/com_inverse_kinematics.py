@@ -66,8 +66,8 @@ class ComIkParams:
 
     Source of the defaults: none is in the paper (it defers the COM IK to its reference [14]);
     all are this project's choices, measured on the controller model (see the module and class
-    docstrings).  Note: :func:`slopebal_drake.diagram.controller_params_from_scenario` does not
-    set ``T`` from ``controller.period_s`` (the IK keeps 1 ms).
+    docstrings).  :func:`slopebal_drake.diagram.controller_params_from_scenario` sets ``T``
+    from the scenario's ``controller.period_s``; the other fields keep these defaults.
     """
 
     T: float = 1e-3  # update period [s]; COMAN's 1 kHz loop (not in the paper, paper_notes.md)

@@ -23,7 +23,7 @@ from ._params import as_pair, check_positive, set_frozen
 # at COM height with the joint references fixed, fit of tau_ext + m g l sin q = K_s (theta_d - q));
 # tests/test_identification.py re-identifies them within 10 %. This dict is the only place the
 # defaults live. Gravity-like loading (COM leans commanded through the IK) gives a softer
-# sagittal value, about 390 N m/rad, for the series-elastic robot: see the README.
+# sagittal value, about 390 N m/rad, for the series-elastic robot: see docs/model.md.
 K_S_IDENTIFIED: dict[str, tuple[float, float]] = {
     "series_elastic": (17810.0, 668.3),
     "rigid": (34800.0, 6282.0),
@@ -46,8 +46,10 @@ class AdmittanceParams:
     Defaults are the paper's (Section III) where it gives them (``K_d``, ``B_d``); ``K_s`` is
     identified on the simulated robot (:data:`K_S_IDENTIFIED`), ``m`` and ``l`` come from the
     rigid model (``ROBOT_MASS_DEFAULT``, ``COM_HEIGHT_DEFAULT``), the rest are this project's
-    choices; :func:`slopebal_drake.diagram.controller_params_from_scenario` overrides ``m``,
-    ``l``, ``T``, ``theta_d_init`` and ``tau_init`` for a run.  Every field is checked on
+    choices; :func:`slopebal_drake.diagram.controller_params_from_scenario` sets every field
+    but ``g`` and ``fault_monitor`` for a run: ``K_d``, ``B_d``, ``compliant`` and ``K_s`` (if
+    given) from the scenario's ``controller``, ``m``, ``l``, ``theta_d_init`` and ``tau_init``
+    from the robot's rest pose, ``T`` from ``controller.period_s``.  Every field is checked on
     construction: ``K_d``, ``B_d``, ``K_s``, ``m``, ``l``, ``T``, ``g`` must be finite and > 0
     and ``K_d < K_s`` per axis (the paper's design condition), else ``ValueError`` naming the
     field.  Load from YAML with ``load_params(AdmittanceParams, filename=...)``.
