@@ -91,12 +91,17 @@ from the studies' results when they are present
 
 THRESHOLD_TABLE = """import csv
 
+import slopebal_drake
+
+# The checkout the package runs from (an editable install), wherever the notebook runs.
+REPO = Path(slopebal_drake.__file__).resolve().parents[1]
 for study in ("impact_threshold", "impact_gains", "impact_threshold_hydroelastic",
-              "impact_threshold_caught", "impact_springs", "impact_strike"):
-    for root in (Path("../results/studies"), Path("../docs/studies")):
+              "impact_threshold_caught", "impact_springs", "impact_strike",
+              "impact_threshold_settled"):
+    for root in (REPO / "results" / "studies", REPO / "docs" / "studies"):
         table = root / study / "thresholds.csv"
         if table.is_file():
-            print(f"{study} ({root}):")
+            print(f"{study} ({root.relative_to(REPO)}):")
             for row in csv.DictReader(open(table)):
                 label = row["mode"] if study.startswith("impact_threshold") else (
                     f"{row['bisection']} {row['mode']}")
@@ -107,9 +112,20 @@ for study in ("impact_threshold", "impact_gains", "impact_threshold_hydroelastic
         print(f"no {study} results found")"""
 
 
+CONTROLLER = """**The controller these runs use.** The scenario files run eq. (13) (the paper's
+stiff-robot formula, `controller.compliant: false`) with `K_d = (225, 400)` N m/rad and
+`B_d = (135, 120)` N m s/rad, `[lateral, sagittal]`: not the paper's printed eq. (12) with
+`(225, 110)` and `(135, 50)`, whose discrete law is unstable on this robot and in the reduced
+model of Fig. 3 (notebook 05, the README's "Stability at the paper's gains"). The tables'
+"paper" column holds the paper's numbers, measured on COMAN with its own configuration."""
+
+
 def notebook(title, intro, name, short_duration, extra_cells):
     cells = [
-        new_markdown_cell(f"# {title}\n\n{intro}"),
+        new_markdown_cell(f"# {title}\n\n{intro}\n\n{CONTROLLER}\n\n"
+                          f"With `SLOPEBAL_TEST_MODE=1` (as the test suite sets it) the run is "
+                          f"shortened to {short_duration} s; its numbers are then not the full "
+                          "run's."),
         new_code_cell(PREAMBLE),
         new_code_cell(
             f'scenario = load_scenario("{name}")\n'
@@ -157,7 +173,8 @@ def main():
              new_code_cell(THRESHOLD_TABLE),
              new_code_cell(
                  'low = load_scenario("experiment_I_slow")\n'
-                 "if TEST_MODE:\n    low.duration_s = 2.5\n"
+                 "if TEST_MODE:  # long enough for always_update's fall (2.5 s after the strike)\n"
+                 "    low.duration_s = 4.2\n"
                  'OUT_LOW = OUT / "experiment_I_slow"\n'
                  "metrics_low = run_scenario(low, OUT_LOW, progress=not TEST_MODE)\n"
                  "print(format_table(comparison_rows(metrics_low)))\n"
@@ -171,14 +188,22 @@ def main():
             "Experiment II: a changing slope leaning the robot backward",
             "Board pitch from 0 to -14 deg and back, period 2.8 s (Fig. 9-11). The paper "
             "reports a mean |rate| of the filtered estimate of 9.5 deg/s, x_cop within "
-            "(-0.04, 0.11) m and the waist pitch within (-7, 3) deg.",
+            "(-0.04, 0.11) m and the waist pitch within (-7, 3) deg. This model swings less "
+            "than the paper's robot on the same board (the full run: x_cop (-0.025, 0.020) m, "
+            "waist pitch (-2.15, 0.94) deg); `docs/studies.md` (`slope_gains`) shows how the "
+            "sagittal gains change that.",
             "experiment_II", 5.2,
             [figures("fig10_inclination.png", "fig11_cop_attitude.png")],
         ),
         "04_experiment_III_surfboard.ipynb": notebook(
             "Experiment III: the surfboard, with a bottle on the waist",
             "Pitch (14 deg p-p, 2.8 s) and roll (10 deg p-p, 3.3 s) at once, with a 0.5 kg "
-            "bottle standing on a tray on the waist (Fig. 12).",
+            "bottle standing on a tray on the waist (Fig. 12). The paper gives no amplitudes or "
+            "periods for this experiment and no COP or attitude ranges: these are this project's "
+            "specification (the README, Experiment III), and the paper's claim is only that "
+            "the robot balances, the waist level and the bottle upright. The bottle's largest "
+            "tilt is taken after the ramp-in (it rocks on its tray while the robot settles at "
+            "the start).",
             "experiment_III", 5.2,
             [figures("fig12_surfboard.png", "fig11_cop_attitude.png")],
         ),
