@@ -20,6 +20,7 @@ import sys
 import numpy as np
 
 from slopebal_drake import metrics as mt
+from slopebal_drake.cli import positive_float
 from slopebal_drake.diagram import build_diagram
 from slopebal_drake.experiments import impact_time
 from slopebal_drake.run import simulate
@@ -29,23 +30,13 @@ from slopebal_drake.sweep import set_scenario_value
 AFTER_STRIKE_S = 3.6  # [s] simulated after the strike
 
 
-def _positive(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not (value > 0.0 and np.isfinite(value)):
-        raise argparse.ArgumentTypeError(f"expected a finite positive number, got {text!r}")
-    return value
-
-
 def main(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("contact", nargs="?", default="point", choices=("point", "hydroelastic"),
                         help="contact model (point)")
-    parser.add_argument("speed", nargs="?", type=_positive, default=0.64,
+    parser.add_argument("speed", nargs="?", type=positive_float, default=0.64,
                         help="impact speed [m/s] (0.64)")
-    parser.add_argument("release", nargs="*", type=_positive, default=[1.0, 3.0],
+    parser.add_argument("release", nargs="*", type=positive_float, default=[1.0, 3.0],
                         help="bob release times [s] (1.0 3.0)")
     args = parser.parse_args(argv)
     contact, speed = args.contact, args.speed
