@@ -242,7 +242,7 @@ def scenario_from_yaml_text(text: str) -> Scenario:
     try:
         raw = yaml_load(data=text) if text.strip() else {}
     except Exception as e:  # the YAML parser's own error types vary
-        raise ScenarioError(f"not valid YAML: {_one_line(e)}") from None
+        raise ScenarioError(f"not valid YAML: {one_line(e)}") from None
     if raw is None:
         raw = {}
     if not isinstance(raw, dict):
@@ -252,7 +252,7 @@ def scenario_from_yaml_text(text: str) -> Scenario:
     try:
         scenario = yaml_load_typed(schema=Scenario, data=text) if raw else Scenario()
     except (RuntimeError, ValueError, TypeError, AssertionError) as e:
-        raise ScenarioError(_one_line(e)) from None
+        raise ScenarioError(one_line(e)) from None
     validate(scenario)
     return scenario
 
@@ -371,7 +371,9 @@ def with_overrides(scenario: Scenario, **changes) -> Scenario:
     return new
 
 
-def _one_line(e: Exception) -> str:
+def one_line(e: Exception) -> str:
+    """An exception's message on one line (its whitespace runs, newlines included, as one
+    space): the form every error message of the CLI takes."""
     return " ".join(str(e).split())
 
 

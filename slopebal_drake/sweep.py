@@ -100,6 +100,7 @@ from slopebal_drake.scenario import (
     check_yaml_types,
     load_scenario,
     number_text_hint,
+    one_line,
     validate,
 )
 
@@ -277,14 +278,14 @@ def study_from_yaml_text(text: str, root: Path | str | None = None) -> StudySpec
     try:
         raw = yaml_load(data=text) if text.strip() else {}
     except Exception as e:  # the YAML parser's own error types vary
-        raise StudyError(f"not valid YAML: {_one_line(e)}") from None
+        raise StudyError(f"not valid YAML: {one_line(e)}") from None
     if not isinstance(raw, dict):
         raise StudyError("a study must be a YAML mapping of field: value")
     check_yaml_types("", raw, StudySpec, StudyError)
     try:
         spec = yaml_load_typed(schema=StudySpec, data=text) if raw else StudySpec()
     except (RuntimeError, ValueError, TypeError, AssertionError) as e:
-        raise StudyError(_one_line(e)) from None
+        raise StudyError(one_line(e)) from None
     root = Path(root) if root is not None else Path.cwd()
     for holder in (spec, *spec.grid, *spec.bisection,
                    *([spec.monte_carlo] if spec.monte_carlo else [])):
@@ -297,10 +298,6 @@ def _resolve_base(base: str, root: Path) -> str:
     if Path(base).suffix and not Path(base).is_absolute():
         return str((root / base).resolve())
     return base
-
-
-def _one_line(e: Exception) -> str:
-    return " ".join(str(e).split())
 
 
 def validate_study(spec: StudySpec) -> None:
@@ -903,7 +900,7 @@ def _run_on_worker(run: RunSpec, run_fn: Callable[[RunSpec], dict]) -> dict:
                       error=None)
     except Exception as e:  # a run that raises is recorded, never propagated
         record.update(status="error", metrics={}, log={},
-                      error=f"{type(e).__name__}: {_one_line(e)}"[:2000],
+                      error=f"{type(e).__name__}: {one_line(e)}"[:2000],
                       traceback=traceback.format_exc()[-4000:])
     record["wall_s"] = time.perf_counter() - start
     return record
@@ -1002,7 +999,7 @@ def run_study(spec: StudySpec, out_dir: Path | str, *, workers: int = 2,
                 client = Client(scheduler, timeout=f"{timeout}s")
             except (OSError, ValueError, TypeError) as e:  # unreachable, or not an address
                 raise SchedulerError(f"cannot connect to the Dask scheduler at {scheduler!r} "
-                                     f"({_one_line(e)})") from None
+                                     f"({one_line(e)})") from None
     try:
         return _run_study(spec, out_dir, client, workers, progress,
                           execute_run if run_fn is None else run_fn, retry_errors,
@@ -1138,10 +1135,10 @@ def _run_study(spec: StudySpec, out_dir: Path, scheduler_client, workers: int, p
                     rec = {"run_id": run.run_id, "status": "error", "metrics": {}, "log": {},
                            "error": f"worker process died while running this run "
                                     f"({deaths[run.run_id]} times; KilledWorker: "
-                                    f"{_one_line(e)})"[:2000]}
+                                    f"{one_line(e)})"[:2000]}
                 except Exception as e:  # scheduler-side failures: recorded, not fatal
                     rec = {"run_id": run.run_id, "status": "error", "metrics": {}, "log": {},
-                           "error": f"{type(e).__name__}: {_one_line(e)}"[:2000]}
+                           "error": f"{type(e).__name__}: {one_line(e)}"[:2000]}
                 future.release()
                 record = _record_of(run, rec)
                 write_json(run_path(out_dir, run.run_id), record)
