@@ -997,9 +997,14 @@ def run_study(spec: StudySpec, out_dir: Path | str, *, workers: int = 2,
                 timeout = (SCHEDULER_CONNECT_TIMEOUT_S if connect_timeout_s is None
                            else connect_timeout_s)
                 client = Client(scheduler, timeout=f"{timeout}s")
-            except (OSError, ValueError, TypeError) as e:  # unreachable, or not an address
+            # Unreachable (OSError), not an address (ValueError, TypeError), or distributed's
+            # own client failing to start: its IO loop thread not up within 10 s raises a bare
+            # AssertionError (seen once in a full test run on a loaded machine).  Any of them
+            # means no scheduler to run on, and the user gets one line, not a traceback.
+            except Exception as e:
+                reason = one_line(e) or type(e).__name__
                 raise SchedulerError(f"cannot connect to the Dask scheduler at {scheduler!r} "
-                                     f"({one_line(e)})") from None
+                                     f"({reason})") from None
     try:
         return _run_study(spec, out_dir, client, workers, progress,
                           execute_run if run_fn is None else run_fn, retry_errors,

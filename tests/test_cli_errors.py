@@ -235,6 +235,22 @@ def test_sweep_unreachable_scheduler_leaves_the_users_folder_as_it_was(tmp_path,
     assert sorted(p.name for p in out.iterdir()) == ["notes.txt"]
 
 
+def test_sweep_dask_client_that_fails_to_start_is_one_line(tmp_path, capsys, monkeypatch):
+    # distributed's Client raised a bare AssertionError (its IO loop thread not up within
+    # 10 s) once in a full test run on a loaded machine: still no scheduler, still one line.
+    import distributed
+
+    def fail_to_start(*args, **kwargs):
+        raise AssertionError
+
+    monkeypatch.setattr(distributed, "Client", fail_to_start)
+    line = _usage_error(["sweep", "impact_threshold_ci", "--out", tmp_path / "o", "--quiet",
+                         "--scheduler", "tcp://127.0.0.1:1"], capsys)
+    assert line.endswith("cannot connect to the Dask scheduler at 'tcp://127.0.0.1:1' "
+                         "(AssertionError)"), line
+    assert not (tmp_path / "o").exists()
+
+
 def _fault_file(tmp_path):
     path = tmp_path / "fault.yaml"
     path.write_text("duration_s: 1.0\nfaults: [{signal: q, kind: nan, start_s: 0.5}]\n")
