@@ -273,10 +273,14 @@ def format_table(rows) -> str:
     return "\n".join(out)
 
 
+#: The figure files :func:`make_plots` writes, by the paper's figure they redraw (``fig12``: the
+#: surfboard's own figure, which the paper does not have).
+FIGURES = {"fig8": "fig8_impact.png", "fig10": "fig10_inclination.png",
+           "fig11": "fig11_cop_attitude.png", "fig12": "fig12_surfboard.png"}
+
 #: The files a run writes into its folder (``run_scenario``, the stand demo): a run first removes
 #: any of these an earlier run left there, so that the folder holds one run's outputs only.
-RUN_OUTPUTS = ("metrics.json", "logs_*.npz", "fig8_impact.png", "fig10_inclination.png",
-               "fig11_cop_attitude.png", "fig12_surfboard.png", "replay.html", "replay_*.html",
+RUN_OUTPUTS = ("metrics.json", "logs_*.npz", *FIGURES.values(), "replay.html", "replay_*.html",
                "stand.png")
 
 
@@ -358,17 +362,17 @@ def make_plots(kind: str, logs_by_mode: dict, s: Scenario, out_dir: Path, per_mo
     if kind == "impact":
         t_imp = next(iter(per_mode.values())).get("impact_time_s")
         fig = plotting.fig8_impact(logs_by_mode, t_impact=t_imp)
-        paths.append(out_dir / "fig8_impact.png")
+        paths.append(out_dir / FIGURES["fig8"])
         plotting.save(fig, paths[-1])
     if kind in ("slope", "surfboard", "stand"):
         fig = plotting.fig10_inclination(first, t_start=metrics_window_start(s), name=s.name)
-        paths.append(out_dir / "fig10_inclination.png")
+        paths.append(out_dir / FIGURES["fig10"])
         plotting.save(fig, paths[-1])
         fig = plotting.fig11_cop_attitude(first)
-        paths.append(out_dir / "fig11_cop_attitude.png")
+        paths.append(out_dir / FIGURES["fig11"])
         plotting.save(fig, paths[-1])
     if kind == "surfboard":
         fig = plotting.fig_surfboard(first)
-        paths.append(out_dir / "fig12_surfboard.png")
+        paths.append(out_dir / FIGURES["fig12"])
         plotting.save(fig, paths[-1])
     return paths
