@@ -125,14 +125,18 @@ def fig10_inclination(log: dict, t_start: float | None = None, name: str = "Expe
     return fig
 
 
-def fig11_cop_attitude(log: dict, paper_cop=(-0.04, 0.11), paper_pitch=(-7.0, 3.0)):
-    """Paper Fig. 11: x_cop and the waist attitude, with the paper's reported ranges."""
+def fig11_cop_attitude(log: dict, paper_cop=(-0.04, 0.11), paper_pitch=(-7.0, 3.0),
+                       name: str = "Experiment II"):
+    """Paper Fig. 11: x_cop [m, in B] and the waist attitude [deg, in W], with the ranges the
+    paper reports for Experiment II shaded (``paper_cop``, ``paper_pitch``; ``None`` draws no
+    band: the paper gives these for Experiment II only).  ``name`` heads the figure."""
     t = log["t"]
     fig, axes = plt.subplots(2, 1, figsize=(8, 5.5), sharex=True)
     ax = axes[0]
     ax.plot(t, log["p_cop"][0], label=r"$x_{cop}$ (F/T)")
     ax.plot(t, log["p_cop_true"][0], lw=0.8, alpha=0.7, label=r"$x_{cop}$ (simulator contact)")
-    ax.axhspan(*paper_cop, color="C2", alpha=0.12, label="paper's range")
+    if paper_cop is not None:
+        ax.axhspan(*paper_cop, color="C2", alpha=0.12, label="paper's range (Exp. II)")
     ax.axhline(-0.06, color="k", lw=0.8)
     ax.axhline(0.13, color="k", lw=0.8, label="support polygon")
     ax.set_ylabel("COP x in B [m]")
@@ -140,11 +144,12 @@ def fig11_cop_attitude(log: dict, paper_cop=(-0.04, 0.11), paper_pitch=(-7.0, 3.
     ax = axes[1]
     ax.plot(t, log["pelvis_rpy"][1] * DEG, label="waist pitch")
     ax.plot(t, log["pelvis_rpy"][0] * DEG, label="waist roll")
-    ax.axhspan(*paper_pitch, color="C2", alpha=0.12, label="paper's pitch range")
+    if paper_pitch is not None:
+        ax.axhspan(*paper_pitch, color="C2", alpha=0.12, label="paper's pitch range (Exp. II)")
     ax.set_ylabel("waist attitude in W [deg]")
     ax.set_xlabel("time [s]")
     ax.legend(loc="best", fontsize=8)
-    fig.suptitle("COP and body attitude (cf. paper Fig. 11)")
+    fig.suptitle(f"{name}: COP and body attitude (cf. paper Fig. 11)")
     fig.tight_layout()
     return fig
 

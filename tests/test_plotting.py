@@ -45,3 +45,31 @@ def test_fig10_shades_where_the_gate_held_the_estimate_and_marks_the_window():
     labels = {text.get_text() for text in fig.axes[0].get_legend().get_texts()}
     assert {"estimate held (gate closed)", "metrics from here (after the ramp-in)"} <= labels
     assert fig.get_suptitle().startswith("experiment_II:")
+
+
+def _attitude_log(n: int = 100) -> dict:
+    t = np.linspace(0.0, 3.0, n)
+    return {"t": t, "p_cop": np.zeros((2, n)), "p_cop_true": np.zeros((2, n)),
+            "pelvis_rpy": np.zeros((3, n))}
+
+
+def _legend_labels(ax) -> set[str]:
+    return {text.get_text() for text in ax.get_legend().get_texts()}
+
+
+def test_fig11_shades_the_papers_experiment_II_ranges_where_asked():
+    fig = plotting.fig11_cop_attitude(_attitude_log(), name="experiment_II")
+    assert "paper's range (Exp. II)" in _legend_labels(fig.axes[0])
+    assert "paper's pitch range (Exp. II)" in _legend_labels(fig.axes[1])
+    assert fig.get_suptitle().startswith("experiment_II:")
+
+
+def test_fig11_without_ranges_draws_no_band():
+    # The paper gives COP and attitude ranges for Experiment II only: the surfboard's Fig. 11
+    # must not show them as if they were its own.
+    fig = plotting.fig11_cop_attitude(_attitude_log(), paper_cop=None, paper_pitch=None,
+                                      name="experiment_III")
+    for ax in fig.axes:
+        assert not any("paper" in label for label in _legend_labels(ax))
+        assert not ax.patches  # axhspan adds a patch
+    assert fig.get_suptitle().startswith("experiment_III:")
