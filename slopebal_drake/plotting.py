@@ -42,11 +42,12 @@ def _loaded_cop(log) -> np.ndarray:
     return cop
 
 
-def fig8_impact(logs_by_mode: dict, region=_REGION, t_impact: float | None = None):
+def fig8_impact(logs_by_mode: dict, region=_REGION, t_impact: float | None = None,
+                name: str = "Experiment I"):
     """Paper Fig. 8: foot vs estimated inclination and the COP, one column per estimator mode;
     with the ``bob_push`` channel a third row: the impulse the bob has given the robot and the
     force it pushes with (the strike, then its lean on the torso).  The COP is drawn only while
-    the feet are loaded (:data:`COP_MIN_LOAD_FRACTION`)."""
+    the feet are loaded (:data:`COP_MIN_LOAD_FRACTION`).  ``name`` heads the figure."""
     modes = list(logs_by_mode)
     rows = 3 if all("bob_push" in log for log in logs_by_mode.values()) else 2
     fig, axes = plt.subplots(rows, len(modes), figsize=(6 * len(modes), 3.25 * rows),
@@ -90,7 +91,7 @@ def fig8_impact(logs_by_mode: dict, region=_REGION, t_impact: float | None = Non
                 a.axvline(t_impact, color="r", lw=0.8, ls="--",
                           label="strike" if row == 0 else None)
             axes[0, col].legend(loc="best", fontsize=8)
-    fig.suptitle("Experiment I: foot/estimated inclination and COP (cf. paper Fig. 8)")
+    fig.suptitle(f"{name}: foot/estimated inclination and COP (cf. paper Fig. 8)")
     fig.tight_layout()
     return fig
 

@@ -22,7 +22,7 @@ def _impact_log(n: int = 400) -> dict:
 
 def test_fig8_draws_the_cop_only_while_the_feet_are_loaded():
     log = _impact_log()
-    fig = plotting.fig8_impact({"always_update": log}, t_impact=1.0)
+    fig = plotting.fig8_impact({"always_update": log}, t_impact=1.0, name="experiment_I_slow")
     ax = fig.axes[1]
     x_line = next(line for line in ax.get_lines() if line.get_label() == r"$x_{cop}$ (F/T)")
     y = np.asarray(x_line.get_ydata(), float)
@@ -32,6 +32,7 @@ def test_fig8_draws_the_cop_only_while_the_feet_are_loaded():
     labels = {text.get_text() for text in ax.get_legend().get_texts()}
     assert {"firm region, x", "support polygon, x"} <= labels
     assert "strike" in {text.get_text() for text in fig.axes[0].get_legend().get_texts()}
+    assert fig.get_suptitle().startswith("experiment_I_slow:")
 
 
 def test_fig10_shades_where_the_gate_held_the_estimate_and_marks_the_window():
