@@ -368,11 +368,9 @@ def make_plots(kind: str, logs_by_mode: dict, s: Scenario, out_dir: Path, per_mo
         fig = plotting.fig10_inclination(first, t_start=metrics_window_start(s), name=s.name)
         paths.append(out_dir / FIGURES["fig10"])
         plotting.save(fig, paths[-1])
-        if kind == "slope":  # the paper reports Fig. 11's ranges for Experiment II only
-            fig = plotting.fig11_cop_attitude(first, name=s.name)
-        else:
-            fig = plotting.fig11_cop_attitude(first, paper_cop=None, paper_pitch=None,
-                                              name=s.name)
+        # The paper reports Fig. 11's ranges for Experiment II only: no bands for the others.
+        bands = {} if kind == "slope" else {"paper_cop": None, "paper_pitch": None}
+        fig = plotting.fig11_cop_attitude(first, name=s.name, **bands)
         paths.append(out_dir / FIGURES["fig11"])
         plotting.save(fig, paths[-1])
     if kind == "surfboard":

@@ -14,6 +14,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from slopebal_drake.metrics import PAPER  # noqa: E402
+
 DEG = 180.0 / math.pi
 _REGION = (-0.03, 0.10, -0.095, 0.095)
 
@@ -126,7 +128,9 @@ def fig10_inclination(log: dict, t_start: float | None = None, name: str = "Expe
     return fig
 
 
-def fig11_cop_attitude(log: dict, paper_cop=(-0.04, 0.11), paper_pitch=(-7.0, 3.0),
+def fig11_cop_attitude(log: dict,
+                       paper_cop=PAPER["experiment_II"]["cop_x_range_m"],
+                       paper_pitch=PAPER["experiment_II"]["waist_pitch_range_deg"],
                        name: str = "Experiment II"):
     """Paper Fig. 11: x_cop [m, in B] and the waist attitude [deg, in W], with the ranges the
     paper reports for Experiment II shaded (``paper_cop``, ``paper_pitch``; ``None`` draws no

@@ -8,6 +8,10 @@ import numpy as np
 from slopebal_drake import plotting
 
 
+def _legend_labels(ax) -> set[str]:
+    return {text.get_text() for text in ax.get_legend().get_texts()}
+
+
 def _impact_log(n: int = 400) -> dict:
     t = np.linspace(0.0, 2.0, n)
     f_z = np.full(n, 300.0)
@@ -29,9 +33,8 @@ def test_fig8_draws_the_cop_only_while_the_feet_are_loaded():
     loaded = log["f_z"][0] >= 0.1 * 300.0
     assert np.all(np.isnan(y[~loaded])) and np.allclose(y[loaded], log["p_cop"][0][loaded])
     assert ax.get_ylim()[0] > -0.2  # the axis is the polygon's scale, not the fall's metres
-    labels = {text.get_text() for text in ax.get_legend().get_texts()}
-    assert {"firm region, x", "support polygon, x"} <= labels
-    assert "strike" in {text.get_text() for text in fig.axes[0].get_legend().get_texts()}
+    assert {"firm region, x", "support polygon, x"} <= _legend_labels(ax)
+    assert "strike" in _legend_labels(fig.axes[0])
     assert fig.get_suptitle().startswith("experiment_I_slow:")
 
 
@@ -43,8 +46,8 @@ def test_fig10_shades_where_the_gate_held_the_estimate_and_marks_the_window():
     log = {"t": t, "gate": gate[None, :], "board_angles": np.zeros((2, n)),
            "alpha_filter": np.zeros((2, n)), "alpha_filter_dot": np.zeros((2, n))}
     fig = plotting.fig10_inclination(log, t_start=2.4, name="experiment_II")
-    labels = {text.get_text() for text in fig.axes[0].get_legend().get_texts()}
-    assert {"estimate held (gate closed)", "metrics from here (after the ramp-in)"} <= labels
+    assert ({"estimate held (gate closed)", "metrics from here (after the ramp-in)"}
+            <= _legend_labels(fig.axes[0]))
     assert fig.get_suptitle().startswith("experiment_II:")
 
 
@@ -54,14 +57,15 @@ def _attitude_log(n: int = 100) -> dict:
             "pelvis_rpy": np.zeros((3, n))}
 
 
-def _legend_labels(ax) -> set[str]:
-    return {text.get_text() for text in ax.get_legend().get_texts()}
-
-
 def test_fig11_shades_the_papers_experiment_II_ranges_where_asked():
     fig = plotting.fig11_cop_attitude(_attitude_log(), name="experiment_II")
     assert "paper's range (Exp. II)" in _legend_labels(fig.axes[0])
     assert "paper's pitch range (Exp. II)" in _legend_labels(fig.axes[1])
+    for ax, (lo, hi) in zip(fig.axes, [(-0.04, 0.11), (-7.0, 3.0)], strict=True):
+        (band,) = ax.patches  # the paper's Sec. III numbers, in m and deg
+        y = band.get_transform().transform(band.get_path().vertices)[:, 1]
+        y = ax.transData.inverted().transform(np.column_stack([np.zeros_like(y), y]))[:, 1]
+        assert np.isclose(y.min(), lo) and np.isclose(y.max(), hi), (y.min(), y.max())
     assert fig.get_suptitle().startswith("experiment_II:")
 
 
