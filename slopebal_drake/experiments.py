@@ -361,7 +361,8 @@ def make_plots(kind: str, logs_by_mode: dict, s: Scenario, out_dir: Path, per_mo
         return paths
     if kind == "impact":
         t_imp = next(iter(per_mode.values())).get("impact_time_s")
-        fig = plotting.fig8_impact(logs_by_mode, t_impact=t_imp, name=s.name)
+        fig = plotting.fig8_impact(logs_by_mode, region=s.controller.cop_region,
+                                  t_impact=t_imp, name=s.name)
         paths.append(out_dir / FIGURES["fig8"])
         plotting.save(fig, paths[-1])
     if kind in ("slope", "surfboard", "stand"):

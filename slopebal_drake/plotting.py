@@ -15,9 +15,12 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from slopebal_drake.metrics import PAPER  # noqa: E402
+from slopebal_drake.scenario import POLYGON_X, ControllerScenario  # noqa: E402
 
 DEG = 180.0 / math.pi
-_REGION = (-0.03, 0.10, -0.095, 0.095)
+#: The paper's firm-contact region [x-, x+, y-, y+] in B [m] (the scenario's default): Fig. 8
+#: draws it unless the caller passes the run's own ``controller.cop_region``.
+PAPER_REGION = tuple(ControllerScenario().cop_region)
 
 
 def _shade_gate(ax, log):
@@ -44,12 +47,14 @@ def _loaded_cop(log) -> np.ndarray:
     return cop
 
 
-def fig8_impact(logs_by_mode: dict, region=_REGION, t_impact: float | None = None,
+def fig8_impact(logs_by_mode: dict, region=PAPER_REGION, t_impact: float | None = None,
                 name: str = "Experiment I"):
     """Paper Fig. 8: foot vs estimated inclination and the COP, one column per estimator mode;
     with the ``bob_push`` channel a third row: the impulse the bob has given the robot and the
     force it pushes with (the strike, then its lean on the torso).  The COP is drawn only while
-    the feet are loaded (:data:`COP_MIN_LOAD_FRACTION`).  ``name`` heads the figure."""
+    the feet are loaded (:data:`COP_MIN_LOAD_FRACTION`), with the firm-contact ``region``
+    ``[x-, x+, y-, y+]`` [m, in B] whose x bounds gate the estimator (pass the run's
+    ``controller.cop_region``) and the support polygon's x edges.  ``name`` heads the figure."""
     modes = list(logs_by_mode)
     rows = 3 if all("bob_push" in log for log in logs_by_mode.values()) else 2
     fig, axes = plt.subplots(rows, len(modes), figsize=(6 * len(modes), 3.25 * rows),
@@ -72,8 +77,8 @@ def fig8_impact(logs_by_mode: dict, region=_REGION, t_impact: float | None = Non
         for i, bound in enumerate(region[:2]):
             ax.axhline(bound, color="C0", lw=0.8, ls=":",
                        label="firm region, x" if i == 0 else None)
-        ax.axhline(-0.06, color="k", lw=0.8, label="support polygon, x")
-        ax.axhline(0.13, color="k", lw=0.8)
+        ax.axhline(POLYGON_X[0], color="k", lw=0.8, label="support polygon, x")
+        ax.axhline(POLYGON_X[1], color="k", lw=0.8)
         ax.set_ylabel("COP in B [m]")
         ax.legend(loc="best", fontsize=8)
         if rows == 3:
@@ -142,8 +147,8 @@ def fig11_cop_attitude(log: dict,
     ax.plot(t, log["p_cop_true"][0], lw=0.8, alpha=0.7, label=r"$x_{cop}$ (simulator contact)")
     if paper_cop is not None:
         ax.axhspan(*paper_cop, color="C2", alpha=0.12, label="paper's range (Exp. II)")
-    ax.axhline(-0.06, color="k", lw=0.8)
-    ax.axhline(0.13, color="k", lw=0.8, label="support polygon")
+    ax.axhline(POLYGON_X[0], color="k", lw=0.8)
+    ax.axhline(POLYGON_X[1], color="k", lw=0.8, label="support polygon")
     ax.set_ylabel("COP x in B [m]")
     ax.legend(loc="best", fontsize=8)
     ax = axes[1]

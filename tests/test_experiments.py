@@ -530,3 +530,27 @@ def test_a_run_with_scaled_springs_says_so_in_its_table(tmp_path, capsys):
     assert "robot springs (data sheet x)" in out and "legs x8, waist x8, arms x1" in out
     data = json.loads((tmp_path / "out" / "metrics.json").read_text())
     assert data["scenario"]["spring_scale"] == {"legs": 8.0, "waist": 8.0, "arms": 1.0}
+
+
+def test_the_impact_figure_draws_the_runs_own_firm_region(tmp_path, monkeypatch):
+    # Synthetic logs, no simulation: make_plots must hand Fig. 8 the scenario's cop_region.
+    from slopebal_drake import plotting
+    from slopebal_drake.experiments import FIGURES, make_plots
+
+    drawn = {}
+
+    def fig8(logs_by_mode, **kwargs):
+        drawn.update(kwargs)
+        return real(logs_by_mode, **kwargs)
+
+    real = plotting.fig8_impact
+    monkeypatch.setattr(plotting, "fig8_impact", fig8)
+    s = load_scenario("experiment_I")
+    s.controller.cop_region = [-0.02, 0.05, -0.09, 0.09]
+    n = 50
+    log = {"t": np.linspace(0.0, 1.0, n), "gate": np.ones((1, n)), "p_cop": np.zeros((2, n)),
+           "alpha_foot": np.zeros((2, n)), "alpha_est": np.zeros((2, n)),
+           "board_angles": np.zeros((2, n))}
+    paths = make_plots("impact", {"logic": log}, s, tmp_path, {"logic": {}})
+    assert list(drawn["region"]) == [-0.02, 0.05, -0.09, 0.09]
+    assert paths == [tmp_path / FIGURES["fig8"]] and paths[0].is_file()

@@ -78,3 +78,21 @@ def test_fig11_without_ranges_draws_no_band():
         assert not any("paper" in label for label in _legend_labels(ax))
         assert not ax.patches  # axhspan adds a patch
     assert fig.get_suptitle().startswith("experiment_III:")
+
+
+def _hlines(ax) -> list[float]:
+    """The heights of the axis's horizontal lines (axhline: constant y over axes x 0..1)."""
+    return [float(line.get_ydata()[0]) for line in ax.get_lines()
+            if list(line.get_xdata()) == [0, 1]]
+
+
+def test_fig8_draws_the_region_it_is_given_and_the_support_polygon():
+    # A run with its own controller.cop_region must see that region, not the paper's.
+    region = (-0.02, 0.05, -0.09, 0.09)
+    fig = plotting.fig8_impact({"logic": _impact_log()}, region=region)
+    lines = _hlines(fig.axes[1])
+    # the firm region's x bounds, and the sole's heel and toe edges (0.06 m behind and 0.13 m
+    # ahead of the ankle: the 0.19 m foot of the data sheet)
+    for y in (-0.02, 0.05, -0.06, 0.13):
+        assert np.isclose(lines, y).sum() == 1, (y, lines)
+    assert not np.isclose(lines, -0.03).any() and not np.isclose(lines, 0.10).any()

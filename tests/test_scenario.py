@@ -144,3 +144,20 @@ def test_spring_scale_loads_for_the_stiff_formula_and_an_explicit_K_s():
     assert (s.spring_scale.legs, s.spring_scale.waist, s.spring_scale.arms) == (8.0, 8.0, 1.0)
     s = scenario_from_yaml_text("spring_scale: {legs: 2}\ncontroller: {K_s: [17810, 1336]}")
     assert s.spring_scale.legs == 2.0
+
+
+def test_the_support_polygon_and_firm_region_are_the_same_everywhere():
+    # Four places hold these numbers (the foot geometry, the scenario's bounds check, the
+    # estimator block's defaults, the scenario's default region); they must not drift apart.
+    from slopebal_drake.robot import model
+    from slopebal_drake.scenario import POLYGON_X, POLYGON_Y, ControllerScenario
+    from slopebal_drake.systems import EstimatorParams
+
+    p = EstimatorParams()
+    assert POLYGON_X == pytest.approx((model.FOOT_X_MIN, model.FOOT_X_MAX))
+    assert POLYGON_X == pytest.approx((p.x_cop_min, p.x_cop_max))
+    half_width = model.HIP_ROLL_Y + model.FOOT_Y_HALF
+    assert POLYGON_Y == pytest.approx((-half_width, half_width), abs=5e-4)  # 0.1226 -> 0.123
+    assert POLYGON_Y == pytest.approx((p.y_cop_min, p.y_cop_max))
+    assert ControllerScenario().cop_region == pytest.approx(
+        [p.x_cop_minus, p.x_cop_plus, p.y_cop_minus, p.y_cop_plus])
