@@ -173,7 +173,8 @@ def _warn_if_eq12_unstable(admittance: AdmittanceParams) -> None:
         if growth > 0.0:
             warnings.warn(AdmittanceStabilityWarning(
                 f"controller.compliant: true (eq. (12)) with {name} K_d {p.K_d:g}, B_d {p.B_d:g} "
-                f"has virtual damping ratio {p.damping_ratio:.2f} > 0.5 (I = {p.I:.2f} kg m^2): "
+                f"has virtual damping ratio {p.damping_ratio:.2f} > 0.5 (I = m l^2 + 1 = {p.I:.2f} "
+                f"kg m^2 with this robot's m = {p.m:.2f} kg, l = {p.l:.3f} m): "
                 f"its discrete law is unstable in the reduced model of Fig. 3, the fast mode "
                 f"growing at {growth:.2f} 1/s (docs/stability.md; the experiments use eq. (13), "
                 "compliant: false)"), stacklevel=3)

@@ -42,6 +42,9 @@ def test_eq12_at_the_papers_gains_warns_once_per_axis():
         assert f"{name} K_d {K_d:g}, B_d {B_d:g} has virtual damping ratio " \
                f"{_zeta(K_d, B_d):.2f} > 0.5" in message
         assert f"growing at {_growth(K_d, B_d):.2f} 1/s" in message
+        # the inertia it used, and where it came from (the run's robot, not the defaults)
+        assert f"I = m l^2 + 1 = {I:.2f} kg m^2 with this robot's m = {MASS:.2f} kg, " \
+               f"l = {L:.3f} m" in message
 
 
 @pytest.mark.parametrize(("compliant", "zeta"), [(False, 1.43), (True, 0.4)])
