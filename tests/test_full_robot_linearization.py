@@ -14,6 +14,7 @@ import pytest
 from slopebal_drake.analysis import full_robot as fr
 from slopebal_drake.analysis import margins as mg
 from slopebal_drake.robot import model as robot_model
+from slopebal_drake.scenario import load_scenario
 
 
 @pytest.fixture(scope="module")
@@ -508,7 +509,6 @@ def _lateral_cop_swing_with_latency(scenario_name: str) -> float:
     ``LATENCY_S`` late [m]."""
     from slopebal_drake.diagram import build_diagram
     from slopebal_drake.run import simulate
-    from slopebal_drake.scenario import load_scenario
 
     s = load_scenario(scenario_name)
     s.duration_s = 2.0
@@ -543,3 +543,21 @@ def test_one_period_of_latency_analysis_and_simulation_agree(name, fixture, requ
         assert swing < 1e-3, (name, margin_ms, swing)
     # the two robots fall on opposite sides (the point of the pair)
     assert (margin_ms < 1e3 * LATENCY_S) == (name == "flat_balance_rigid"), (name, margin_ms)
+
+
+
+@pytest.mark.parametrize("period", [1.5e-3, 0.5e-3])
+def test_a_controller_period_out_of_step_with_the_plant_is_refused(period):
+    """The one-period map is time-invariant only if a period is a whole number of plant steps:
+    1.5 ms on 1 ms steps (or 0.5 ms, two ticks per step) is refused before any settling."""
+    s = load_scenario("flat_balance")
+    assert s.time_step_s == 1e-3
+    s.controller.period_s = period
+    with pytest.raises(ValueError, match=r"controller.period_s = .* whole multiple .* time_step_s"):
+        fr.build_analysis_loop(fr.FullRobotSetup(), scenario=s)
+
+
+def test_a_controller_period_of_two_plant_steps_is_accepted():
+    s = load_scenario("flat_balance")
+    s.controller.period_s = 2.0 * s.time_step_s
+    fr.check_period_is_whole_plant_steps(s)  # no error: the map over 2 steps is autonomous

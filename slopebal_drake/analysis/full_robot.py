@@ -188,6 +188,20 @@ def analysis_scenario(setup: FullRobotSetup) -> Scenario:
     return s
 
 
+def check_period_is_whole_plant_steps(s: Scenario) -> None:
+    """``ValueError`` unless ``controller.period_s`` is a whole number (>= 1) of plant steps
+    ``time_step_s``.  The linearisation is of the map over one controller period; with the
+    plant stepping out of phase with the controller (e.g. 1.5 ms against 1 ms) that map changes
+    from one period to the next and its Jacobian at one of them describes none of the others.
+    A simulation runs at such rates (an asynchronous loop); only the analysis refuses them."""
+    T, h = s.controller.period_s, s.time_step_s
+    n = T / h
+    if not (n >= 1.0 - 1e-9 and abs(n - round(n)) <= 1e-9 * max(1.0, n)):
+        raise ValueError(
+            f"controller.period_s = {T:g} s must be a whole multiple (1, 2, ...) of time_step_s "
+            f"= {h:g} s for the one-period linearisation (got {n:g} plant steps per period)")
+
+
 def _tighten_ik(ik, tol: float, max_iterations: int) -> None:
     """Solve ``ik``'s program to ``tol`` (Newton) from now on (analysis only)."""
     p = ik.params
@@ -206,6 +220,7 @@ def build_analysis_loop(setup: FullRobotSetup, *, open_loop: bool = False,
     """The experiments' diagram for the analysis: IK tolerance tightened, optionally opened at
     the admittance's torque input (``open_loop``)."""
     s = analysis_scenario(setup) if scenario is None else scenario
+    check_period_is_whole_plant_steps(s)
     loop = build_diagram(s, log_period=setup.log_period, break_admittance_tau=open_loop)
     _tighten_ik(loop.controller.ik, setup.ik_tol, setup.ik_max_iterations)
     return loop
