@@ -463,6 +463,13 @@ def validate(s: Scenario) -> None:
         if mode in s.compare_estimator_modes[:i]:  # its logs and metrics would overwrite
             raise ScenarioError(f"compare_estimator_modes[{i}]: {mode!r} is listed twice; each "
                                 "mode may appear once")
+    if len(s.compare_estimator_modes) > 1 and not s.impact.enabled:
+        # Only an impact run reports per-mode variants; another kind would report the first
+        # mode's metrics under a fall any mode had.
+        raise ScenarioError(
+            f"compare_estimator_modes lists {len(s.compare_estimator_modes)} modes, but only an "
+            "impact scenario (impact.enabled: true) compares modes in one run; set "
+            "controller.estimator_mode and run each mode as its own scenario")
 
     b = s.board
     _non_negative("board.start_s", b.start_s)

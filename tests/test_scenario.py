@@ -77,6 +77,8 @@ BAD_CASES = [
     ("compare_estimator_modes: [logic, magic]", "compare_estimator_modes[1]"),
     ("compare_estimator_modes: [logic, none, logic]", "compare_estimator_modes[2]: 'logic' is "
      "listed twice"),
+    ("compare_estimator_modes: [logic, none]", "compare_estimator_modes lists 2 modes, but "
+     "only an impact scenario"),
     ("spring_scale: {legs: 25}\ncontroller: {compliant: false}", "spring_scale.legs"),
     ("spring_scale: {arms: 0}\ncontroller: {compliant: false}", "spring_scale.arms"),
     ("spring_scale: {spine: 2}", "spine"),
