@@ -454,7 +454,8 @@ def _configure_margins(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", type=out_dir, required=True, metavar="DIR",
                         help="output folder")
     parser.add_argument("--grid", type=int_in_range(3, 401), default=61,
-                        help="stability-map grid size, 3 to 401 (61)")
+                        help="stability-map grid size, 3 to 401 (61; the full robot's maps "
+                             "use at most 15)")
     parser.add_argument("--skip-full", action="store_true",
                         help="reduced model only (the full robot's linearisation and its "
                              "simulated checks take several minutes)")
@@ -463,10 +464,17 @@ def _configure_margins(parser: argparse.ArgumentParser) -> None:
 @command("margins", "stability margins of the reduced model and of the full robot into "
          "--out/margins.json", _configure_margins)
 def _main_margins(args: argparse.Namespace, rest: list[str]) -> int:
-    from slopebal_drake.analysis.margins import run_reduced_margins, write_margins_json
+    from slopebal_drake.analysis.margins import (
+        MARGIN_OUTPUTS,
+        run_reduced_margins,
+        write_margins_json,
+    )
+    from slopebal_drake.experiments import remove_previous_outputs
 
     out = Path(args.out)
     _check_writable(out)
+    # margins.json merges the sections this command writes: an earlier run's must go first.
+    remove_previous_outputs(out, MARGIN_OUTPUTS)
     reduced = run_reduced_margins(out, grid=args.grid)
     path = write_margins_json(out, reduced=reduced)
     sections = [("reduced", reduced)]

@@ -21,7 +21,7 @@ import platform
 import subprocess
 import tempfile
 import warnings
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -288,14 +288,15 @@ class StaleOutputsWarning(UserWarning):
     """A run's folder held outputs of an earlier run; they were removed."""
 
 
-def remove_previous_outputs(out_dir: Path | str) -> list[Path]:
-    """Remove the files named in :data:`RUN_OUTPUTS` from ``out_dir`` (not its subfolders),
-    with one :class:`StaleOutputsWarning` naming them; returns the removed paths.  Other files
-    are left alone."""
+def remove_previous_outputs(out_dir: Path | str,
+                            patterns: Sequence[str] = RUN_OUTPUTS) -> list[Path]:
+    """Remove the files matching ``patterns`` (default :data:`RUN_OUTPUTS`) from ``out_dir``
+    (not its subfolders), with one :class:`StaleOutputsWarning` naming them; returns the
+    removed paths.  Other files are left alone."""
     out_dir = Path(out_dir)
     if not out_dir.is_dir():
         return []
-    removed = sorted({f for pattern in RUN_OUTPUTS for f in out_dir.glob(pattern) if f.is_file()})
+    removed = sorted({f for pattern in patterns for f in out_dir.glob(pattern) if f.is_file()})
     for f in removed:
         f.unlink()
     if removed:

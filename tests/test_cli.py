@@ -200,3 +200,21 @@ def test_run_table_says_what_its_window_covers_and_which_blocks_held(tmp_path, c
     faults = next(line for line in out.splitlines() if line.startswith("faults (held ticks)"))
     held = {b: r for b, r in data["faults"].items() if r["ticks"]}
     assert held and all(f"{b} {r['ticks']} ticks" in faults for b, r in held.items()), faults
+
+
+def test_margins_into_a_used_folder_leaves_no_section_or_figure_of_the_earlier_run(tmp_path,
+                                                                                  capsys):
+    # margins.json merges the sections one command writes; a reduced-only run must not keep
+    # an earlier run's full-robot section, nor its figures, beside its own.
+    out = tmp_path / "m"
+    out.mkdir()
+    (out / "margins.json").write_text(json.dumps({"full": {"sagittal": {"max_abs_eig": 0.5}}}))
+    (out / "full_sagittal_bode.png").write_bytes(b"old")
+    (out / "notes.txt").write_text("mine")
+    assert cli.main(["margins", "--out", str(out), "--skip-full", "--grid", "3"]) == 0
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 1 and err[0].startswith("slopebal: warning: removed 2 output(s)"), err
+    assert set(json.loads((out / "margins.json").read_text())) == {"reduced"}
+    left = {p.name for p in out.iterdir()}
+    assert "full_sagittal_bode.png" not in left and "notes.txt" in left, left
+    assert {"reduced_sagittal_bode.png", "reduced_lateral_map_delay.png"} <= left, left

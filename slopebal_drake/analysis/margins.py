@@ -616,6 +616,13 @@ def reduced_delay_map_figure(params, *, grid: int = 61, max_delay: int = 10) -> 
     )
 
 
+#: The files ``slopebal margins`` writes into its folder (:func:`run_reduced_margins`, and
+#: ``full_robot.run_full_margins`` unless ``--skip-full``): the command first removes any an
+#: earlier run left there, so that a reduced-only run does not leave an older full-robot
+#: section in ``margins.json`` or its figures beside the new ones.
+MARGIN_OUTPUTS = ("margins.json", "reduced_*.png", "full_*.png")
+
+
 def write_margins_json(out_dir: str | Path, **sections: dict) -> Path:
     """Merge ``sections`` (e.g. ``reduced=...``, ``full=...``) into ``out_dir/margins.json``."""
     path = Path(out_dir) / "margins.json"
