@@ -31,7 +31,8 @@ ESTIMATOR_MODES = ("logic", "always_update", "none", "imu_pi", "cop_integral")
 MAX_LATENCY_S = 0.05  # sensors.latency_s bound [s]
 ROBOT_VARIANTS = ("series_elastic", "rigid")
 CONTACT_MODELS = ("point", "hydroelastic")
-# The board's joints are limited to +-30 deg (see slopebal_drake.robot.board).
+# The board's commanded angles are kept within +-30 deg (validate); its joints have no
+# position limits of their own (slopebal_drake.robot.board).
 BOARD_LIMIT_DEG = 30.0
 # The two-foot support polygon in B [m] (paper Fig. 6).
 POLYGON_X = (-0.06, 0.13)
@@ -56,11 +57,12 @@ class Sinusoid:
 
 @dataclass
 class AxisProfile:
-    """Commanded angle of one board axis: offset plus sinusoids, or a ramp to a constant slope.
+    """Commanded angle of one board axis: offset plus sinusoids, plus a ramp to a constant slope.
 
-    ``angle(t) = offset + sum_k a_k sin(2 pi t' / P_k + phi_k)`` with ``t' = t - start``, all
-    scaled by the board's smooth ramp-in; or, when ``ramp_to_deg`` is set, a ramp from 0 to that
-    angle at ``ramp_rate_deg_s`` (smoothed at both ends), then held.
+    ``angle(t) = s(t') (offset + sum_k a_k sin(2 pi t' / P_k + phi_k)) + ramp(t')`` with
+    ``t' = t - start`` and ``s`` the board's smooth ramp-in (0 to 1); ``ramp`` is 0 unless
+    ``ramp_to_deg`` is set, then a ramp from 0 to that angle at ``ramp_rate_deg_s`` (smoothed at
+    both ends), then held (:func:`slopebal_drake.robot.board.evaluate_profile`).
     """
 
     offset_deg: float = 0.0  # [deg]
@@ -421,9 +423,13 @@ def _pair(path: str, value) -> None:
 
 
 def _board_peak_deg(axis: AxisProfile) -> float:
-    if axis.ramp_to_deg is not None:
-        return abs(axis.ramp_to_deg) + abs(axis.offset_deg)
-    return abs(axis.offset_deg) + sum(abs(s.amplitude_deg) for s in axis.sinusoids)
+    """A bound [deg] on ``|angle|`` of the profile ``s(t) (offset + sum of sinusoids) + ramp(t)``
+    (:func:`slopebal_drake.robot.board.evaluate_profile`): the sinusoids are added to the ramp,
+    not replaced by it.  ``s`` rises from 0 to 1 and the ramp moves monotonically from 0 to
+    ``ramp_to``, so ``s offset + ramp`` is largest at a corner of that box."""
+    ramp = axis.ramp_to_deg or 0.0
+    base = max(abs(axis.offset_deg), abs(ramp), abs(axis.offset_deg + ramp))
+    return base + sum(abs(s.amplitude_deg) for s in axis.sinusoids)
 
 
 def _validate_spring_scale(s: Scenario) -> None:
@@ -483,8 +489,8 @@ def validate(s: Scenario) -> None:
         peak = _board_peak_deg(axis)
         if peak > BOARD_LIMIT_DEG:
             raise ScenarioError(
-                f"{prefix}: peak angle {peak:g} deg exceeds the board joints' range "
-                f"[-{BOARD_LIMIT_DEG:g}, {BOARD_LIMIT_DEG:g}] deg"
+                f"{prefix}: peak angle {peak:g} deg (offset, ramp and sinusoids added) exceeds "
+                f"the board's range [-{BOARD_LIMIT_DEG:g}, {BOARD_LIMIT_DEG:g}] deg"
             )
 
     im = s.impact

@@ -1,7 +1,10 @@
 """Scenario files: the shipped experiments load, and every bad input is a one-line error."""
 
+import numpy as np
 import pytest
 
+from slopebal_drake.diagram import board_profile_from_scenario
+from slopebal_drake.robot.board import evaluate_profile
 from slopebal_drake.scenario import (
     Scenario,
     ScenarioError,
@@ -66,6 +69,13 @@ BAD_CASES = [
     ("board: {pitch: {offset_deg: 40}}", "board.pitch"),
     ("board: {roll: {sinusoids: [{amplitude_deg: 20}, {amplitude_deg: 15}]}}", "board.roll"),
     ("board: {pitch: {sinusoids: [{period_s: 0}]}}", "board.pitch.sinusoids[0].period_s"),
+    # The sinusoids ride on the ramp (board.evaluate_profile adds them): 20 + 12 > 30, and a
+    # ramp_to of 0 (no ramp) does not hide a 35 deg sinusoid.
+    ("board: {pitch: {ramp_to_deg: 20, sinusoids: [{amplitude_deg: 12}]}}",
+     "board.pitch: peak angle 32 deg"),
+    ("board: {pitch: {ramp_to_deg: 0, sinusoids: [{amplitude_deg: 35}]}}",
+     "board.pitch: peak angle 35 deg"),
+    ("board: {roll: {offset_deg: 20, ramp_to_deg: 15}}", "board.roll: peak angle 35 deg"),
     ("board: {pitch: {sinusoids: [{amplitude_deg: x}]}}",
      "board.pitch.sinusoids[0].amplitude_deg"),
     ("impact: 3", "impact"),
@@ -163,3 +173,14 @@ def test_the_support_polygon_and_firm_region_are_the_same_everywhere():
     assert POLYGON_Y == pytest.approx((p.y_cop_min, p.y_cop_max))
     assert ControllerScenario().cop_region == pytest.approx(
         [p.x_cop_minus, p.x_cop_plus, p.y_cop_minus, p.y_cop_plus])
+
+
+def test_a_ramp_back_against_the_offset_is_bounded_by_its_corners_not_their_sum():
+    # offset 20 deg, ramp_to -20 deg: the board goes from 20 deg (the offset, ramped in) to 0
+    # (offset + ramp); it never reaches 40 deg, and 20 + 8 deg of sinusoid stays in range.
+    s = scenario_from_yaml_text(
+        "board: {pitch: {offset_deg: 20, ramp_to_deg: -20, sinusoids: [{amplitude_deg: 8}]}}")
+    profile = board_profile_from_scenario(s)
+    pitch = [evaluate_profile(profile, t)[1] for t in np.arange(0.0, 30.0, 0.01)]
+    assert np.rad2deg(max(np.abs(pitch))) <= 28.0 + 1e-9
+    assert np.rad2deg(pitch[-1]) == pytest.approx(0.0, abs=8.0 + 1e-9)  # back to 0 + sinusoid
