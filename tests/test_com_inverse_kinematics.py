@@ -254,6 +254,10 @@ def test_outputs_are_not_direct_feedthrough(ik):
         ("waist_quaternion_tol", 0.5),
         ("check_com_tol", -1e-4),
         ("major_iterations_limit", 0),
+        ("major_iterations_limit", math.inf),  # not int()'s OverflowError
+        ("newton_max_iterations", math.nan),  # not int()'s "cannot convert float NaN"
+        ("newton_max_iterations", 2.5),
+        ("newton_max_iterations", None),
         ("velocity", "central"),
     ],
 )

@@ -249,6 +249,8 @@ def test_scalar_conversion():
         (dict(l=-0.5), r"\.l "),
         (dict(T=0.0), r"\.T "),
         (dict(K_d=(1.0, 2.0, 3.0)), r"K_d"),
+        (dict(m=None), r"AdmittanceParams\.m "),  # not float()'s TypeError naming nothing
+        (dict(l="half a metre"), r"AdmittanceParams\.l "),
     ],
 )
 def test_bad_parameters_raise_value_error_naming_the_field(kwargs, field):

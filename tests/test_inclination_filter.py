@@ -118,7 +118,8 @@ def test_scalar_conversion():
 @pytest.mark.parametrize(
     "kwargs",
     [dict(cutoff_hz=0.0), dict(cutoff_hz=-8.0), dict(cutoff_hz=500.0), dict(cutoff_hz=900.0),
-     dict(cutoff_hz=300.0, T=2e-3), dict(cutoff_hz=float("nan"))],
+     dict(cutoff_hz=300.0, T=2e-3), dict(cutoff_hz=float("nan")), dict(cutoff_hz=None),
+     dict(cutoff_hz="8 Hz")],
 )
 def test_bad_cutoff(kwargs):
     with pytest.raises(ValueError, match="cutoff_hz"):

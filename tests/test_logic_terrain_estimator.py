@@ -259,6 +259,8 @@ def test_scalar_conversion(kin_plant):
         (dict(mode="sometimes"), "mode"),
         (dict(T=-1e-3), r"\.T "),
         (dict(x_cop_plus=float("nan")), "x_cop_plus"),
+        (dict(x_cop_plus=None), "x_cop_plus"),  # not float()'s TypeError naming nothing
+        (dict(y_cop_min="edge"), "y_cop_min"),
     ],
 )
 def test_bad_parameters(kwargs, field):

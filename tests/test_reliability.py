@@ -313,6 +313,8 @@ def test_injector_noise_burst_is_seeded():
     dict(signal="q", kind="nan", start=-1.0), dict(signal="q", kind="nan", start=0, duration=0),
     dict(signal="q", kind="nan", start=0.0, components=(23,)),
     dict(signal="q", kind="spike", start=0.0, magnitude=NAN),
+    dict(signal="q", kind="nan", start=0.0, components=(1.7,)),  # was truncated to joint 1
+    dict(signal="q", kind="nan", start=0.0, components=(True,)),
 ])
 def test_injection_rejects_bad_options(kwargs):
     with pytest.raises(ValueError, match="FaultInjection"):

@@ -14,7 +14,7 @@ from slopebal_drake.paths import models_dir
 from slopebal_drake.robot import model
 from slopebal_drake.robot.board import BoardProfile
 from slopebal_drake.robot.plant import PlantConfig, add_posture_hold, build_robot_on_board
-from slopebal_drake.sensors import ForceTorqueSensor, SensorNoise, add_sensors
+from slopebal_drake.sensors import ForceTorqueSensor, NoiseStream, SensorNoise, add_sensors
 
 G = 9.81
 TILT = math.radians(10.0)
@@ -234,3 +234,26 @@ def test_ft_noise_is_seeded_with_given_std_and_bias(bare_plant):
     tol = 4.0 * np.array(std) / math.sqrt(len(times))  # 4 sigma of the sample mean
     assert np.all(np.abs(a.mean(axis=0) - (clean + bias)) < tol)
     np.testing.assert_allclose(a.std(axis=0), std, rtol=0.03)
+
+
+@pytest.mark.parametrize("kwargs, field", [
+    (dict(period=0.0), "period"),  # was a ZeroDivisionError at the first sample
+    (dict(period=math.inf), "period"),
+    (dict(std=math.nan), "std"),  # was every reading NaN
+    (dict(std=(0.1, -0.1)), "std"),
+    (dict(bias=(0.0, math.inf)), "bias"),
+    (dict(std="0.1"), "std"),
+    (dict(seed=-1), "seed"),
+    (dict(seed=1.5), "seed"),
+])
+def test_noise_rejects_bad_options_naming_the_field(kwargs, field):
+    with pytest.raises(ValueError, match=rf"^SensorNoise\.{field} ") as info:
+        SensorNoise(**kwargs)
+    assert "\n" not in str(info.value)
+
+
+def test_a_noise_vector_of_the_wrong_length_for_its_sensor_is_refused():
+    noise = SensorNoise(std=(0.1, 0.1, 0.1))  # 3 values for a 6-component wrench
+    with pytest.raises(ValueError, match=r"SensorNoise\.std must be one number or 6 .* got 3"):
+        NoiseStream(noise, 6)
+    assert NoiseStream(SensorNoise(std=0.1), 6).sample(0.0).shape == (6,)  # a scalar broadcasts

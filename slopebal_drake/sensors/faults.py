@@ -71,11 +71,12 @@ class FaultInjection:
         if not self.period > 0:
             raise ValueError(f"FaultInjection.period must be > 0 s (got {self.period})")
         size = SIGNALS[self.signal]
-        components = tuple(int(i) for i in self.components)
-        if any(not 0 <= i < size for i in components):
+        components = tuple(self.components)
+        if any(isinstance(i, bool) or not isinstance(i, int | np.integer) or not 0 <= i < size
+               for i in components):
             raise ValueError(f"FaultInjection.components must be indices in [0, {size - 1}] "
                              f"for {self.signal} (got {list(self.components)})")
-        object.__setattr__(self, "components", components)
+        object.__setattr__(self, "components", tuple(int(i) for i in components))
 
     def active(self, t: float) -> bool:
         """True while the fault is applied at time ``t`` [s]."""

@@ -7,6 +7,7 @@ same value.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -35,6 +36,26 @@ class SensorNoise:
     seed: int = 0
     period: float = 1e-3
 
+    def __post_init__(self):
+        for name in ("std", "bias"):
+            value = getattr(self, name)
+            try:  # numpy would read the text "0.1" as a number: refuse text outright
+                values = np.asarray(value, dtype=float) if not isinstance(value, str) \
+                    else np.array([np.nan])
+            except (TypeError, ValueError):
+                values = np.array([np.nan])
+            if values.ndim > 1 or not np.all(np.isfinite(values)):
+                raise ValueError(f"SensorNoise.{name} must be a finite number or a list of "
+                                 f"finite numbers (got {getattr(self, name)!r})")
+        if np.any(np.asarray(self.std, dtype=float) < 0):
+            raise ValueError(f"SensorNoise.std must be >= 0 (got {self.std!r})")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int | np.integer) \
+                or self.seed < 0:
+            raise ValueError(f"SensorNoise.seed must be an integer >= 0 (got {self.seed!r})")
+        if not (isinstance(self.period, int | float) and math.isfinite(self.period)
+                and self.period > 0):
+            raise ValueError(f"SensorNoise.period must be finite and > 0 s (got {self.period!r})")
+
     def is_off(self) -> bool:
         """True when both std and bias are zero."""
         return not (np.any(np.asarray(self.std)) or np.any(np.asarray(self.bias)))
@@ -53,6 +74,11 @@ class NoiseStream:
         self._noise = noise if noise is not None else SensorNoise()
         self._dim = dim
         self._stream = stream
+        for name in ("std", "bias"):
+            size = np.asarray(getattr(self._noise, name)).size
+            if np.ndim(getattr(self._noise, name)) and size not in (1, dim):
+                raise ValueError(f"SensorNoise.{name} must be one number or {dim} (one per "
+                                 f"component of this sensor), got {size}")
         self._std = np.broadcast_to(np.asarray(self._noise.std, dtype=float), (dim,)).copy()
         self._bias = np.broadcast_to(np.asarray(self._noise.bias, dtype=float), (dim,)).copy()
         self._off = self._noise.is_off()

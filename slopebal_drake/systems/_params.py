@@ -147,9 +147,34 @@ def as_vector(owner: str, name: str, value, size: int) -> tuple[float, ...]:
     return items
 
 
+def as_finite(owner: str, name: str, value) -> float:
+    """``value`` as a finite float, else ValueError naming the field (not float()'s own
+    TypeError for ``None`` or a string)."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{owner}.{name} must be a finite number (got {value!r})") from None
+    if not math.isfinite(v):
+        raise ValueError(f"{owner}.{name} must be a finite number (got {value!r})")
+    return v
+
+
+def as_count(owner: str, name: str, value) -> int:
+    """``value`` as an integer >= 1, else ValueError naming the field (``inf``, ``nan``, a
+    fraction, a bool and ``None`` included)."""
+    ok = (not isinstance(value, bool) and isinstance(value, int | float)
+          and math.isfinite(value) and int(value) == value and value >= 1)
+    if not ok:
+        raise ValueError(f"{owner}.{name} must be an integer >= 1 (got {value!r})")
+    return int(value)
+
+
 def check_positive(owner: str, name: str, value: float) -> float:
     """``value`` if it is a finite number > 0, else ValueError naming the field."""
-    v = float(value)
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{owner}.{name} must be finite and > 0 (got {value!r})") from None
     if not (math.isfinite(v) and v > 0.0):
         raise ValueError(f"{owner}.{name} must be finite and > 0 (got {value!r})")
     return v

@@ -42,7 +42,7 @@ from pydrake.systems.framework import LeafSystem
 
 from slopebal_drake.robot import model as m
 
-from ._params import check_positive, set_frozen
+from ._params import as_count, check_positive, set_frozen
 
 _OWNER = "ComIkParams"
 
@@ -106,10 +106,7 @@ class ComIkParams:
                 "(a small positive bound on the quaternion components)"
             )
         for name in ("major_iterations_limit", "newton_max_iterations"):
-            limit = getattr(self, name)
-            if isinstance(limit, bool) or int(limit) != limit or limit < 1:
-                raise ValueError(f"{_OWNER}.{name} must be an integer >= 1 (got {limit!r})")
-            set_frozen(self, name, int(limit))
+            set_frozen(self, name, as_count(_OWNER, name, getattr(self, name)))
         if self.velocity not in VELOCITY_MODES:
             raise ValueError(
                 f"{_OWNER}.velocity must be one of {', '.join(VELOCITY_MODES)} "

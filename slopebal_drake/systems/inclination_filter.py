@@ -38,8 +38,11 @@ class FilterParams:
                 f"{_OWNER}.fault_monitor must be true or false (got {self.fault_monitor!r})"
             )
         set_frozen(self, "T", check_positive(_OWNER, "T", self.T))
-        fc = float(self.cutoff_hz)
         nyquist = 0.5 / self.T
+        try:
+            fc = float(self.cutoff_hz)
+        except (TypeError, ValueError):
+            fc = math.nan  # the range error below names the field
         if not (math.isfinite(fc) and 0.0 < fc < nyquist):
             raise ValueError(
                 f"{_OWNER}.cutoff_hz must be in (0, {nyquist:g}) Hz, below the Nyquist "

@@ -19,7 +19,7 @@ from pydrake.systems.framework import BasicVector_, LeafSystem_
 from pydrake.systems.scalar_conversion import TemplateSystem
 
 from ._faults import all_finite, constants, floats_finite, scalar_value
-from ._params import as_pair, check_positive, set_frozen
+from ._params import as_finite, as_pair, check_positive, set_frozen
 
 _OWNER = "EstimatorParams"
 
@@ -69,10 +69,7 @@ class EstimatorParams:
         names = ("x_cop_minus", "x_cop_plus", "y_cop_minus", "y_cop_plus",
                  "x_cop_min", "x_cop_max", "y_cop_min", "y_cop_max")
         for name in names:
-            v = float(getattr(self, name))
-            if not math.isfinite(v):
-                raise ValueError(f"{_OWNER}.{name} must be finite (got {v})")
-            set_frozen(self, name, v)
+            set_frozen(self, name, as_finite(_OWNER, name, getattr(self, name)))
         for a in ("x", "y"):
             lo, hi = getattr(self, f"{a}_cop_min"), getattr(self, f"{a}_cop_max")
             minus, plus = getattr(self, f"{a}_cop_minus"), getattr(self, f"{a}_cop_plus")
