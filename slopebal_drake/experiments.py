@@ -363,7 +363,7 @@ def make_plots(kind: str, logs_by_mode: dict, s: Scenario, out_dir: Path, per_mo
     if kind == "impact":
         t_imp = next(iter(per_mode.values())).get("impact_time_s")
         fig = plotting.fig8_impact(logs_by_mode, region=s.controller.cop_region,
-                                  t_impact=t_imp, name=s.name)
+                                  t_impact=t_imp, name=s.name, direction=s.impact.direction)
         paths.append(out_dir / FIGURES["fig8"])
         plotting.save(fig, paths[-1])
     if kind in ("slope", "surfboard", "stand"):
@@ -376,7 +376,7 @@ def make_plots(kind: str, logs_by_mode: dict, s: Scenario, out_dir: Path, per_mo
         paths.append(out_dir / FIGURES["fig11"])
         plotting.save(fig, paths[-1])
     if kind == "surfboard":
-        fig = plotting.fig_surfboard(first)
+        fig = plotting.fig_surfboard(first, name=s.name)
         paths.append(out_dir / FIGURES["fig12"])
         plotting.save(fig, paths[-1])
     return paths

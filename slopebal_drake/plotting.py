@@ -48,13 +48,19 @@ def _loaded_cop(log) -> np.ndarray:
 
 
 def fig8_impact(logs_by_mode: dict, region=PAPER_REGION, t_impact: float | None = None,
-                name: str = "Experiment I"):
+                name: str = "Experiment I", direction: str = "front"):
     """Paper Fig. 8: foot vs estimated inclination and the COP, one column per estimator mode;
     with the ``bob_push`` channel a third row: the impulse the bob has given the robot and the
     force it pushes with (the strike, then its lean on the torso).  The COP is drawn only while
     the feet are loaded (:data:`COP_MIN_LOAD_FRACTION`), with the firm-contact ``region``
     ``[x-, x+, y-, y+]`` [m, in B] whose x bounds gate the estimator (pass the run's
-    ``controller.cop_region``) and the support polygon's x edges.  ``name`` heads the figure."""
+    ``controller.cop_region``) and the support polygon's x edges.  ``name`` heads the figure.
+    ``direction`` is the run's ``impact.direction``: the impulse and force are drawn along the
+    push (-x for a strike on the front, +x from behind), so that both rise from 0."""
+    if direction not in ("front", "back"):
+        raise ValueError(f"direction must be 'front' or 'back' (got {direction!r})")
+    # bob_push holds f_x and J_x in W; the bob pushes toward -x from the front, +x from behind
+    sign, toward = (-1.0, "-x") if direction == "front" else (1.0, "+x")
     modes = list(logs_by_mode)
     rows = 3 if all("bob_push" in log for log in logs_by_mode.values()) else 2
     fig, axes = plt.subplots(rows, len(modes), figsize=(6 * len(modes), 3.25 * rows),
@@ -84,11 +90,11 @@ def fig8_impact(logs_by_mode: dict, region=PAPER_REGION, t_impact: float | None 
         if rows == 3:
             ax = axes[2, col]
             push = log["bob_push"]
-            ax.plot(t, -push[1], "C3", label="impulse on the robot, -x [N s]")
+            ax.plot(t, sign * push[1], "C3", label=f"impulse on the robot, {toward} [N s]")
             ax.set_ylabel("impulse [N s]")
             twin = ax.twinx()
-            twin.plot(t, np.clip(-push[0], 0.0, 10.0), "C7", lw=0.8,
-                      label="bob's force, -x [N] (clipped at 10)")
+            twin.plot(t, np.clip(sign * push[0], 0.0, 10.0), "C7", lw=0.8,
+                      label=f"bob's force, {toward} [N] (clipped at 10)")
             twin.set_ylabel("force [N]")
             lines = ax.get_lines() + twin.get_lines()
             ax.legend(lines, [line.get_label() for line in lines], loc="upper left", fontsize=8)
@@ -164,8 +170,9 @@ def fig11_cop_attitude(log: dict,
     return fig
 
 
-def fig_surfboard(log: dict):
-    """Experiment III: board angles, waist attitude and bottle tilt."""
+def fig_surfboard(log: dict, name: str = "Experiment III"):
+    """Experiment III: board angles, waist attitude and bottle tilt.  ``name`` heads the
+    figure."""
     t = log["t"]
     fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
     axes[0].plot(t, log["board_angles"][0] * DEG, label="board roll")
@@ -184,7 +191,7 @@ def fig_surfboard(log: dict):
     axes[2].set_ylabel("[deg]")
     axes[2].set_xlabel("time [s]")
     axes[2].legend(loc="best", fontsize=8)
-    fig.suptitle("Experiment III: the surfboard with a bottle on the waist (cf. paper Fig. 12)")
+    fig.suptitle(f"{name}: the surfboard with a bottle on the waist (cf. paper Fig. 12)")
     fig.tight_layout()
     return fig
 

@@ -547,10 +547,12 @@ def test_the_impact_figure_draws_the_runs_own_firm_region(tmp_path, monkeypatch)
     monkeypatch.setattr(plotting, "fig8_impact", fig8)
     s = load_scenario("experiment_I")
     s.controller.cop_region = [-0.02, 0.05, -0.09, 0.09]
+    s.impact.direction = "back"  # the push is drawn toward +x
     n = 50
     log = {"t": np.linspace(0.0, 1.0, n), "gate": np.ones((1, n)), "p_cop": np.zeros((2, n)),
            "alpha_foot": np.zeros((2, n)), "alpha_est": np.zeros((2, n)),
            "board_angles": np.zeros((2, n))}
     paths = make_plots("impact", {"logic": log}, s, tmp_path, {"logic": {}})
     assert list(drawn["region"]) == [-0.02, 0.05, -0.09, 0.09]
+    assert drawn["direction"] == "back"
     assert paths == [tmp_path / FIGURES["fig8"]] and paths[0].is_file()

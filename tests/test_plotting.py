@@ -96,3 +96,38 @@ def test_fig8_draws_the_region_it_is_given_and_the_support_polygon():
     for y in (-0.02, 0.05, -0.06, 0.13):
         assert np.isclose(lines, y).sum() == 1, (y, lines)
     assert not np.isclose(lines, -0.03).any() and not np.isclose(lines, 0.10).any()
+
+
+def _pushed_log(direction_sign: float, n: int = 400) -> dict:
+    """An impact log with a 0.1 s push of 6 N toward ``direction_sign`` x (bob_push in W)."""
+    log = _impact_log(n)
+    t = log["t"]
+    f_x = np.where((t > 1.0) & (t < 1.1), 6.0 * direction_sign, 0.0)
+    impulse = np.cumsum(f_x) * (t[1] - t[0])
+    log["bob_push"] = np.vstack([f_x, impulse, np.zeros(n), np.zeros(n)])
+    return log
+
+
+def test_fig8_draws_the_bobs_push_along_its_direction_for_a_strike_from_either_side():
+    # From the front the bob pushes toward -x, from behind toward +x: both traces must rise
+    # from 0 to the push's 6 N and 0.6 N s (0.1 s), not be clipped flat for the back strike.
+    for direction, sign in (("front", -1.0), ("back", 1.0)):
+        fig = plotting.fig8_impact({"logic": _pushed_log(sign)}, direction=direction)
+        ax = fig.axes[2]
+        toward = "-x" if direction == "front" else "+x"
+        (impulse,) = [line for line in ax.get_lines()
+                      if line.get_label() == f"impulse on the robot, {toward} [N s]"]
+        (force,) = [line for a in fig.axes for line in a.get_lines()
+                    if line.get_label() == f"bob's force, {toward} [N] (clipped at 10)"]
+        assert np.isclose(np.max(impulse.get_ydata()), 0.6, rtol=0.05), direction
+        assert np.isclose(np.max(force.get_ydata()), 6.0), direction
+        assert np.min(impulse.get_ydata()) >= -1e-12, direction
+
+
+def test_the_surfboard_figure_is_headed_by_its_scenario():
+    n = 50
+    log = {"t": np.linspace(0.0, 1.0, n), "board_angles": np.zeros((2, n)),
+           "alpha_filter": np.zeros((2, n)), "pelvis_rpy": np.zeros((3, n)),
+           "bottle_tilt": np.zeros((1, n))}
+    fig = plotting.fig_surfboard(log, name="my_surfboard")
+    assert fig.get_suptitle().startswith("my_surfboard:")

@@ -40,8 +40,9 @@ class CopIntegralParams:
     ``error_limit > 0``, ``0 < limit <= pi / 2``, ``T > 0``.  The references give no numbers;
     the defaults are this project's choice, measured on the simulated robot (Experiment II's
     controller, board ramping to -10 deg at 2 deg/s): the COP moves about 0.75 m per rad of
-    uncompensated slope (the COM's 0.53 m times 1 + m g l / K_d^y for the admittance's static
-    lean), but leaning the COM first moves the COP the other way, so the loop must stay well
+    uncompensated slope (measured; less than a rigid static lean against the admittance's
+    spring would give, 0.53 m (1 + m g l / K_d^y) = 1.3 m/rad, the springs and feet taking
+    part), but leaning the COM first moves the COP the other way, so the loop must stay well
     below the admittance's sway: ``K_i = 2 rad/(m s)`` oscillates with growing amplitude and
     the robot falls before the board moves, 1.0 is lightly damped (period about 2 s), 0.5 is
     well damped (the estimate lags the 2 deg/s ramp by about 2 deg).  Default 0.6.  The error
