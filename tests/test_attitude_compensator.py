@@ -133,7 +133,10 @@ def test_sign_on_single_axes():
 def test_gimbal_board_roll_then_pitch():
     """The project's board: R_WB = Rx(roll) Ry(pitch), alpha read by (19).  Tilt model
     ``roll_pitch`` keeps the waist level (and unrotated) within 0.01 deg on the 20 deg grid;
-    the paper's formula is exact on single axes and leaves a third-order tilt (documented)."""
+    the paper's formula undoes a tilt about one horizontal axis (_swing_board, see the test
+    above), which the gimbal's two tilts are not: the waist's tilt is that of
+    R_WB _swing_board(alpha)^T, zero on single axes and growing with the third power of the
+    angles (0.027 deg at 5/5 deg, 0.21 at 10/10, 1.67 at the grid's corner: documented)."""
     paper, exact = _Eval(), _Eval(CompensatorParams(tilt_model="roll_pitch"))
     tilt_paper = {}
     worst_exact = 0.0
@@ -143,11 +146,12 @@ def test_gimbal_board_roll_then_pitch():
             alpha = _alpha_of(R_WB)
             worst_exact = max(worst_exact, _angle_deg(R_WB @ exact.R_body(alpha)))
             tilt_paper[(roll, pitch)] = _tilt_deg(R_WB @ paper.R_body(alpha))
+            expected = _tilt_deg(R_WB @ _swing_board(alpha).T)
+            assert tilt_paper[(roll, pitch)] == pytest.approx(expected, abs=1e-6), (roll, pitch)
     assert worst_exact < TOL_DEG, worst_exact
     assert max(v for (r, p), v in tilt_paper.items() if r == 0 or p == 0) < TOL_DEG
-    assert tilt_paper[(5.0, 5.0)] == pytest.approx(0.027, abs=0.002)
-    assert tilt_paper[(10.0, 10.0)] == pytest.approx(0.21, abs=0.01)
-    assert max(tilt_paper.values()) == pytest.approx(1.67, abs=0.02)
+    # the third-order growth: doubling both angles multiplies the tilt by about 2^3
+    assert 6.0 < tilt_paper[(10.0, 10.0)] / tilt_paper[(5.0, 5.0)] < 10.0
 
 
 def test_scalar_conversion_and_derivative_at_flat_ground():

@@ -175,7 +175,9 @@ def test_mode_selects_the_baseline_block(mode, cls):
     for port in ("estimator.alpha_est", "estimator.alpha_foot", "estimator.gate",
                  "estimator.fault_count", "foot_estimator.alpha_foot"):
         assert ctrl.diagram.HasOutputPort(port)
-    # The filter reads the baseline's estimate.
-    ctx = loop.diagram.CreateDefaultContext()
-    assert loop.controller.diagram.GetOutputPort("estimator.alpha_est").Eval(
-        ctrl.diagram.GetMyContextFromRoot(ctx)) == pytest.approx([0.0, 0.0])
+    # The filter reads the baseline's estimate, not the logic estimator's.
+    (source, port), = [src for (system, index), src in ctrl.diagram.connection_map().items()
+                       if system is ctrl.filter
+                       and system.get_input_port(index).get_name() == "alpha_est"]
+    assert source is ctrl.estimator
+    assert port == ctrl.estimator.GetOutputPort("alpha_est").get_index()

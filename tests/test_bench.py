@@ -65,8 +65,12 @@ def test_run_bench_writes_the_keys_for_both_contacts(small_bench):
 def test_instrumentation_is_exclusive_and_restores_leaf_system():
     from pydrake.systems.framework import LeafSystem
 
+    # A fake clock that only the callbacks advance: the inner one "takes" 1000 units, the
+    # outer 1 of its own around the inner's, so exclusive accounting gives exactly 1000 and 1
+    # per call (wall time would make this depend on the machine's load).
+    now = [0.0]
     original = LeafSystem.DeclareVectorOutputPort
-    inst = bench._Instrument()
+    inst = bench._Instrument(clock=lambda: now[0])
     with inst.patch():
         class Inner(LeafSystem):
             def __init__(self):
@@ -74,7 +78,8 @@ def test_instrumentation_is_exclusive_and_restores_leaf_system():
                 self.DeclareVectorOutputPort("y", 1, self._calc)
 
             def _calc(self, context, output):
-                output.SetFromVector([sum(range(20000))])
+                now[0] += 1000.0
+                output.SetFromVector([context.get_time()])
 
         class Outer(LeafSystem):
             def __init__(self, inner):
@@ -83,6 +88,7 @@ def test_instrumentation_is_exclusive_and_restores_leaf_system():
                 self.DeclareVectorOutputPort("z", 1, self._calc)
 
             def _calc(self, context, output):
+                now[0] += 1.0
                 self.ctx.SetTime(context.get_time())  # invalidates the inner cache
                 output.SetFromVector(self.inner.get_output_port().Eval(self.ctx))
 
@@ -96,7 +102,8 @@ def test_instrumentation_is_exclusive_and_restores_leaf_system():
     inner_t = inst._total[id(inner)][0]
     outer_t = inst._total[id(outer)][0]
     assert inst.calls[id(inner)] == 5 and inst.calls[id(outer)] == 5
-    assert inner_t > outer_t > 0  # the inner sum dominates; outer excludes it
+    assert inner_t == 5000.0  # five inner calls of 1000
+    assert outer_t == 5.0  # the outer's own 1 per call: the inner's 1000 excluded
 
 
 def test_cli_bench_point_only(tmp_path, capsys):

@@ -8,11 +8,17 @@ import math
 
 import numpy as np
 import pytest
-from pydrake.math import RollPitchYaw
+from pydrake.common.eigen_geometry import Quaternion
+from pydrake.math import RollPitchYaw, RotationMatrix
+from test_com_inverse_kinematics import _Fk
 
 from slopebal_drake.systems.com_inverse_kinematics import ComIkParams, ComIkProgram
 
 COM_TOL = 0.5e-3  # [m]
+# The soles in B (docs/design.md): 0.0726 m either side of the centre line, 0.025 m up (the F/T
+# frame above the sole); typed here, not read from the program under test.
+P_BL = np.array([0.0, 0.0726, 0.025])
+P_BR = np.array([0.0, -0.0726, 0.025])
 FOOT_POS_TOL = 0.1e-3  # [m]
 FOOT_ANGLE_TOL = math.radians(0.1)  # [rad]
 
@@ -33,8 +39,20 @@ def programs():
     return ComIkProgram(ComIkParams(solver="newton")), ComIkProgram(ComIkParams(solver="snopt"))
 
 
+def _fk_errors(fk, q_ik, p_BCom, quat):
+    """(COM, foot position, foot angle, waist angle) errors of ``q_ik`` by a separate plant's
+    forward kinematics, against the targets and the soles typed above."""
+    X_BL, X_BR, p_com, R_BP = fk.absolute(q_ik)
+    e_pos = max(np.linalg.norm(X_BL.translation() - P_BL),
+                np.linalg.norm(X_BR.translation() - P_BR))
+    e_ang = max(X_BL.rotation().ToAngleAxis().angle(), X_BR.rotation().ToAngleAxis().angle())
+    e_waist = RotationMatrix(Quaternion(quat)).InvertAndCompose(R_BP).ToAngleAxis().angle()
+    return np.linalg.norm(p_com - p_BCom), e_pos, e_ang, e_waist
+
+
 def test_newton_and_snopt_agree_and_meet_the_tolerances(programs):
     newton, snopt = programs
+    fk = _Fk()
     q_n = q_s = None
     for p, quat in _references(newton.p_BCom_nominal):
         rn = newton.solve(p, quat, q_n)
@@ -44,11 +62,11 @@ def test_newton_and_snopt_agree_and_meet_the_tolerances(programs):
         assert rs.solver == "snopt" and rs.iterations == -1
         q_n, q_s = rn.q_ik, rs.q_ik
         for r in (rn, rs):
-            e_com, e_pos, e_ang, e_waist = newton.errors(r.q_ik, p, quat)  # independent FK
+            e_com, e_pos, e_ang, e_waist = _fk_errors(fk, r.q_ik, p, quat)
             assert e_com < COM_TOL and e_pos < FOOT_POS_TOL and e_ang < FOOT_ANGLE_TOL
             assert e_waist <= newton.params.waist_angle_bound + 1e-9
         # Newton's own error report is forward kinematics of its solution.
-        e = newton.errors(rn.q_ik, p, quat)
+        e = _fk_errors(fk, rn.q_ik, p, quat)
         assert rn.com_error == pytest.approx(e[0], abs=1e-9)
         assert rn.foot_position_error == pytest.approx(e[1], abs=1e-9)
         # The same solution branch: joint angles within the waist box's slack.

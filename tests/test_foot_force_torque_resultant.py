@@ -121,7 +121,18 @@ def test_low_normal_force_is_floored():
     wr = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.3])
     tau, f_z, p_cop = _eval(s, wl, wr)
     assert f_z[0] == pytest.approx(0.8)
-    np.testing.assert_allclose(p_cop, [-tau[1] / 2.0, tau[0] / 2.0])
+    # by hand, the default sensors at (0, +-0.0726, 0.025) m: tau_x = 0.1 + 0.0726 (0.5 - 0.3),
+    # tau_y = -0.2; the COP divides by the floor, 2 N, not by 0.8
+    np.testing.assert_allclose(tau, [0.1 + 0.0726 * 0.2, -0.2], atol=1e-12)
+    np.testing.assert_allclose(p_cop, [0.1, (0.1 + 0.0726 * 0.2) / 2.0], atol=1e-12)
+    # shrinking with the moment: the left sensor's torques halved, the COP moves by half of
+    # their share (the forces' moment, 0.0726 * 0.2 N m, unchanged)
+    _, _, p_half = _eval(s, wl * [0.5, 0.5, 0.5, 1, 1, 1], wr)
+    np.testing.assert_allclose(p_half, [0.05, (0.05 + 0.0726 * 0.2) / 2.0], atol=1e-12)
+    # continuous through the floor: a total f_z just below and just above 2 N
+    just = [_eval(s, np.array([0.1, -0.2, 0, 0, 0, 1.0 + d]), np.array([0, 0, 0, 0, 0, 1.0]))[2]
+            for d in (-1e-9, 1e-9)]
+    np.testing.assert_allclose(just[0], just[1], atol=1e-9)
     _, _, p_cop = _eval(s, np.zeros(6), np.array([0, 0, 0, 0, 0, -50.0]))  # pulling
     assert np.all(np.isfinite(p_cop))
 

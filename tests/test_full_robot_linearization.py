@@ -240,8 +240,7 @@ def test_push_linear_model_matches_simulation(pushes):
 
 def test_push_lateral_matches_the_virtual_spring_damper(pushes):
     """eq. (4) with K_d, B_d and the robot's inertia about B's x axis, within 25 %."""
-    e = pushes["lateral"]["errors"]["plant_inertia"]
-    assert e["omega_error"] < PUSH_TOL and e["zeta_error"] < PUSH_TOL, e
+    _assert_push_has_eq4_dynamics("lateral", pushes["lateral"])
 
 
 @pytest.mark.xfail(strict=True, reason=(
@@ -254,15 +253,37 @@ def test_push_lateral_matches_the_virtual_spring_damper(pushes):
     "and so it does with every spring 16x the data sheet's (6.4 % and 5.6 %; "
     "test_push_with_16x_...)"))
 def test_push_sagittal_matches_the_virtual_spring_damper(pushes):
-    e = pushes["sagittal"]["errors"]["plant_inertia"]
-    assert e["omega_error"] < PUSH_TOL and e["zeta_error"] < PUSH_TOL, e
+    _assert_push_has_eq4_dynamics("sagittal", pushes["sagittal"])
 
 
-def test_push_matches_the_compliant_pendulum(pushes):
+def _compliant_pendulum_pair(K_d, B_d, I, K_s, mgl):
+    """(w_n, zeta) of the slowest pair of Fig. 3's pendulum with the spring K_s between
+    theta_d and the COM, closed by eq. (13): from I q'' = mgl q + K_s (theta_d - q) and
+    B_d theta_d' + K_d theta_d = -K_s (theta_d - q) - mgl theta_d, the characteristic
+    polynomial (I s^2 + K_s - mgl)(B_d s + K_s + mgl + K_d) - K_s^2."""
+    poly = np.polymul([I, 0.0, K_s - mgl], [B_d, K_s + mgl + K_d])
+    poly[-1] -= K_s**2
+    roots = np.roots(poly)
+    pair = roots[np.abs(roots.imag) > 1e-9]
+    if pair.size:
+        return abs(pair[0]), -pair[0].real / abs(pair[0])
+    slow = np.sort(roots.real)[-2:]  # overdamped: the two slowest real poles
+    w = math.sqrt(slow[0] * slow[1])
+    return w, -(slow[0] + slow[1]) / (2.0 * w)
+
+
+def test_push_matches_the_compliant_pendulum(lin, pushes):
     """Fig. 3's pendulum with the identified K_s, closed by eq. (13), within 25 % (both axes)."""
+    p = lin.closed.map.loop.controller.admittance.params
     for axis, r in pushes.items():
-        e = r["errors"]["compliant_pendulum_eq13"]
-        assert e["omega_error"] < PUSH_TOL and e["zeta_error"] < PUSH_TOL, (axis, e)
+        assert not r["compliant"]  # eq. (13): the experiments' formula
+        a = fr.AXES.index(axis)
+        I = r["predicted"]["plant_inertia"]["I"]
+        omega_n, zeta = _compliant_pendulum_pair(r["K_d"], r["B_d"], I, p.K_s[a],
+                                                 p.m * p.g * p.l)
+        sim = r["simulation"]
+        assert abs(sim["omega_n"] / omega_n - 1.0) < PUSH_TOL, (axis, sim, omega_n)
+        assert abs(sim["zeta"] / zeta - 1.0) < PUSH_TOL, (axis, sim, zeta)
 
 
 

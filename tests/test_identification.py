@@ -6,6 +6,8 @@ variant (both axes, 9 settled pushes) takes about 6-10 s on the 2-core machine. 
 blocks' responses and the identification plot) is executed by tests/test_notebooks.py.
 """
 
+import functools
+
 import numpy as np
 import pytest
 
@@ -14,11 +16,24 @@ from slopebal_drake.robot import model as m
 from slopebal_drake.systems import AdmittanceParams
 
 
-@pytest.fixture(scope="module", params=m.VARIANTS)
-def identified(request):
-    result = identify_K_s(request.param)
+@functools.cache
+def _identify(variant: str):
+    result = identify_K_s(variant)
     print("\n" + summary(result))
     return result
+
+
+@pytest.fixture(scope="module", params=m.VARIANTS)
+def identified(request):
+    return _identify(request.param)
+
+
+def test_the_springs_make_the_robot_softer_on_both_axes():
+    """The series-elastic robot is the rigid one with springs in series at its joints: its
+    COM-level stiffness, identified afresh on each, is lower on both axes (a physical bound the
+    stored defaults do not enter)."""
+    soft, rigid = _identify("series_elastic").K_s, _identify("rigid").K_s
+    assert np.all(np.asarray(soft) < np.asarray(rigid)), (soft, rigid)
 
 
 def test_reidentified_K_s_matches_stored_defaults_within_10_percent(identified):

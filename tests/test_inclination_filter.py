@@ -110,9 +110,26 @@ def test_step_response_and_initial_state():
     np.testing.assert_allclose(y[-1], [1.0, 2.0], atol=1e-4)
 
 
-def test_scalar_conversion():
+def test_scalar_conversion_keeps_the_update_and_its_derivative():
+    """On AutoDiff, y(n+1) = a y(n) + (1 - a) u(n) with a = exp(-w_c T): the same next state as
+    in float, and d y(n+1) / d u(n) = 1 - a on each axis (the other axis: 0)."""
+    from pydrake.autodiffutils import ExtractGradient, ExtractValue, InitializeAutoDiff
+
     s = InclinationFilter()
-    assert s.ToAutoDiffXd() is not None and s.ToSymbolicMaybe() is not None
+    ad = s.ToAutoDiffXd()
+    assert s.ToSymbolicMaybe() is not None
+    u, x = np.array([0.1, -0.2]), np.array([0.03, -0.01, 0.02, 0.0])
+    ctx, ctx_ad = s.CreateDefaultContext(), ad.CreateDefaultContext()
+    ctx.SetDiscreteState(0, x)
+    s.get_alpha_est_input_port().FixValue(ctx, u)
+    ctx_ad.SetDiscreteState(0, InitializeAutoDiff(x, np.zeros((4, 2))))  # d x / d u = 0
+    ad.get_alpha_est_input_port().FixValue(ctx_ad, InitializeAutoDiff(u))
+    next_x = s.EvalUniquePeriodicDiscreteUpdate(ctx).get_vector(0).CopyToVector()
+    next_ad = ad.EvalUniquePeriodicDiscreteUpdate(ctx_ad).get_vector(0).CopyToVector()
+    a = math.exp(-2.0 * math.pi * 8.0 * 1e-3)
+    np.testing.assert_allclose(next_x[:2], a * x[:2] + (1.0 - a) * u, atol=1e-15)
+    np.testing.assert_allclose(ExtractValue(next_ad).ravel(), next_x, atol=1e-15)
+    np.testing.assert_allclose(ExtractGradient(next_ad)[:2], (1.0 - a) * np.eye(2), atol=1e-15)
 
 
 @pytest.mark.parametrize(

@@ -218,7 +218,7 @@ def test_always_update_and_none_modes(world, kin_plant):
         assert gate == 0.0
 
 
-def test_invalid_quaternion_holds(kin_plant):
+def test_invalid_quaternion_holds(world, kin_plant):
     s = LogicTerrainEstimator(kin_plant, EstimatorParams(mode="always_update"))
     ctx = s.CreateDefaultContext()
     s.set_initial_state(ctx, alpha_est=[0.1, 0.2], alpha_foot=[0.3, 0.4])
@@ -226,9 +226,13 @@ def test_invalid_quaternion_holds(kin_plant):
     np.testing.assert_array_equal(est, [0.1, 0.2])
     np.testing.assert_array_equal(foot, [0.3, 0.4])
     assert gate == 0.0
-    # A non-unit quaternion is normalised.
-    est, foot, gate = _step(s, ctx, [2.0, 0, 0, 0], nominal_posture_vector(), [0.0, 0.0])
-    np.testing.assert_allclose(foot, [0.0, 0.0], atol=1e-12)
+    # A non-unit quaternion is normalised: twice a rotated pelvis's quaternion gives that
+    # pose's (19) (an unnormalised rotation would scale the feet's axes and bend the angles).
+    imu, alpha = _place(world, RotationMatrix(RollPitchYaw(0.1, -0.2, 0.3)),
+                        nominal_posture_vector())
+    est, foot, gate = _step(s, ctx, 2.0 * np.asarray(imu), _place_q(world), [0.0, 0.0])
+    assert np.abs(alpha).max() > 0.05  # a tilted pose, where normalising matters
+    np.testing.assert_allclose(foot, alpha, atol=1e-12)
     assert gate == 1.0
 
 

@@ -49,6 +49,16 @@ def test_fig10_shades_where_the_gate_held_the_estimate_and_marks_the_window():
     assert ({"estimate held (gate closed)", "metrics from here (after the ramp-in)"}
             <= _legend_labels(fig.axes[0]))
     assert fig.get_suptitle().startswith("experiment_II:")
+    dt = t[1] - t[0]
+    closed = t[gate < 0.5]
+    for ax in fig.axes:
+        # the shading spans the held samples (to half a sample either side: step="mid")
+        (shade,) = ax.collections
+        x = np.concatenate([path.vertices[:, 0] for path in shade.get_paths()])
+        assert closed[0] - dt <= x.min() <= closed[0] and closed[-1] <= x.max() <= closed[-1] + dt
+        # and the window's start is a dashed vertical line at t_start on both axes
+        (marker,) = [line for line in ax.get_lines() if line.get_linestyle() == "--"]
+        assert list(marker.get_xdata()) == [2.4, 2.4]
 
 
 def _attitude_log(n: int = 100) -> dict:
