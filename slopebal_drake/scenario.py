@@ -480,6 +480,21 @@ def validate(s: Scenario) -> None:
     b = s.board
     _non_negative("board.start_s", b.start_s)
     _non_negative("board.ramp_in_s", b.ramp_in_s)
+    if b.start_s == 0.0 and b.ramp_in_s == 0.0:
+        # Then the profile is in full at t = 0 (board.evaluate_profile; a ramp starts at 0).
+        # The robot is placed in its flat-ground balanced posture, perpendicular to the board:
+        # on a board tilted by 2 deg it falls within 0.4 s, which would read as the
+        # controller's failure.
+        at_start = {name: getattr(b, name).offset_deg + sum(
+            sin.amplitude_deg * math.sin(math.radians(sin.phase_deg))
+            for sin in getattr(b, name).sinusoids) for name in ("roll", "pitch")}
+        tilted = {name: a for name, a in at_start.items() if abs(a) > 1e-9}
+        if tilted:
+            angles = ", ".join(f"{name} {a:g} deg" for name, a in tilted.items())
+            raise ScenarioError(
+                f"board: the board starts tilted ({angles} at t = 0, with board.start_s and "
+                "board.ramp_in_s both 0), but the robot starts in its flat-ground posture; set "
+                "board.start_s > 0 or board.ramp_in_s > 0 so that the board tilts after the start")
     for axis_name in ("roll", "pitch"):
         axis = getattr(b, axis_name)
         prefix = f"board.{axis_name}"

@@ -76,6 +76,9 @@ BAD_CASES = [
     ("board: {pitch: {ramp_to_deg: 0, sinusoids: [{amplitude_deg: 35}]}}",
      "board.pitch: peak angle 35 deg"),
     ("board: {roll: {offset_deg: 20, ramp_to_deg: 15}}", "board.roll: peak angle 35 deg"),
+    # with no start delay and no ramp-in the profile is in full at t = 0: 2 deg + 3 sin(30 deg)
+    ("board: {start_s: 0.0, ramp_in_s: 0.0, pitch: {offset_deg: 2.0, sinusoids: "
+     "[{amplitude_deg: 3.0, phase_deg: 30.0}]}}", "board: the board starts tilted (pitch 3.5 deg"),
     ("board: {pitch: {sinusoids: [{amplitude_deg: x}]}}",
      "board.pitch.sinusoids[0].amplitude_deg"),
     ("impact: 3", "impact"),
@@ -184,3 +187,10 @@ def test_a_ramp_back_against_the_offset_is_bounded_by_its_corners_not_their_sum(
     pitch = [evaluate_profile(profile, t)[1] for t in np.arange(0.0, 30.0, 0.01)]
     assert np.rad2deg(max(np.abs(pitch))) <= 28.0 + 1e-9
     assert np.rad2deg(pitch[-1]) == pytest.approx(0.0, abs=8.0 + 1e-9)  # back to 0 + sinusoid
+
+
+def test_a_board_that_starts_level_may_have_no_start_delay_or_ramp_in():
+    # A sinusoid at zero phase and a ramp both start at 0 deg: the robot's flat start holds.
+    s = scenario_from_yaml_text("board: {start_s: 0.0, ramp_in_s: 0.0, pitch: {sinusoids: "
+                                "[{amplitude_deg: 3.0}], ramp_to_deg: -5.0}}")
+    np.testing.assert_allclose(evaluate_profile(board_profile_from_scenario(s), 0.0)[:2], 0.0)
