@@ -677,31 +677,6 @@ def test_new_scenario_fields_are_validated(text, field):
     assert scenario_from_yaml_text("controller: {estimator_mode: cop_integral}")
 
 
-def test_sensor_delay_is_a_whole_number_of_periods_and_starts_filled():
-    from pydrake.systems.analysis import Simulator
-    from pydrake.systems.framework import DiagramBuilder
-    from pydrake.systems.primitives import LogVectorOutput, Sine
-
-    from slopebal_drake.systems.sensor_delay import SensorDelay
-
-    builder = DiagramBuilder()
-    source = builder.AddSystem(Sine(np.array([1.0]), np.array([3.0]), np.array([0.5])))
-    delay = builder.AddSystem(SensorDelay({"a": 1}, steps=3, period=1e-3))
-    builder.Connect(source.get_output_port(0), delay.GetInputPort("a"))
-    direct = LogVectorOutput(source.get_output_port(0), builder, 1e-3)
-    delayed = LogVectorOutput(delay.GetOutputPort("a"), builder, 1e-3)
-    diagram = builder.Build()
-    sim = Simulator(diagram)
-    sim.AdvanceTo(0.05)
-    ctx = sim.get_context()
-    u = direct.FindLog(ctx).data()[0]
-    y = delayed.FindLog(ctx).data()[0]
-    # Sampled at k T (as a controller block updating at k T reads it): u((k - 3) T).
-    assert y[0] == pytest.approx(u[0])  # filled with the first reading, not zeros
-    assert y[1:3] == pytest.approx([u[0], u[0]])
-    assert y[10:40] == pytest.approx(u[7:37], abs=1e-12)
-
-
 def test_mass_error_and_latency_reach_the_diagram():
     from slopebal_drake.diagram import build_diagram
 

@@ -389,11 +389,9 @@ def _fill_sensor_delay(dst_diagram, dst_ctx, name, src_diagram, src_ctx) -> None
         return
     ctrl = src_diagram.GetSubsystemByName("controller")
     cctx = ctrl.GetMyContextFromRoot(src_ctx)
-    dctx = delay.GetMyMutableContextFromRoot(dst_ctx)
-    for g in range(delay.num_input_ports()):
-        port = delay.get_input_port(g)
-        value = np.asarray(ctrl.GetInputPort(port.get_name()).Eval(cctx), float)
-        dctx.SetDiscreteState(g, np.tile(value, delay.steps))
+    delay.fill(delay.GetMyMutableContextFromRoot(dst_ctx),
+               [ctrl.GetInputPort(delay.get_input_port(g).get_name()).Eval(cctx)
+                for g in range(delay.num_input_ports())])
 
 
 def _leaves_with_state(diagram, context, prefix=""):
@@ -787,7 +785,8 @@ def _fd_scale(name: str) -> float:
 
 
 def _removed_coordinates(pmap: OnePeriodMap) -> list[int]:
-    """Counter coordinates (fault monitors' flags and counts, the IK's failure count)."""
+    """Counter coordinates (fault monitors' flags and counts, the IK's failure count, a
+    sensing delay's refill flag)."""
     out = []
     ctx = pmap.ctx
     # fault-monitor groups: every discrete group after the first of each controller block
@@ -803,6 +802,16 @@ def _removed_coordinates(pmap: OnePeriodMap) -> list[int]:
             if g >= 1:
                 out += list(range(k, k + size))
             k += size
+    # a sensing delay's refill flag and initial time (its last group), constants once filled
+    from slopebal_drake.systems.sensor_delay import SensorDelay
+
+    for name, start in pmap.offsets.items():
+        sub = pmap.loop.diagram.GetSubsystemByName(name) if "/" not in name else None
+        if isinstance(sub, SensorDelay):
+            sctx = sub.GetMyContextFromRoot(ctx)
+            k = start - (start > pmap._iq) + sum(sctx.get_discrete_state(g).size()
+                                for g in range(sctx.num_discrete_state_groups() - 1))
+            out += [k, k + 1]
     ik = pmap.loop.controller.ik
     ik_start = pmap.offsets["controller/ik"] - 1
     out.append(ik_start + ik.program.num_positions + m.NUM_JOINTS)  # failures count
