@@ -190,6 +190,14 @@ def comparison_rows(data: dict) -> list[tuple[str, str, str]]:
 
     kind = data["kind"]
     rows = []
+    errors = data.get("errors") or {}
+
+    def stopped(mode) -> str | None:
+        """'stopped by a solver error at t = X s' for a mode whose run the solver ended: its
+        logs (and so ``fell``) cover only the time before."""
+        if mode not in errors:
+            return None
+        return f"stopped by a solver error at t = {data['simulated_s'][mode]:.2f} s"
     scale = data["scenario"].get("spring_scale", {})
     if any(v != 1.0 for v in scale.values()):  # a what-if robot: say so before its numbers
         factors = ", ".join(f"{g} x{v:g}" for g, v in scale.items())
@@ -197,10 +205,15 @@ def comparison_rows(data: dict) -> list[tuple[str, str, str]]:
     if data.get("replaced_blocks"):  # a user's block in the loop: not the paper's controller
         blocks = ", ".join(f"{b} = {cls}" for b, cls in data["replaced_blocks"].items())
         rows.append(("replaced controller blocks", blocks, "the paper's"))
+    fell = str(data["fell"])
+    if kind != "impact" and errors:  # fell is judged on the logs up to the error only
+        fell = f"{fell} ({stopped(data.get('estimator_mode', next(iter(errors))))})"
     if kind == "impact":
         for mode, v in data["variants"].items():
             rec = v.get("recovery_time_s")
-            if v.get("fell"):
+            if stopped(mode):
+                outcome = stopped(mode)
+            elif v.get("fell"):
                 outcome = "falls"
             elif v.get("reached_impact") is False:
                 outcome = f"run ended before the impact (t = {v.get('impact_time_s', 0.0):.2f} s)"
@@ -221,7 +234,7 @@ def comparison_rows(data: dict) -> list[tuple[str, str, str]]:
     elif kind == "slope":
         p = data["paper"]
         rows += [
-            ("fell", str(data["fell"]), "False"),
+            ("fell", fell, "False"),
             ("mean |d alpha_y^filter/dt|", num(data, "mean_abs_alpha_rate_deg_s", "deg/s"),
              f"{p['mean_abs_alpha_rate_deg_s']} deg/s"),
             ("true mean |d board pitch/dt|",
@@ -235,7 +248,7 @@ def comparison_rows(data: dict) -> list[tuple[str, str, str]]:
     elif kind == "surfboard":
         upright = data.get("bottle_upright")
         rows += [
-            ("fell", str(data["fell"]), "False"),
+            ("fell", fell, "False"),
             ("bottle upright", "-" if upright is None else str(upright), "True"),
             ("bottle max tilt (in the window)", num(data, "bottle_max_tilt_deg", "deg"), "-"),
             ("waist roll range", rng(data.get("waist_roll_range_deg"), "deg", ".2f"), "level"),
@@ -243,7 +256,7 @@ def comparison_rows(data: dict) -> list[tuple[str, str, str]]:
              "level"),
         ]
     else:
-        rows.append(("fell", str(data["fell"]), "-"))
+        rows.append(("fell", fell, "-"))
     window = data.get("metrics_window_start_s")
     if window is not None:
         rows.append(("metrics", f"none: the run ended before the window ({window:g} s on)", "-"))
@@ -257,6 +270,9 @@ def comparison_rows(data: dict) -> list[tuple[str, str, str]]:
         if held:  # blocks that held their outputs on a non-finite input, or failed IK solves
             label = "faults (held ticks)" if mode is None else f"{mode}: faults (held ticks)"
             rows.append((label, "; ".join(held), "-"))
+    for mode, message in errors.items():  # the solver's own words, cut to one table cell
+        label = f"{mode}: solver error" if kind == "impact" or len(errors) > 1 else "solver error"
+        rows.append((label, message if len(message) <= 100 else message[:97] + "...", "-"))
     rows.append(("real-time factor", f"{data['realtime_factor']:.2f}", "-"))
     return rows
 

@@ -556,3 +556,39 @@ def test_the_impact_figure_draws_the_runs_own_firm_region(tmp_path, monkeypatch)
     assert list(drawn["region"]) == [-0.02, 0.05, -0.09, 0.09]
     assert drawn["direction"] == "back"
     assert paths == [tmp_path / FIGURES["fig8"]] and paths[0].is_file()
+
+
+def _errored(mode: str, t_stop: float):
+    from slopebal_drake.run import RunResult
+
+    logs = {"t": np.linspace(0.0, t_stop, 5)}
+    return RunResult(logs=logs, fell=False, fall_time_s=None, sim_time_s=t_stop,
+                     wall_time_s=1.0, error="SAP: The Hessian of the momentum cost is NaN")
+
+
+def test_a_slope_run_stopped_by_the_solver_does_not_read_as_standing():
+    # ``fell`` is judged on the logs before the error: the table must say the run stopped.
+    from slopebal_drake.experiments import comparison_rows, summarise
+
+    s = load_scenario("experiment_II")
+    data = summarise("slope", {"logic": {}}, s, {"logic": _errored("logic", 1.234)})
+    rows = {q: run for q, run, _paper in comparison_rows(data)}
+    assert rows["fell"] == "False (stopped by a solver error at t = 1.23 s)"
+    assert rows["solver error"] == "SAP: The Hessian of the momentum cost is NaN"
+
+
+def test_an_impact_variant_stopped_by_the_solver_is_not_reported_as_standing():
+    from slopebal_drake.experiments import comparison_rows, summarise
+    from slopebal_drake.run import RunResult
+
+    s = load_scenario("experiment_I")
+    ok = RunResult(logs={"t": np.zeros(1)}, fell=False, fall_time_s=None, sim_time_s=6.0,
+                   wall_time_s=1.0)
+    per_mode = {"logic": {"fell": False, "recovery_time_s": 1.5},
+                "always_update": {"fell": False, "recovery_time_s": None}}
+    data = summarise("impact", per_mode, s,
+                     {"logic": ok, "always_update": _errored("always_update", 2.5)})
+    rows = {q: run for q, run, _paper in comparison_rows(data)}
+    assert rows["logic: outcome"] == "recovers in 1.50 s"
+    assert rows["always_update: outcome"] == "stopped by a solver error at t = 2.50 s"
+    assert rows["always_update: solver error"].startswith("SAP:")
