@@ -415,6 +415,21 @@ def _outside(r):
     return r["x_cop_lin_min"] < X_COP_MINUS - COP_MARGIN_M
 
 
+@pytest.mark.parametrize("dc_gain", [-1.02, -1.05, -1.1, -0.9, -0.5])
+def test_the_nyquist_count_closes_the_contour_on_a_slow_static_loop(dc_gain):
+    """L(z) = g (1 - p) / (z - p) with a slow pole (p = exp(-3.5e-3 T), like the robot's
+    280 s creep) and L(1) = g: the closed-loop pole is p - g (1 - p), outside the unit circle
+    exactly when g < -1.  The count must see the curve's end at z = 1 to tell."""
+    import control
+
+    T = 1e-3
+    p = math.exp(-3.5e-3 * T)
+    L = control.ss([[p]], [[1.0]], [[dc_gain * (1.0 - p)]], [[0.0]], T)
+    expected = int(abs(p - dc_gain * (1.0 - p)) > 1.0)
+    assert expected == int(dc_gain < -1.0)
+    assert fr.loop_margins(L).nyquist_unstable_poles == expected, dc_gain
+
+
 def test_delay_sweep_windows_are_the_runs_of_stable_delays():
     from types import SimpleNamespace
 
@@ -428,6 +443,25 @@ def test_delay_sweep_windows_are_the_runs_of_stable_delays():
     assert sw["stable_windows"] == [[0, 4], [10, 19], [21, 21]]
     assert sw["delay_ms"][3] == pytest.approx(3.0)
     assert fr.delay_sweep(swap, "sagittal", range(5, 10))["stable_windows"] == []
+
+
+@pytest.mark.parametrize("first, max_delay, expected", [
+    (23, 200, 23), (47, 200, 47), (1, 200, 1), (150, 200, 150), (200, 200, 200),
+    (201, 200, None), (199, 150, None)])
+def test_first_unstable_delay_stays_within_its_limit(first, max_delay, expected):
+    # A loop unstable from ``first`` periods on: found exactly when first <= max_delay, and
+    # never a delay past max_delay (doubling from 128 went to 256 on a 200 limit).
+    from types import SimpleNamespace
+
+    tried = []
+
+    def max_abs_eig(delay=0, delay_axes=()):
+        tried.append(delay)
+        return 1.001 if delay >= first else 0.999
+
+    assert fr.first_unstable_delay(SimpleNamespace(max_abs_eig=max_abs_eig), "sagittal",
+                                   max_delay) == expected
+    assert max(tried) <= max_delay
 
 
 def _static_tilt_result(x_cop_per_rad, x_eq, region=(-0.03, 0.10, -0.095, 0.095)):

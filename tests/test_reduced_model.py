@@ -343,6 +343,25 @@ def _fastest_mode(A, T):
     return s[np.argmax(np.abs(s.imag))]
 
 
+@pytest.mark.parametrize("axis", ["x", "y"])
+def test_too_little_damping_aliases_the_fast_pair_below_minus_one(axis):
+    """The first-order growth rate misses a limit of a finite T: the theta_d pair's
+    characteristic polynomial (B_d + T K_d) z^2 - (2 B_d - T K_s) z + B_d (the pendulum's
+    coupling left out) has a root at z = -1 when B_d = T (K_s - K_d) / 4.  Below about that
+    the loop is unstable through a real eigenvalue under -1 although sigma < 0; above it,
+    stable (lateral boundary 4.34 N m s/rad at 1 ms, 4.40 by the estimate)."""
+    p0 = ReducedModelParams.paper(axis)
+    b_alias = p0.T * (p0.K_s - p0.K_d) / 4.0
+    low = p0.replace(B_d=0.5 * b_alias)
+    assert _expected_fast_growth_rate(low)[0] < 0.0
+    A, _, _ = hand_state_space(low, input_name="tau_ext")
+    z = np.linalg.eigvals(A)
+    worst = z[np.argmax(np.abs(z))]
+    assert abs(worst) > 1.0 and abs(worst.imag) < 1e-9 and worst.real < -1.0, worst
+    A, _, _ = hand_state_space(p0.replace(B_d=1.1 * b_alias), input_name="tau_ext")
+    assert np.abs(np.linalg.eigvals(A)).max() < 1.0
+
+
 def _random_gains(rng, n):
     p0 = ReducedModelParams()
     for _ in range(n):

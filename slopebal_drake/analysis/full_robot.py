@@ -136,8 +136,9 @@ class FullRobotSetup:
         settle_damping: joint damping during the first phase [N m s/rad].
         ik_tol: the IK's Newton residual tolerance for the analysis [m, rad].
         ik_max_iterations: its Newton step limit.
-        h: finite-difference step for angles [rad], lengths [m] and rates; torques and forces
-            use 100 h [N m, N].  Allowed: [:data:`MIN_FD_STEP`, :data:`MAX_FD_STEP`].  Measured
+        h: finite-difference step for angles [rad], lengths [m] and rates; torques use
+            100 h [N m] and the push forces 1e4 h [N] (``_INPUT_SCALE``).  Allowed:
+            [:data:`MIN_FD_STEP`, :data:`MAX_FD_STEP`].  Measured
             at ``flat_balance``: max |z|, gain, phase, delay and disk margins agree to 3-4
             digits at 1e-7, 1e-6 and 1e-5; at 1e-4 the one-step check refuses the model (error
             4.7).  On the rigid variant 1e-6 and 1e-5 agree (lateral gain margin 0.338 / 0.341
@@ -1290,7 +1291,12 @@ def loop_margins(L: control.StateSpace, *, omega=None,
     if not stable:
         delay_s = 0.0
     dm, dgm, dpm = mg.disk_margins(L, omega=omega, stable=stable, response=H)
-    n_enc = int(control.nyquist_response(L, omega=omega, warn_encirclements=False).count)
+    # The count must run over the whole contour: python-control does not add z = 1 (w = 0)
+    # and z = -1 (w = pi / T) to a grid it is given, and an open curve's phase sum rounds to
+    # 0 for a loop whose curve closes on the static side just past -1 (a slow pole with
+    # L(1) = -1.02: one closed-loop pole outside the circle, counted 0 on margin_omega).
+    contour = np.unique(np.concatenate([[0.0], omega, [math.pi / L.dt]]))
+    n_enc = int(control.nyquist_response(L, omega=contour, warn_encirclements=False).count)
     # Poles on the unit circle (e.g. an undamped mode at 1 + 2e-16) are not outside it.
     n_ol = int(np.sum(np.abs(np.linalg.eigvals(L.A)) > 1.0 + 1e-9))
     margins = mg.Margins(
@@ -1765,12 +1771,15 @@ def delay_sweep_figure(sweeps: dict):
 
 def first_unstable_delay(swap: GainSwap, axis: str, max_delay: int = 200) -> int | None:
     """Smallest added F/T delay on ``axis`` [periods] with ``max |z| > 1`` (bisection on the
-    first crossing found by doubling; None if stable up to ``max_delay``)."""
+    first crossing found by doubling, 1, 2, 4, ... capped at ``max_delay``; None if stable at
+    every delay tried).  Only those delays and the bisection's are evaluated: an unstable
+    window that lies wholly between two of them is not seen (:func:`delay_sweep` evaluates
+    every delay of a range)."""
     lo, hi = 0, 1
     while swap.max_abs_eig(delay=hi, delay_axes=(axis,)) <= 1.0:
-        lo, hi = hi, 2 * hi
-        if lo >= max_delay:
+        if hi >= max_delay:
             return None
+        lo, hi = hi, min(2 * hi, max_delay)
     while hi - lo > 1:
         mid = (lo + hi) // 2
         if swap.max_abs_eig(delay=mid, delay_axes=(axis,)) > 1.0:

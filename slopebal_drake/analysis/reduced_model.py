@@ -813,9 +813,12 @@ def fast_mode_asymptote(params: ReducedModelParams | None = None) -> FastMode:
         sigma = ln(r) / (2 T) + r B_d / (2 I) - K_d / (2 B_d)
 
     With the plant's stiffness matched (``r = 1``) this is ``(B_d^2 - K_d I) / (2 I B_d)``:
-    the loop is unstable exactly when ``B_d > sqrt(K_d I)``, a virtual damping ratio above
-    1/2, whatever ``T``, ``K_s`` and ``m g l``; a faster loop only raises the mode's
-    frequency.  A plant stiffer than the controller's ``K_s`` (``r > 1``) adds
+    to first order in ``T`` the loop is unstable exactly when ``B_d > sqrt(K_d I)``, a virtual
+    damping ratio above 1/2, whatever ``T``, ``K_s`` and ``m g l``; a faster loop only raises
+    the mode's frequency.  The expansion misses a low-damping limit of a finite ``T``: below
+    about ``B_d = T (K_s - K_d) / 4`` the pair aliases to a real eigenvalue
+    below -1 (at 1 ms: lateral unstable for ``B_d`` < 4.34, sagittal below 0.11).  A plant
+    stiffer than the controller's ``K_s`` (``r > 1``) adds
     ``ln(r) / (2 T)``, which a faster loop makes larger.  ``tests/test_reduced_model.py``
     checks the formula against the state space's eigenvalues.
     """
