@@ -207,7 +207,7 @@ def comparison_rows(data: dict) -> list[tuple[str, str, str]]:
         rows.append(("replaced controller blocks", blocks, "the paper's"))
     fell = str(data["fell"])
     if kind != "impact" and errors:  # fell is judged on the logs up to the error only
-        fell = f"{fell} ({stopped(data.get('estimator_mode', next(iter(errors))))})"
+        fell = f"{fell} ({stopped(next(iter(errors)))})"  # one mode unless an impact
     if kind == "impact":
         for mode, v in data["variants"].items():
             rec = v.get("recovery_time_s")
