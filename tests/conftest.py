@@ -39,3 +39,25 @@ def _destabilising_gain(L, *, k_max: float = 1e4, rtol: float = 1e-7) -> float:
 def destabilising_gain():
     """:func:`_destabilising_gain`: the gain margin by its definition, for the margin tests."""
     return _destabilising_gain
+
+
+# The suite runs on every core (pytest-xdist; pyproject.toml's addopts): each test file goes
+# whole to one worker (`--dist loadfile`), so its module-scoped simulations run once, and a
+# worker takes the next file in collection order as it nears the end of its current one
+# (`--no-loadscope-reorder`: xdist would otherwise order files by their number of tests, and
+# put the 6 s of test_cli_errors' many cases first). These
+# four files take 80 % of the suite's time (notebooks 190 s, experiments 175 s, linearisation
+# 155 s, sweep 75 s of 12.5 min on one process on 2026-12-21): taken first, they are shared out
+# while the many short files are left to even out the end; taken in name order, the sweep's
+# 75 s would start after every other file. On one process the order changes nothing but the
+# output's.
+_HEAVY_FIRST = ("test_notebooks.py", "test_experiments.py", "test_sweep.py",
+                "test_full_robot_linearization.py")
+
+
+def pytest_collection_modifyitems(config, items):
+    def rank(item):
+        name = item.path.name
+        return _HEAVY_FIRST.index(name) if name in _HEAVY_FIRST else len(_HEAVY_FIRST)
+
+    items.sort(key=rank)  # stable: every file keeps its own order
