@@ -44,13 +44,13 @@ def destabilising_gain():
 # The suite runs on every core (pytest-xdist; pyproject.toml's addopts): each test file goes
 # whole to one worker (`--dist loadfile`), so its module-scoped simulations run once, and a
 # worker takes the next file in collection order as it nears the end of its current one
-# (`--no-loadscope-reorder`: xdist would otherwise order files by their number of tests, and
-# put the 6 s of test_cli_errors' many cases first). These
-# four files take 80 % of the suite's time (notebooks 190 s, experiments 175 s, linearisation
-# 155 s, sweep 75 s of 12.5 min on one process on 2026-12-21): taken first, they are shared out
-# while the many short files are left to even out the end; taken in name order, the sweep's
-# 75 s would start after every other file. On one process the order changes nothing but the
-# output's.
+# (`--no-loadscope-reorder`; xdist's default orders files by their number of tests, which put
+# test_cli_errors' 6 s of many cases first and left one worker 200 s idle at the end, 696 s of
+# test time against 497 s). These four files took at least 591 s of the 754 s on one process
+# on 2026-12-21 (notebooks 192 s, experiments 173 s, linearisation 153 s, sweep 73 s): handed
+# out first, they are shared between the workers while the many short files even out the end
+# (measured: 647 s and 672 s of test time per worker). On one process the order changes
+# nothing but the output's.
 _HEAVY_FIRST = ("test_notebooks.py", "test_experiments.py", "test_sweep.py",
                 "test_full_robot_linearization.py")
 
