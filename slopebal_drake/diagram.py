@@ -502,14 +502,14 @@ def build_diagram(scenario: Scenario, *, estimator_mode: str | None = None,
 
     sensors = add_sensors(builder, handles, sensor_config_from_scenario(scenario))
 
-    # Nominal COM in B and the robot's mass, from the default pose.
-    ctx = plant.CreateDefaultContext()
-    com_W = plant.CalcCenterOfMassPositionInWorld(ctx, [robot])
-    X_WB = m.base_frame_from_feet(
-        *[plant.EvalBodyPoseInWorld(ctx, plant.GetBodyByName(n, robot)) for n in m.FOOT_BODIES]
-    )
-    com_B = X_WB.inverse().multiply(com_W)
-    mass_total = plant.CalcTotalMass(ctx, [robot])
+    # The controller's initial COM reference: the COM of the posture its joints are commanded
+    # to at t = 0, in its own (rigid) kinematic model, so that the first IK solution is that
+    # posture and the first command continues the posture hold the robot stands in.  Not the
+    # simulated robot's COM at its rest pose: the series-elastic joints sag under gravity
+    # (about 0.8 cm back), and a reference taken from there stepped the hip, knee and ankle
+    # commands by up to 0.034 rad at the first tick (a 34 rad/s v_d spike) and jolted the robot.
+    com_B = m.nominal_com_in_base(handles.posture)
+    mass_total = plant.CalcTotalMass(plant.CreateDefaultContext(), [robot])
     params = controller_params_from_scenario(scenario, com_B, mass_total, mode)
     params = faults.with_fault_monitoring(params)  # issue 8: every block reports held inputs
     controller = build_controller(params, m.actuated_joint_names(plant, robot),

@@ -45,7 +45,7 @@ def surfboard_run():
 
 @pytest.fixture(scope="module")
 def impact_runs():
-    s = _short("experiment_I_slow", 4.2)  # always_update falls at t = 3.84 s
+    s = _short("experiment_I_slow", 5.2)  # always_update falls at t = 4.75 s
     return s, _both_variants(s)
 
 

@@ -208,12 +208,15 @@ def test_margins_code_on_the_reduced_model_equals_compute_margins():
 def test_paper_gains_unstable_and_the_simulation_diverges(lin):
     """eq. (12), K_d = (225, 110), B_d = (135, 50), identified K_s: max|z| > 1 from the gain
     swap and from a fresh linearisation of a diagram built with them, and the nonlinear
-    simulation from the same state diverges; the default setting's does not."""
+    simulation from the same state, nudged, diverges; the default setting's, nudged the same
+    way, does not."""
     check = fr.destabilising_check(lin, sim_s=0.5)
     assert check["max_abs_eig"] > 1.0
     assert check["max_abs_eig_gain_swap"] == pytest.approx(check["max_abs_eig"], rel=1e-6)
     assert check["simulation_diverged"], check
-    calm = fr.simulate_from_equilibrium(lin.closed.map.loop, lin.equilibrium, 0.5)
+    calm = fr.simulate_from_equilibrium(
+        lin.closed.map.loop, lin.equilibrium, 0.5,
+        push=fr.nudge_push(lin.equilibrium, fr.DESTABILISING_NUDGE))
     assert not calm["diverged"]
     tau = calm["logs"]["tau"][:, 1:]
     assert np.ptp(tau, axis=1).max() < 1.0  # N m: stays at rest
@@ -322,13 +325,19 @@ def test_neutral_modes_found_when_the_yaw_couples_into_the_torque_memory(rigid_l
     A[model.index("controller/admittance[2]"), model.index("pelvis_rz_W")] = -7.6
     rest, neutral = fr.split_neutral(A, model.state_names)
     assert neutral.size == 3 and np.abs(neutral - 1.0).max() < 1e-7, neutral
-    # Their eigenvectors lean on the torque memory: in raw units the yaw mode's weight on the
-    # neutral coordinates is far below split_neutral's 0.2 threshold (a check that this test
-    # exercises the case it is about).
+    # Their eigenvectors lean on the torque memory: in raw units one neutral mode's weight on
+    # the neutral coordinates is below split_neutral's 0.2 threshold (a check that this test
+    # exercises the case it is about).  The three eigenvalues agree to about 1e-10, so which
+    # of them is the yaw mode's, and how eig splits their eigenspace, moves with the last
+    # digits of the Jacobian (0.13 / 0.13 / 1.0 and 0.17 / 0.22 / 1.0 for two equilibria 1e-18
+    # apart in the controller's initial COM): take the smallest weight.
     ev, V = np.linalg.eig(A)
-    k = int(np.argmin(np.abs(ev - neutral[np.argmax(np.abs(neutral - 1.0))])))
     idx = [model.index(n) for n in fr.NEUTRAL_COORDINATES]
-    assert np.abs(V[idx, k]).max() / np.abs(V[:, k]).max() < 0.2
+    weights = []
+    for e in neutral:
+        k = int(np.argmin(np.abs(ev - e)))
+        weights.append(np.abs(V[idx, k]).max() / np.abs(V[:, k]).max())
+    assert min(weights) < 0.2, weights
     assert abs(np.abs(rest).max() - model.max_abs_eig()) < 1e-9
 
 

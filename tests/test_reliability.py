@@ -473,12 +473,12 @@ def test_metrics_json_records_where_and_when_faults_happened(tmp_path):
 
 @pytest.mark.filterwarnings("ignore::slopebal_drake.diagram.AdmittanceStabilityWarning")
 def test_fall_stops_early_and_everything_until_then_is_saved(tmp_path):
-    """The default scenario (the paper's printed gains with eq. 12) falls in about 0.5 s: the
-    run stops at the next check, records fell and fall_time_s, and saves the logs."""
-    s = Scenario(name="falls", duration_s=1.5)
+    """The default scenario (the paper's printed gains with eq. 12, unstable) falls in about
+    1.5 s: the run stops at the next check, records fell and fall_time_s, and saves the logs."""
+    s = Scenario(name="falls", duration_s=3.0)
     data = experiments.run_scenario(s, tmp_path, progress=False, plots=False)
     assert data["fell"] is True
-    assert 0.2 < data["fall_time_s"] < 1.0
+    assert 0.2 < data["fall_time_s"] < 2.0
     simulated = data["simulated_s"]["logic"]
     assert data["fall_time_s"] <= simulated < s.duration_s - 0.3  # stopped early
     logs = np.load(tmp_path / "logs_logic.npz")

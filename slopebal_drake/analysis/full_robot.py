@@ -1890,12 +1890,22 @@ def _jsonable(x):
     return x
 
 
+# The nudge that starts the destabilising check's simulations: (start after the equilibrium
+# [s], duration [s], horizontal force on the pelvis in W [N]), 0.05 N s forward.  From the
+# equilibrium alone an unstable loop departs only as fast as the equilibrium's residual grows,
+# which depends on how exactly it was found (measured at the paper's gains: 0.8 s unnudged,
+# 0.3 s nudged); the default gains' response to the same nudge is a 0.5 N m torque swing.
+DESTABILISING_NUDGE = (0.01, 0.01, (5.0, 0.0))
+
+
 def destabilising_check(result: FullRobotLinearization, setup: FullRobotSetup | None = None, *,
-                        sim_s: float = 0.5) -> dict:
+                        sim_s: float = 0.5,
+                        nudge: tuple | None = DESTABILISING_NUDGE) -> dict:
     """The paper's printed admittance (:func:`paper_controller`) on the full robot: ``max |z|``
     from the gain swap and from a fresh linearisation of a diagram built with it (at the
     default's equilibrium; not an equilibrium of this setting, the Jacobian there is what is
-    compared), and a nonlinear simulation of ``sim_s`` from the same state."""
+    compared), and a nonlinear simulation of ``sim_s`` from the same state, nudged by
+    ``nudge`` (:data:`DESTABILISING_NUDGE`; None: not nudged)."""
     base = result.setup if setup is None else setup
     setup_p = base.replace(controller=paper_controller(base.scenario))
     swap = GainSwap(result.closed)
@@ -1905,7 +1915,8 @@ def destabilising_check(result: FullRobotLinearization, setup: FullRobotSetup | 
     with warnings.catch_warnings():  # unstable on purpose: the diagram's warning says so
         warnings.simplefilter("ignore", AdmittanceStabilityWarning)
         direct = linearize_setting(setup_p, open_loop=False, equilibrium=result.equilibrium)
-    run = simulate_from_equilibrium(direct.closed.map.loop, result.equilibrium, sim_s)
+    run = simulate_from_equilibrium(direct.closed.map.loop, result.equilibrium, sim_s,
+                                    push=nudge_push(result.equilibrium, nudge))
     ev = direct.closed.eigenvalues()
     return {
         "controller": {"compliant": c.compliant, "K_d": list(c.K_d), "B_d": list(c.B_d),
@@ -1918,7 +1929,19 @@ def destabilising_check(result: FullRobotLinearization, setup: FullRobotSetup | 
         "diverged_after_s": (None if run["diverged_at"] is None
                              else run["diverged_at"] - result.equilibrium.time),
         "simulated_s": sim_s, "solver_error": run["error"],
+        "nudge": None if nudge is None else {"start_s": nudge[0], "duration_s": nudge[1],
+                                             "force_n": list(nudge[2])},
     }
+
+
+def nudge_push(equilibrium: Equilibrium, nudge: tuple | None):
+    """``nudge`` (start after the equilibrium [s], duration [s], force [N]) as the ``push``
+    argument of :func:`simulate_from_equilibrium` (absolute times), or None."""
+    if nudge is None:
+        return None
+    start, duration, force = nudge
+    t0 = equilibrium.time + start
+    return (t0, t0 + duration, np.asarray(force, dtype=float))
 
 
 def tilt_figure(result: FullRobotLinearization, tables: dict):

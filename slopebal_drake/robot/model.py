@@ -557,13 +557,19 @@ def make_controller_plant():
     return plant, instance
 
 
-def nominal_com_in_base() -> np.ndarray:
-    """COM position in ``B`` [m] at :func:`nominal_posture` (rigid model, flat feet)."""
+def nominal_com_in_base(posture=None) -> np.ndarray:
+    """COM position in ``B`` [m] of the controller's kinematic model (rigid, flat feet).
+
+    Args:
+        posture: link-side posture (23, :data:`JOINT_NAMES`) [rad] whose feet are flat and
+            coplanar; default :func:`nominal_posture`.
+    """
     from pydrake.math import RigidTransform
 
     plant, instance = make_controller_plant()
     context = plant.CreateDefaultContext()
-    set_joint_posture(plant, context, instance, nominal_posture_vector())
+    q = nominal_posture_vector() if posture is None else np.asarray(posture, dtype=float)
+    set_joint_posture(plant, context, instance, q)
     X_WP = pelvis_pose_for_stance(plant, context, instance, RigidTransform())
     plant.SetFreeBodyPose(context, plant.GetBodyByName(PELVIS_BODY, instance), X_WP)
     return plant.CalcCenterOfMassPositionInWorld(context)
