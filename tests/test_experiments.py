@@ -409,7 +409,7 @@ def hydroelastic_impact_runs():
     s = load_scenario("experiment_I")
     set_scenario_value(s, "contact", "hydroelastic")
     set_scenario_value(s, "impact_speed_m_s", 0.49)
-    s.duration_s = 5.0  # always_update falls at t = 3.50 s; logic back at 4.5 s
+    s.duration_s = 5.0  # always_update falls at t = 4.50 s; logic back at 4.2 s
     return s, _both_variants(s)
 
 
@@ -417,7 +417,7 @@ def hydroelastic_impact_runs():
 def test_experiment_I_hydroelastic_pads_logic_survives_where_always_update_falls(
         hydroelastic_impact_runs):
     """Exp. I on the hydroelastic pads at 0.49 m/s (between the two variants' limits, 0.467
-    and 0.509 m/s in the impact_threshold_hydroelastic study): the logic variant stands with
+    and 0.523 m/s in the impact_threshold_hydroelastic study): the logic variant stands with
     its estimate held near flat; always_update follows the tilting feet and falls."""
     s, runs = hydroelastic_impact_runs
     assert s.contact == "hydroelastic"
@@ -430,17 +430,12 @@ def test_experiment_I_hydroelastic_pads_logic_survives_where_always_update_falls
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason=(
-    "measured: on the hydroelastic pads the logic variant survives every speed at which "
-    "always_update falls (0.467-0.509 m/s) but takes longer than 3 s to return within 1 deg of "
-    "its initial waist pitch: 3.10 s at 0.48 m/s, 3.18 s at 0.49 m/s; on point contact it "
-    "takes 2.58-2.75 s at 0.62-0.66 m/s. The bob then leans on the torso and the robot "
-    "settles 0.91 deg behind its initial pitch, so the band leaves 0.09 deg around its rest; "
-    "the 3.18 s is its second sway (1.26 deg at 2.75 s) coming back inside; with the bob "
-    "released at 3.0 s, after the closed loop's start-up transient, 3.06 s"))
 def test_experiment_I_hydroelastic_pads_show_the_papers_contrast(hydroelastic_impact_runs):
-    """Exp. I on the pads between the variants' limits: the full contrast, recovery within 3 s
-    included."""
+    """Exp. I on the pads at 0.49 m/s, between the variants' limits: the full contrast, recovery
+    within 3 s included (measured: logic back within 1 deg in 2.90 s, always_update falls at
+    4.50 s).  Until the controller's initial COM reference was taken from its own model (it
+    had been the sagged robot's, which jolted every run at its start) this was a strict xfail
+    at 3.18 s."""
     s, runs = hydroelastic_impact_runs
     _assert_the_papers_contrast(s, runs)
 
