@@ -457,9 +457,10 @@ def test_experiment_I_hydroelastic_pads_show_the_papers_contrast_with_the_bob_ta
 @pytest.mark.xfail(strict=True, reason=(
     "measured: at the paper's impact (1.15 m/s, experiment_I.yaml) the logic variant falls "
     "backward 1.0 s after the strike (t = 2.39 s), its feet tilting 35 deg while the estimate "
-    "stays within 0.014 deg of flat (the gate closed 96 % of the time after the impact); it "
-    "survives up to 0.692-0.734 m/s, whatever the sagittal K_d (400-600) and B_d (120-240) "
-    "(README, impact threshold and impact_gains studies), and up to 0.613-0.811 m/s wherever "
+    "stays within 0.010 deg of flat (the gate closed 96 % of the time after the impact); it "
+    "survives up to 0.703 m/s (impact_threshold), and, in the studies recorded before the "
+    "start-up fix of 3b60770, up to 0.692-0.734 m/s whatever the sagittal K_d (400-600) and "
+    "B_d (120-240) (impact_gains), and up to 0.613-0.811 m/s wherever "
     "the bob strikes the torso shell's front (0.90-0.67 m; impact_strike); the rigid robot "
     "variant recovers at 1.15 m/s on point contact, and so does this robot with its springs "
     "8x (limit 1.152 m/s) or 16x (1.188 m/s) the data sheet's 395 N m/rad (impact_springs "
