@@ -194,7 +194,9 @@ def controller_params_from_scenario(s: Scenario, nominal_com_B: np.ndarray,
 
     Args:
         s: the scenario (its ``controller`` section).
-        nominal_com_B: the robot's COM in B at the initial posture (3) [m].
+        nominal_com_B: the COM in B of the posture the joints are commanded to at t = 0, in
+            the controller's (rigid) kinematic model (3) [m]
+            (:func:`slopebal_drake.robot.model.nominal_com_in_base`).
         mass: the simulated robot's total mass [kg].
         estimator_mode: overrides ``s.controller.estimator_mode`` (None: the scenario's).
 

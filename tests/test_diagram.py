@@ -58,3 +58,32 @@ def test_no_warning_for_eq13_or_below_damping_ratio_one_half(compliant, zeta):
         warnings.simplefilter("error", AdmittanceStabilityWarning)
         params = controller_params_from_scenario(s, COM_B, MASS)
     assert params.admittance.compliant is compliant
+
+
+@pytest.mark.parametrize("name", ["flat_balance", "flat_balance_rigid"])
+def test_the_first_command_continues_the_posture_hold(name):
+    """The robot starts at rest under a hold of its posture; the controller's first commands
+    (the IK's first solutions) must be that posture with zero rate, on the series-elastic robot
+    too, whose springs sag under gravity (its COM rests 0.8 cm behind the posture's in the
+    rigid model).  A reference taken from the sagged pose stepped the hip pitch command by
+    0.034 rad, with a 34 rad/s rate for one tick."""
+    from pydrake.systems.analysis import Simulator
+
+    from slopebal_drake.diagram import build_diagram
+    from slopebal_drake.robot import model as m
+
+    loop = build_diagram(load_scenario(name))
+    plant, robot = loop.plant, loop.robot_on_board.robot
+    expected = m.desired_state_from_posture(plant, robot, loop.robot_on_board.posture)
+    n = expected.size // 2
+    simulator = Simulator(loop.diagram)
+    pc = plant.GetMyContextFromRoot(simulator.get_mutable_context())
+    port = plant.get_desired_state_input_port(robot)
+    for tick in range(6):  # the IK's state after 0-5 updates
+        simulator.AdvanceTo(tick * 1e-3)
+        desired = port.Eval(pc)
+        if tick < 2:  # the F/T sensors read zero until the plant's first step: no response yet
+            assert np.abs(desired[:n] - expected[:n]).max() < 1e-9, (tick, desired - expected)
+            assert np.abs(desired[n:]).max() < 1e-6, (tick, desired[n:])
+        else:  # then the admittance answers the measured torque: smoothly, no kick
+            assert np.abs(desired[n:]).max() < 0.5, (tick, desired[n:])  # [rad/s]

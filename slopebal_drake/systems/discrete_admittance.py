@@ -48,8 +48,9 @@ class AdmittanceParams:
     rigid model (``ROBOT_MASS_DEFAULT``, ``COM_HEIGHT_DEFAULT``), the rest are this project's
     choices; :func:`slopebal_drake.diagram.controller_params_from_scenario` sets every field
     but ``g`` and ``fault_monitor`` for a run: ``K_d``, ``B_d``, ``compliant`` and ``K_s`` (if
-    given) from the scenario's ``controller``, ``m``, ``l``, ``theta_d_init`` and ``tau_init``
-    from the robot's rest pose, ``T`` from ``controller.period_s``.  Every field is checked on
+    given) from the scenario's ``controller``, ``m`` (the simulated robot's mass), ``l``,
+    ``theta_d_init`` and ``tau_init`` (from the COM the controller's rigid model gives for the
+    commanded initial posture), ``T`` from ``controller.period_s``.  Every field is checked on
     construction: ``K_d``, ``B_d``, ``K_s``, ``m``, ``l``, ``T``, ``g`` must be finite and > 0
     and ``K_d < K_s`` per axis (the paper's design condition), else ``ValueError`` naming the
     field.  Load from YAML with ``load_params(AdmittanceParams, filename=...)``.
