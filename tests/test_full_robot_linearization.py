@@ -139,12 +139,12 @@ def test_full_gain_margin_is_the_destabilising_gain(lin, margins, destabilising_
 
 @pytest.mark.xfail(strict=True, reason=(
     "python-control's phase margin (arg L + 180 wrapped to [-180, 180)) is negative at the "
-    "experiments' gains although the loop is stable: measured -75.6 deg lateral (crossover "
-    "10.2 rad/s, arg L = +104 deg) and -41.2 deg sagittal (3.92 rad/s, arg L = +139 deg): "
+    "experiments' gains although the loop is stable: measured -75.5 deg lateral (crossover "
+    "10.1 rad/s, arg L = +104 deg) and -41.0 deg sagittal (3.91 rad/s, arg L = +139 deg): "
     "-1 lies that far in the lead direction; the smallest destabilising lag over all "
-    "crossovers is 138.8 deg and 120.8 deg, delay margins 22.8 ms and 46.8 ms, gain margins "
-    "5.7 dB and 8.2 dB (sagittal: the static crossing); "
-    "python-control's disk margins are positive (34.3 deg / 5.5 dB and 38.9 deg / 6.4 dB)"))
+    "crossovers is 138.0 deg and 120.8 deg, delay margins 22.5 ms and 47.2 ms, gain margins "
+    "5.5 dB and 8.1 dB (sagittal: the static crossing); "
+    "python-control's disk margins are positive (33.6 deg / 5.4 dB and 38.8 deg / 6.4 dB)"))
 def test_python_control_phase_margin_positive(margins):
     for axis, fm in margins.items():
         assert fm.margins.phase_margin_deg > 0.0, (axis, fm.margins.phase_margin_deg)
@@ -248,7 +248,7 @@ def test_push_lateral_matches_the_virtual_spring_damper(pushes):
 
 @pytest.mark.xfail(strict=True, reason=(
     "sagittal push vs eq. (4) (K_d 400, B_d 120, robot inertia about B_y 10.7 kg m^2: "
-    "w_n 6.12 rad/s, zeta 0.92): the simulation gives w_n 4.03 rad/s, zeta 0.385 (errors 34 % "
+    "w_n 6.12 rad/s, zeta 0.92): the simulation gives w_n 4.01 rad/s, zeta 0.385 (errors 34 % "
     "and 58 %); the compliant robot with the stiff formula (13) is softer and far less damped "
     "than the virtual system; the compliant pendulum of Fig. 3 with the identified K_s = 668 "
     "predicts 4.70 rad/s, 0.43 (test_push_matches_the_compliant_pendulum); on the rigid "
@@ -545,13 +545,13 @@ def test_board_tilt_2deg_matches_linear_model_while_the_cop_stays_firm(tilts_2de
 @pytest.mark.slow
 @pytest.mark.xfail(strict=True, reason=(
     "2 deg board pitch with the logic estimator is not linear from 1 to 2 Hz: here (1-period "
-    "windows) 1 Hz x_cop gain +17 %, phase -32 deg; 1.5 Hz waist pitch gain +192 %, -51 deg; "
-    "2 Hz waist pitch phase +28 deg (x_cop +16 %, -16 deg); with 2 s windows (slopebal margins) "
-    "1, 1.5, 2 Hz waist pitch gain +356, +44, +26 %; while 0.2-0.6 Hz agree within 8 %, 8.5 deg "
+    "windows) 1 Hz x_cop gain +17 %, phase -32 deg; 1.5 Hz waist pitch gain +187 %, -51 deg; "
+    "2 Hz waist pitch phase +27 deg (x_cop +16 %, -17 deg); with 2 s windows (slopebal margins) "
+    "1, 1.5, 2 Hz waist pitch gain +405, +55, +29 %; while 0.2-0.6 Hz agree within 8 %, 8.5 deg "
     "here and 0.2-0.7 Hz within 1.6 %, 0.9 deg with 2 s windows.  The linear model itself puts "
-    "the COP (equilibrium -1.41 cm) past the firm-contact bound x_cop^- = -3 cm above 0.74 Hz "
-    "(its amplitude limit: 1.89 deg at 1 Hz, 1.62 deg at 2 Hz); there the gate of eq. (20) "
-    "closes (25, 55, 26 % of the window at 1, 1.5, 2 Hz) and the COP swings toward the heel "
+    "the COP (equilibrium -1.34 cm) past the firm-contact bound x_cop^- = -3 cm above 0.82 Hz "
+    "(its amplitude limit: 1.98 deg at 1 Hz, 1.69 deg at 2 Hz); there the gate of eq. (20) "
+    "closes (24, 51, 26 % of the window at 1, 1.5, 2 Hz) and the COP swings toward the heel "
     "edge (-6.1 cm); the same tilts with the gate always open (always_update) agree within "
     "0.4 %, 0.2 deg, and at 0.2 deg all seven frequencies agree.  "
     "On the rigid variant (flat_balance_rigid: equilibrium COP -0.14 cm, limit below 2 deg above "
@@ -592,7 +592,7 @@ def test_one_period_of_latency_analysis_and_simulation_agree(name, fixture, requ
     it agrees: on the rigid variant the margin is below one period (0.125 ms; the loop crosses
     over at about 200 Hz with a 0.34 dB gain margin: the motor PDs are stiff and nothing in the
     legs gives) and the lateral COP chatters across the soles (more than half the support
-    polygon's 0.245 m width, 0.154 m measured); on the series-elastic robot the margin is 22.8 ms
+    polygon's 0.245 m width, 0.154 m measured); on the series-elastic robot the margin is 22.5 ms
     and the COP stays still (within 1 mm; 5e-7 m measured).  The margin is for a delay of the
     F/T alone and the run delays every sensor: the fast lateral loop is the F/T's."""
     model = request.getfixturevalue(fixture)

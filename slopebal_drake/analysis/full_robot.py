@@ -58,9 +58,9 @@ admittance is a 4-state block whose rows in ``A`` are replaced by Drake's linear
 linearisation of a diagram built with the paper's gains to 1e-9).
 
 Measured at the experiments' gains (``flat_balance``; numbers in ``margins.json`` and notebook
-05): closed loop stable, max |z| 0.9999965 (a 280 s creep mode); margins lateral 5.7 dB, delay
-22.8 ms, sagittal 8.2 dB (the static crossing, w = 0), 46.8 ms; the paper's printed gains
-(eq. 12) give max |z| 2.11 and the simulation diverges.
+05): closed loop stable, max |z| 0.9999965 (a 280 s creep mode); margins lateral 5.5 dB, delay
+22.5 ms, sagittal 8.1 dB (the static crossing, w = 0), 47.2 ms; the paper's printed gains
+(eq. 12) give max |z| 2.13 and the simulation, nudged, diverges.
 """
 
 from __future__ import annotations
