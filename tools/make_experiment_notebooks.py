@@ -39,7 +39,7 @@ point contact; the bob strikes the torso shell's front face at 0.80 m) measured:
 | always_update (the paper's "without logic") | 0.577 m/s | 0.595 m/s |
 | none (flat assumption) | 0.703 m/s | 0.721 m/s |
 | imu_pi (ref. [8]) | 0.973 m/s | 0.991 m/s |
-| cop_integral (refs. [10], [11]) | 0.883 m/s | 0.901 m/s |
+| cop_integral (refs. [10], [11]) | 0.901 m/s | 0.919 m/s |
 
 So the paper's mechanism (without the logic the robot takes the tilting feet for a slope and
 falls; with it, it recovers) shows between 0.595 and 0.703 m/s. `experiment_I_slow` (0.64 m/s,
@@ -51,23 +51,23 @@ N m s/rad; the logic variant's limit stays within 0.692-0.734 m/s, always_update
 0.509-0.580 m/s.
 
 On the hydroelastic foot pads (`impact_threshold_hydroelastic`) both limits are lower: logic
-survives 0.509 m/s, always_update 0.453 m/s (falls at 0.467), so between them on those pads
-the logic variant stands and always_update falls, though the logic variant takes 3.1-3.2 s to
-come back within 1 deg of its initial waist pitch (over the 3 s the issue asks).
+survives 0.523 m/s, always_update 0.453 m/s (falls at 0.467), so between them on those pads
+the logic variant stands and always_update falls; at 0.49 m/s the logic variant is back within
+1 deg of its initial waist pitch in 2.90 s, within the 3 s the issue asks.
 
 After the strike the bob hangs against the torso (it touches the standing robot 5 deg from its
-vertical) and the compliant robot yields to it: it settles about 0.9 deg behind its initial waist
-pitch (`final_waist_pitch_offset_deg`), which is why the recoveries above take so long. With the
+vertical) and the compliant robot yields to it: it settles about 0.7 deg behind its initial waist
+pitch (`final_waist_pitch_offset_deg`), which is why the recoveries above take 2.5-3 s. With the
 bob taken back 0.5 s after the strike (`impact: {catch: true}`; the `impact_threshold_caught`
 study) the logic's limit on point contact is unchanged (0.703 m/s), always_update's rises to
 0.613 m/s, the pads' limits to 0.538 (logic) and 0.495 m/s (always_update), and every logic
 recovery takes less than 3 s (on the pads at 0.525 m/s: 1.54 s, while always_update falls).
 
 What sets the limit is where the robot stands when the bob arrives: the push drives the COM
-toward the heel edge, 6 cm behind the ankles, and the largest speed survived is about
-14.5 s^-1 times the distance from the resting COM to that edge for every mode but
-always_update (`python tools/impact_rest_margin.py`). The series-elastic robot rests with its
-COM 1.2 cm behind the ankles (its joints deflect under gravity; eq. (13) and the IK take it as
+toward the heel edge, 6 cm behind the ankles, and the largest speed survived is 15-16 s^-1
+times the distance from the resting COM to that edge for every mode but always_update
+(`python tools/impact_rest_margin.py`). The series-elastic robot rests with its COM 1.3 cm
+behind the ankles (its joints deflect under gravity; eq. (13) and the IK take it as
 rigid). On the rigid robot variant (`experiment_I_rigid`) the COM rests 0.1 cm behind them, and
 the paper's Experiment I is reproduced at the paper's 1.15 m/s on point contact: logic
 recovers, always_update falls (thresholds 1.241 and 0.917 m/s, the last rows below; on the
@@ -173,8 +173,8 @@ def main():
              new_code_cell(THRESHOLD_TABLE),
              new_code_cell(
                  'low = load_scenario("experiment_I_slow")\n'
-                 "if TEST_MODE:  # long enough for always_update's fall (2.5 s after the strike)\n"
-                 "    low.duration_s = 4.2\n"
+                 "if TEST_MODE:  # long enough for always_update's fall (3.4 s after the strike)\n"
+                 "    low.duration_s = 5.2\n"
                  'OUT_LOW = OUT / "experiment_I_slow"\n'
                  "metrics_low = run_scenario(low, OUT_LOW, progress=not TEST_MODE)\n"
                  "print(format_table(comparison_rows(metrics_low)))\n"
