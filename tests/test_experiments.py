@@ -319,10 +319,10 @@ def caught_impact_run():
 def test_experiment_I_robot_returns_to_its_posture_once_the_bob_is_taken_away(
         impact_runs, caught_impact_run):
     """Exp. I (0.64 m/s): with the bob left hanging against the torso (2.8 N at 0.8 m) the
-    series-elastic robot settles with its waist pitched back (measured 0.91 deg: the admittance
-    yields and the joint springs deflect under the lean); with the bob taken back 0.5 s after
-    the strike nothing pushes any more and the robot returns to its pre-impact posture (its
-    equilibrium is unique): within 0.3 deg."""
+    series-elastic robot settles with its waist pitched back (measured 0.74 deg at 6 s: the
+    admittance yields and the joint springs deflect under the lean); with the bob taken back
+    0.5 s after the strike nothing pushes any more and the robot returns to its pre-impact
+    posture (its equilibrium is unique): within 0.3 deg."""
     s, runs = impact_runs
     hanging = mt.impact_metrics(runs["logic"].logs, _impact_time(s), runs["logic"].fell)
     s_c, caught = caught_impact_run
@@ -443,7 +443,7 @@ def test_experiment_I_hydroelastic_pads_show_the_papers_contrast(hydroelastic_im
 @pytest.mark.slow
 def test_experiment_I_hydroelastic_pads_show_the_papers_contrast_with_the_bob_taken_away():
     """Exp. I on the pads at 0.525 m/s with the bob taken back 0.5 s after the strike (between
-    the variants' limits with the catch, 0.509 and 0.538 m/s in impact_threshold_caught): the
+    the variants' limits with the catch, 0.495 and 0.538 m/s in impact_threshold_caught): the
     full contrast, recovery within 3 s included; with the bob left hanging it is the xfail
     above."""
     s = load_scenario("experiment_I")
