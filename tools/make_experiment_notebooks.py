@@ -47,8 +47,8 @@ falls; with it, it recovers) shows between 0.595 and 0.703 m/s. `experiment_I_sl
 
 Nor is it a matter of the admittance's sagittal gains: the `impact_gains` study repeats the
 bisection for logic and always_update at K_d^y = 400 / 600 N m/rad x B_d^y = 120 / 240
-N m s/rad; the logic variant's limit stays within 0.692-0.734 m/s, always_update's within
-0.509-0.580 m/s.
+N m s/rad; the logic variant's limit stays within 0.706-0.777 m/s, always_update's within
+0.566-0.594 m/s.
 
 On the hydroelastic foot pads (`impact_threshold_hydroelastic`) both limits are lower: logic
 survives 0.523 m/s, always_update 0.453 m/s (falls at 0.467), so between them on those pads
