@@ -189,8 +189,8 @@ def main():
             "Board pitch from 0 to -14 deg and back, period 2.8 s (Fig. 9-11). The paper "
             "reports a mean |rate| of the filtered estimate of 9.5 deg/s, x_cop within "
             "(-0.04, 0.11) m and the waist pitch within (-7, 3) deg. This model swings less "
-            "than the paper's robot on the same board (the full run: x_cop (-0.025, 0.020) m, "
-            "waist pitch (-2.15, 0.94) deg); `docs/studies.md` (`slope_gains`) shows how the "
+            "than the paper's robot on the same board (the full run: x_cop (-0.024, 0.021) m, "
+            "waist pitch (-2.08, 1.01) deg); `docs/studies.md` (`slope_gains`) shows how the "
             "sagittal gains change that.",
             "experiment_II", 5.2,
             [figures("fig10_inclination.png", "fig11_cop_attitude.png")],
@@ -202,8 +202,8 @@ def main():
             "periods for this experiment and no COP or attitude ranges: these are this project's "
             "specification (the README, Experiment III), and the paper's claim is only that "
             "the robot balances, the waist level and the bottle upright. The bottle's largest "
-            "tilt is taken after the ramp-in (it rocks on its tray while the robot settles at "
-            "the start).",
+            "tilt is taken after the ramp-in (`bottle_max_tilt_whole_run_deg` has the whole "
+            "run's).",
             "experiment_III", 5.2,
             [figures("fig12_surfboard.png", "fig11_cop_attitude.png")],
         ),

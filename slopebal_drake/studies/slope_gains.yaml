@@ -1,6 +1,6 @@
 # Experiment II vs the sagittal admittance gains (issue 4).  The paper's robot swings more on the
 # moving board than this model does (paper: COP (-0.04, 0.11) m, waist pitch (-7, 3) deg; model:
-# (-0.025, 0.020) m, (-2.15, 0.94) deg).  The experiments run eq. (13) with K_d^y = 400 N m/rad,
+# (-0.024, 0.021) m, (-2.08, 1.01) deg).  The experiments run eq. (13) with K_d^y = 400 N m/rad,
 # B_d^y = 120 N m s/rad, stiffer than the paper's printed 110 / 50 (which are unstable with
 # eq. (12), README "Stability at the paper's gains").  Does a softer sagittal virtual spring,
 # down to the paper's, make the model swing as much as the paper's robot, and does it still
