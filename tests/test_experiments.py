@@ -393,7 +393,7 @@ def test_experiment_I_rigid_robot_shows_the_papers_contrast_at_the_papers_impact
 
 def test_experiment_I_with_16x_stiffer_springs_shows_the_papers_contrast_at_the_papers_impact():
     """Exp. I at 1.15 m/s on the series-elastic robot with every spring 16x the data sheet's (a
-    what-if, spring_scale; between the variants' limits there, 0.883 and 1.206 m/s in the
+    what-if, spring_scale; between the variants' limits there, 0.901 and 1.206 m/s in the
     impact_springs study): the logic variant recovers within 3 s with its estimate held near
     flat; always_update follows the tilting feet and falls (at t = 3.01 s)."""
     s = load_scenario("experiment_I")

@@ -76,7 +76,7 @@ hydroelastic pads both fall at 1.15 m/s).
 The springs make the difference: the `impact_springs` study repeats the bisection with the
 series-elastic springs' stiffness multiplied (`spring_scale` in a scenario; a what-if, not
 COMAN). With every spring 2, 4, 8 and 16x the data sheet's the logic variant survives 0.973,
-1.080, 1.152 and 1.188 m/s, always_update 0.775, 0.847, 0.865 and 0.865 m/s; the leg springs
+1.080, 1.152 and 1.188 m/s, always_update 0.775, 0.847, 0.865 and 0.883 m/s; the leg springs
 carry it (legs alone 16x: 1.152 m/s, the waist alone 16x: 0.739 m/s; on the hydroelastic pads
 every spring 16x gives 1.009 and 0.739 m/s). So the paper's contrast at
 the paper's 1.15 m/s needs about 8x the data sheet's 395 N m/rad in the legs on this model; at
