@@ -547,6 +547,10 @@ def _configure_sweep(parser: argparse.ArgumentParser) -> None:
                              "is written")
     parser.add_argument("--retry-errors", action="store_true",
                         help="also rerun the runs recorded as errors")
+    parser.add_argument("--rerun-stale", action="store_true",
+                        help="rerun the runs that --out holds from other code (another "
+                             "version of this package or of Drake); without it such a "
+                             "folder is refused")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
@@ -574,10 +578,13 @@ def _main_sweep(args: argparse.Namespace, rest: list[str]) -> int:
     _check_writable(out)
     try:
         outcome = run_study(spec, out, workers=args.workers, scheduler=args.scheduler,
-                            progress=not args.quiet, retry_errors=args.retry_errors)
+                            progress=not args.quiet, retry_errors=args.retry_errors,
+                            rerun_stale=args.rerun_stale)
     except SchedulerError as e:  # raised before anything was written
         _remove_if_empty(out, created)
         raise UsageError(f"argument --scheduler: {e}") from None
+    except StudyError as e:  # runs of other code in --out: raised before anything was written
+        raise UsageError(f"argument --out: {e}") from None
     print(f"{spec.name}: {len(outcome.ran)} run now ({len(outcome.failed)} failed), "
           f"{len(outcome.skipped)} already done, {outcome.wall_s:.1f} s")
     stale = stale_runs(spec, out)

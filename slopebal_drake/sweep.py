@@ -69,7 +69,11 @@ bar shows runs done, failed and left.  At the end :func:`summarise_study` combin
 into CSV tables and figures in ``DIR`` (see its docstring).
 
 Run ids are ``<group>-<mode>-<params>-<hash>``, the hash over the base scenario, the settings,
-the duration and the seed, so the same spec gives the same ids and re-running resumes.
+the duration and the seed, so the same spec gives the same ids and re-running resumes.  Each
+record also carries :func:`code_fingerprint` (this package's source, its models and Drake's
+version): resuming into a folder whose runs of the study were made by other code is refused
+(:class:`StudyError`) unless ``rerun_stale`` runs them again, so one table never mixes two
+versions of the controller.
 """
 
 # No ``from __future__ import annotations``: pydrake's yaml_load_typed reads the spec
@@ -926,11 +930,56 @@ def load_results(out_dir: Path | str) -> dict[str, dict]:
     return results
 
 
+#: Where ``rerun_stale`` moves the run files of other code (inside ``DIR/runs``).
+OTHER_CODE_DIR = "other_code"
+
+
+@functools.cache
+def code_fingerprint() -> str:
+    """A short hash of what decides a run's numbers besides its spec: every ``.py`` and
+    ``.yaml`` file of this package, the model files, and the installed Drake's version.
+
+    Run ids hash the settings only, so that a study resumes; this tells a resumed folder's
+    runs made by other code apart (see :func:`run_study`).
+    """
+    from importlib import metadata
+
+    from slopebal_drake.paths import models_dir
+
+    h = hashlib.sha256()
+    package = Path(__file__).resolve().parent
+    files = [(f"slopebal_drake/{p.relative_to(package).as_posix()}", p)
+             for p in package.rglob("*") if p.suffix in (".py", ".yaml")
+             and "__pycache__" not in p.parts]
+    models = models_dir()
+    files += [(f"models/{p.name}", p) for p in models.iterdir()
+              if p.suffix in (".urdf", ".sdf", ".xml")]
+    for name, path in sorted(files):
+        h.update(name.encode() + b"\0" + path.read_bytes() + b"\0")
+    try:
+        drake = metadata.version("drake")
+    except metadata.PackageNotFoundError:  # a source build of Drake: no wheel metadata
+        import pydrake
+
+        drake = getattr(pydrake, "__version__", "unknown")
+    h.update(f"drake {drake}".encode())
+    return h.hexdigest()[:12]
+
+
 def _record_of(run: RunSpec, rec: dict) -> dict:
     return {"run_id": run.run_id, "study": run.study, "group": run.group, "mode": run.mode,
             "params": dict(run.params), "settings": [list(x) for x in run.settings],
             "base": Path(run.base).name if Path(run.base).suffix else run.base,
-            "duration_s": run.duration_s, "seed": run.seed, **rec}
+            "duration_s": run.duration_s, "seed": run.seed, "code": code_fingerprint(),
+            **rec}
+
+
+def other_code_runs(spec: StudySpec, out_dir: Path | str) -> list[str]:
+    """Run ids recorded in ``out_dir`` for ``spec``'s study by code other than this one's
+    (a different :func:`code_fingerprint`, or none: made before records carried it)."""
+    here = code_fingerprint()
+    return sorted(rid for rid, rec in load_results(out_dir).items()
+                  if rec.get("study") == spec.name and rec.get("code") != here)
 
 
 @dataclass
@@ -959,7 +1008,8 @@ def run_study(spec: StudySpec, out_dir: Path | str, *, workers: int = 2,
               scheduler: str | None = None, progress: bool = True,
               run_fn: Callable[[RunSpec], dict] | None = None, retry_errors: bool = False,
               crash_retries: int = 1, summarise: bool = True,
-              connect_timeout_s: float | None = None) -> StudyOutcome:
+              connect_timeout_s: float | None = None,
+              rerun_stale: bool = False) -> StudyOutcome:
     """Run every run of ``spec`` not yet finished in ``out_dir`` on Dask, then summarise.
 
     Args:
@@ -981,6 +1031,10 @@ def run_study(spec: StudySpec, out_dir: Path | str, *, workers: int = 2,
             :data:`SCHEDULER_CONNECT_TIMEOUT_S` (Dask's own default is 30 s).  The connection
             is made before anything is written: an address that cannot be reached raises
             :class:`SchedulerError` and leaves ``out_dir`` as it was.
+        rerun_stale: run again the runs of this study that ``out_dir`` holds from other code
+            (:func:`other_code_runs`); their files are moved to ``runs/other_code/``, out of
+            the tables.  Without it such a folder raises :class:`StudyError` before anything
+            is written or run.
 
     The local workers are started with ``multiprocessing``'s spawn method: a script that calls
     this must do so under ``if __name__ == "__main__":`` (the CLI and notebooks need nothing).
@@ -989,6 +1043,12 @@ def run_study(spec: StudySpec, out_dir: Path | str, *, workers: int = 2,
     from distributed import Client
 
     out_dir = Path(out_dir)
+    stale = other_code_runs(spec, out_dir)
+    if stale and not rerun_stale:
+        raise StudyError(
+            f"{out_dir} holds {len(stale)} run(s) of study {spec.name!r} made by other code "
+            f"(this code's fingerprint is {code_fingerprint()}); resuming would mix them with "
+            "this code's results: use a new output folder, or rerun them (--rerun-stale)")
     # Reach the scheduler first, so that a wrong address fails before anything is written.
     client = None
     if scheduler:
@@ -1008,7 +1068,7 @@ def run_study(spec: StudySpec, out_dir: Path | str, *, workers: int = 2,
     try:
         return _run_study(spec, out_dir, client, workers, progress,
                           execute_run if run_fn is None else run_fn, retry_errors,
-                          crash_retries, summarise)
+                          crash_retries, summarise, set(stale))
     finally:
         if client is not None:
             client.close()
@@ -1028,9 +1088,10 @@ def _dask_config() -> dict:
 
 def _run_study(spec: StudySpec, out_dir: Path, scheduler_client, workers: int, progress: bool,
                run_fn: Callable[[RunSpec], dict], retry_errors: bool, crash_retries: int,
-               summarise: bool) -> StudyOutcome:
+               summarise: bool, stale: set[str]) -> StudyOutcome:
     """:func:`run_study` once the scheduler (if any) is reached: ``scheduler_client`` is its
-    ``Client``, or None for a local cluster of ``workers`` processes (closed here)."""
+    ``Client``, or None for a local cluster of ``workers`` processes (closed here); the
+    ``stale`` run ids are run again."""
     import dask
     from distributed import Client, KilledWorker, LocalCluster, as_completed
     from tqdm.auto import tqdm
@@ -1041,6 +1102,16 @@ def _run_study(spec: StudySpec, out_dir: Path, scheduler_client, workers: int, p
     write_json(out_dir / "study.json", dataclasses.asdict(spec))
     start = time.perf_counter()
     outcome = StudyOutcome(out_dir)
+    if stale:  # out of the tables (a bisection may not revisit their values), kept on disk
+        aside = out_dir / "runs" / OTHER_CODE_DIR
+        aside.mkdir(exist_ok=True)
+        for path in (out_dir / "runs").glob("*.json"):
+            try:
+                run_id = json.loads(path.read_text()).get("run_id", path.stem)
+            except (OSError, ValueError):
+                continue  # unreadable: load_results skips it too
+            if run_id in stale:
+                path.replace(aside / path.name)
     existing = load_results(out_dir)
     static = expand_study(spec)
     bisectors = {(b.name, mode): Bisector(b) for b in spec.bisection

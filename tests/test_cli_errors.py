@@ -310,3 +310,16 @@ def test_ctrl_c_is_one_line_exit_130_and_leaves_no_empty_folder(tmp_path, capsys
     assert status == cli.EXIT_INTERRUPTED == 130
     assert "Traceback" not in err and err.strip() == "slopebal: interrupted"
     assert not (tmp_path / "o").exists()
+
+
+def test_sweep_into_a_folder_with_runs_of_other_code_is_one_line(tmp_path, capsys):
+    # A run file as an older version of the package wrote it (no code fingerprint): resuming
+    # would table it beside this code's runs, so the CLI refuses before running anything.
+    out = tmp_path / "o"
+    (out / "runs").mkdir(parents=True)
+    old = out / "runs" / "old.json"
+    old.write_text('{"run_id": "old", "study": "impact_threshold_ci", "status": "ok"}')
+    line = _usage_error(["sweep", "impact_threshold_ci", "--out", out, "--quiet"], capsys)
+    assert "argument --out:" in line and "1 run(s) of study 'impact_threshold_ci'" in line
+    assert "--rerun-stale" in line
+    assert sorted(p.name for p in out.rglob("*")) == ["old.json", "runs"]

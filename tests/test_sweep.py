@@ -498,6 +498,53 @@ def test_a_changed_spec_rerun_into_the_same_folder_tables_only_its_own_runs(tmp_
     assert not resumed.ran and sorted(resumed.skipped) == sorted(old_ids)
 
 
+def test_resuming_a_folder_with_runs_of_other_code_is_refused_then_rerun_on_request(
+        tmp_path, worker_env):
+    # Run ids hash the spec, not the code: a run recorded by another version of the package
+    # (here its fingerprint overwritten) must not be resumed into this code's tables.
+    spec = sweep.study_from_yaml_text(FAULTY_SPEC.replace("[1, 2, 3, 4, 5, 6]", "[1, 4]"))
+    out = tmp_path / "out"
+    first = sweep.run_study(spec, out, workers=1, run_fn=fake_run, progress=False)
+    assert len(first.ran) == 2
+    records = sweep.load_results(out)
+    assert {rec["code"] for rec in records.values()} == {sweep.code_fingerprint()}
+    old_id = sorted(records)[0]
+    path = sweep.run_path(out, old_id)
+    path.write_text(json.dumps({**records[old_id], "code": "0" * 12}))
+    before = {p.name: p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    with pytest.raises(sweep.StudyError, match=r"1 run\(s\) of study 'faulty' made by other"):
+        sweep.run_study(spec, out, workers=1, run_fn=fake_run, progress=False)
+    assert {p.name: p.read_bytes() for p in out.rglob("*") if p.is_file()} == before
+    again = sweep.run_study(spec, out, workers=1, run_fn=fake_run, progress=False,
+                            rerun_stale=True)
+    assert again.ran == [old_id] and len(again.skipped) == 1
+    assert sweep.load_results(out)[old_id]["code"] == sweep.code_fingerprint()
+    aside = out / "runs" / sweep.OTHER_CODE_DIR / path.name
+    assert json.loads(aside.read_text())["code"] == "0" * 12  # kept, out of the tables
+    assert not sweep.other_code_runs(spec, out)
+
+
+def test_the_code_fingerprint_covers_the_package_source_and_the_models(tmp_path, monkeypatch):
+    here = sweep.code_fingerprint()
+    assert re.fullmatch(r"[0-9a-f]{12}", here)
+    models = tmp_path / "models"
+    models.mkdir()
+    from slopebal_drake.paths import models_dir
+    for p in models_dir().iterdir():
+        if p.is_file():
+            (models / p.name).write_bytes(p.read_bytes())
+    monkeypatch.setattr("slopebal_drake.paths.models_dir", lambda: models)
+    sweep.code_fingerprint.cache_clear()
+    try:
+        assert sweep.code_fingerprint() == here  # the same files: the same fingerprint
+        urdf = models / "coman_like.urdf"
+        urdf.write_text(urdf.read_text().replace("<robot", "<!-- edited -->\n<robot", 1))
+        sweep.code_fingerprint.cache_clear()
+        assert sweep.code_fingerprint() != here
+    finally:
+        sweep.code_fingerprint.cache_clear()
+
+
 def test_a_bisection_run_belongs_to_its_spec_at_any_value_and_not_to_a_changed_one():
     spec = sweep.load_study("impact_threshold_ci")
     b = spec.bisection[0]
