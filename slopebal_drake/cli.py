@@ -558,6 +558,7 @@ def _configure_sweep(parser: argparse.ArgumentParser) -> None:
          "figures", _configure_sweep)
 def _main_sweep(args: argparse.Namespace, rest: list[str]) -> int:
     from slopebal_drake.sweep import (
+        OtherCodeError,
         SchedulerError,
         StudyError,
         load_study,
@@ -583,7 +584,7 @@ def _main_sweep(args: argparse.Namespace, rest: list[str]) -> int:
     except SchedulerError as e:  # raised before anything was written
         _remove_if_empty(out, created)
         raise UsageError(f"argument --scheduler: {e}") from None
-    except StudyError as e:  # runs of other code in --out: raised before anything was written
+    except OtherCodeError as e:  # raised before anything was written
         raise UsageError(f"argument --out: {e}") from None
     print(f"{spec.name}: {len(outcome.ran)} run now ({len(outcome.failed)} failed), "
           f"{len(outcome.skipped)} already done, {outcome.wall_s:.1f} s")

@@ -72,7 +72,7 @@ Run ids are ``<group>-<mode>-<params>-<hash>``, the hash over the base scenario,
 the duration and the seed, so the same spec gives the same ids and re-running resumes.  Each
 record also carries :func:`code_fingerprint` (this package's source, its models and Drake's
 version): resuming into a folder whose runs of the study were made by other code is refused
-(:class:`StudyError`) unless ``rerun_stale`` runs them again, so one table never mixes two
+(:class:`OtherCodeError`) unless ``rerun_stale`` runs them again, so one table never mixes two
 versions of the controller.
 """
 
@@ -128,6 +128,11 @@ SCHEDULER_CONNECT_TIMEOUT_S = 10.0
 
 class SchedulerError(StudyError):
     """The Dask scheduler address given to :func:`run_study` is malformed or unreachable."""
+
+
+class OtherCodeError(StudyError):
+    """The output folder given to :func:`run_study` holds runs of the study made by other code
+    (:func:`other_code_runs`), and ``rerun_stale`` was not asked for."""
 
 
 # --------------------------------------------------------------------------------------------
@@ -1033,8 +1038,8 @@ def run_study(spec: StudySpec, out_dir: Path | str, *, workers: int = 2,
             :class:`SchedulerError` and leaves ``out_dir`` as it was.
         rerun_stale: run again the runs of this study that ``out_dir`` holds from other code
             (:func:`other_code_runs`); their files are moved to ``runs/other_code/``, out of
-            the tables.  Without it such a folder raises :class:`StudyError` before anything
-            is written or run.
+            the tables.  Without it such a folder raises :class:`OtherCodeError` before
+            anything is written or run.
 
     The local workers are started with ``multiprocessing``'s spawn method: a script that calls
     this must do so under ``if __name__ == "__main__":`` (the CLI and notebooks need nothing).
@@ -1045,7 +1050,7 @@ def run_study(spec: StudySpec, out_dir: Path | str, *, workers: int = 2,
     out_dir = Path(out_dir)
     stale = other_code_runs(spec, out_dir)
     if stale and not rerun_stale:
-        raise StudyError(
+        raise OtherCodeError(
             f"{out_dir} holds {len(stale)} run(s) of study {spec.name!r} made by other code "
             f"(this code's fingerprint is {code_fingerprint()}); resuming would mix them with "
             "this code's results: use a new output folder, or rerun them (--rerun-stale)")
@@ -1105,12 +1110,9 @@ def _run_study(spec: StudySpec, out_dir: Path, scheduler_client, workers: int, p
     if stale:  # out of the tables (a bisection may not revisit their values), kept on disk
         aside = out_dir / "runs" / OTHER_CODE_DIR
         aside.mkdir(exist_ok=True)
-        for path in (out_dir / "runs").glob("*.json"):
-            try:
-                run_id = json.loads(path.read_text()).get("run_id", path.stem)
-            except (OSError, ValueError):
-                continue  # unreadable: load_results skips it too
-            if run_id in stale:
+        for run_id in stale:
+            path = run_path(out_dir, run_id)
+            if path.is_file():  # the driver names every run file after its id
                 path.replace(aside / path.name)
     existing = load_results(out_dir)
     static = expand_study(spec)

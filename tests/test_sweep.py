@@ -512,7 +512,7 @@ def test_resuming_a_folder_with_runs_of_other_code_is_refused_then_rerun_on_requ
     path = sweep.run_path(out, old_id)
     path.write_text(json.dumps({**records[old_id], "code": "0" * 12}))
     before = {p.name: p.read_bytes() for p in out.rglob("*") if p.is_file()}
-    with pytest.raises(sweep.StudyError, match=r"1 run\(s\) of study 'faulty' made by other"):
+    with pytest.raises(sweep.OtherCodeError, match=r"1 run\(s\) of study 'faulty' made by other"):
         sweep.run_study(spec, out, workers=1, run_fn=fake_run, progress=False)
     assert {p.name: p.read_bytes() for p in out.rglob("*") if p.is_file()} == before
     again = sweep.run_study(spec, out, workers=1, run_fn=fake_run, progress=False,
