@@ -1591,10 +1591,13 @@ def _summarise_bisections(spec, rows, out_dir: Path) -> list[Path]:
     plt = plotting.plt
     table = bisection_summary(spec, rows)
     paths = [_write_csv(out_dir / "thresholds.csv", table)]
-    # About an inch per bar, so that the two-line labels do not overlap.
-    fig, ax = plt.subplots(figsize=(max(6.5, 1.0 + 0.95 * len(table)), 3.8),
-                           layout="constrained")
     labels = [f"{e['bisection']}\n{e['mode']}" for e in table]
+    # About an inch per bar, more for long names (0.075 in per character of 8 pt text), so
+    # that the two-line labels do not touch.
+    longest = max((len(line) for label in labels for line in label.split("\n")), default=0)
+    per_bar = max(0.95, 0.075 * longest)
+    fig, ax = plt.subplots(figsize=(max(6.5, 1.0 + per_bar * len(table)), 3.8),
+                           layout="constrained")
     heights = [e["threshold"] if e["threshold"] is not None else 0.0 for e in table]
     bars = ax.bar(range(len(table)), heights, color=[f"C{i % 10}" for i in range(len(table))])
     for bar_, e in zip(bars, table, strict=True):

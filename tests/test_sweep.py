@@ -420,7 +420,8 @@ COMMITTED_STUDIES = Path(__file__).resolve().parent.parent / "docs" / "studies"
 @pytest.mark.parametrize("folder", sorted(COMMITTED_STUDIES.glob("impact_*")), ids=lambda p: p.name)
 def test_committed_threshold_tables_replay_from_their_runs(folder, tmp_path):
     """Each committed impact study's thresholds.csv is what its runs.csv gives, replayed by
-    ``tools/rebuild_thresholds.py`` (the bisection re-walked on the recorded outcomes)."""
+    ``tools/rebuild_thresholds.py`` (the bisection re-walked on the recorded outcomes), which
+    redraws thresholds.png from it."""
     copy = tmp_path / folder.name
     copy.mkdir()
     for name in ("study.json", "runs.csv", "thresholds.csv"):
@@ -429,6 +430,7 @@ def test_committed_threshold_tables_replay_from_their_runs(folder, tmp_path):
                                         / "rebuild_thresholds.py"), str(copy)],
                    check=True, capture_output=True)
     assert (copy / "thresholds.csv").read_text() == (folder / "thresholds.csv").read_text()
+    assert (copy / "thresholds.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"  # redrawn too
 
 # ---- the runner: faults and resumption (no simulation) ------------------------------------
 def _results(out: Path) -> dict:

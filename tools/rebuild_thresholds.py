@@ -1,9 +1,10 @@
-"""Rebuild a committed study's ``thresholds.csv`` from its ``runs.csv`` and ``study.json``.
+"""Rebuild a committed study's ``thresholds.csv`` and ``.png`` from ``runs.csv`` and ``study.json``.
 
 The committed study folders in ``docs/studies/`` keep the runs' table, not the per-run result
 files, so when :func:`slopebal_drake.sweep.bisection_summary` learns a new column the table can
-be replayed from the recorded runs instead of re-running the study (no simulation).  The
-thresholds themselves must come out unchanged; the script stops if one does.
+be replayed from the recorded runs instead of re-running the study (no simulation), and the bar
+plot redrawn with it.  The thresholds themselves must come out unchanged; the script stops,
+writing nothing, if one does.
 
     python tools/rebuild_thresholds.py docs/studies/impact_threshold [more study folders]
 """
@@ -28,7 +29,7 @@ def _value(text: str):
         return text
 
 
-def rebuild(folder: Path) -> Path:
+def rebuild(folder: Path) -> list[Path]:
     spec = sweep.study_from_yaml_text(json.dumps(json.loads((folder / "study.json").read_text())))
     with open(folder / "runs.csv", newline="") as f:
         rows = [{k: _value(v) for k, v in r.items()} for r in csv.DictReader(f)]
@@ -41,14 +42,15 @@ def rebuild(folder: Path) -> Path:
             raise SystemExit(f"{folder}: {e['bisection']} / {e['mode']}: the replayed threshold "
                              f"{e['threshold']} ({e['runs']} runs) differs from the committed "
                              f"{before['threshold']} ({before['runs']} runs)")
-    return sweep._write_csv(folder / "thresholds.csv", table)
+    return sweep._summarise_bisections(spec, rows, folder)  # thresholds.csv and .png
 
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("folders", nargs="+", type=Path)
     for folder in parser.parse_args(argv).folders:
-        print(rebuild(folder))
+        for path in rebuild(folder):
+            print(path)
     return 0
 
 
