@@ -442,13 +442,18 @@ def test_experiment_I_hydroelastic_pads_show_the_papers_contrast(hydroelastic_im
 
 @pytest.mark.slow
 def test_experiment_I_hydroelastic_pads_show_the_papers_contrast_with_the_bob_taken_away():
-    """Exp. I on the pads at 0.525 m/s with the bob taken back 0.5 s after the strike (between
-    the variants' limits with the catch, 0.495 and 0.538 m/s in impact_threshold_caught): the
-    full contrast, recovery within 3 s included; with the bob left hanging it is the xfail
-    above."""
+    """Exp. I on the pads at 0.51 m/s with the bob taken back 0.5 s after the strike (between
+    the variants' limits with the catch, always_update failing at 0.495 and logic surviving
+    0.538 m/s in impact_threshold_caught): the full contrast, recovery within 3 s included
+    (measured: logic back in 1.24 s, always_update falls at 3.96 s).
+
+    Not 0.525 m/s, the speed this test had until 2026-12-21: there always_update is on a knife
+    edge (it stands on its tilted feet, 31 deg, or falls at 4.03 s, by which OpenBLAS kernels
+    numpy picks: SkylakeX or Haswell), and at 0.52 it stands under both.  At 0.50, 0.51 and
+    0.53 it falls at the same time under both (docs/experiment_I.md)."""
     s = load_scenario("experiment_I")
     set_scenario_value(s, "contact", "hydroelastic")
-    set_scenario_value(s, "impact_speed_m_s", 0.525)
+    set_scenario_value(s, "impact_speed_m_s", 0.51)
     s.impact.catch = True
     s.duration_s = 5.0
     _assert_the_papers_contrast(s, _both_variants(s))

@@ -61,7 +61,7 @@ pitch (`final_waist_pitch_offset_deg`), which is why the recoveries above take 2
 bob taken back 0.5 s after the strike (`impact: {catch: true}`; the `impact_threshold_caught`
 study) the logic's limit on point contact rises to 0.721 m/s, always_update's to 0.667 m/s,
 the pads' limits to 0.538 (logic) and 0.481 m/s (always_update), and every logic recovery
-takes less than 3 s (on the pads at 0.525 m/s: 1.38 s, while always_update falls).
+takes less than 3 s (on the pads at 0.51 m/s: 1.24 s, while always_update falls).
 
 What sets the limit is where the robot stands when the bob arrives: the push drives the COM
 toward the heel edge, 6 cm behind the ankles, and the largest speed survived is 15-16 s^-1
