@@ -143,6 +143,25 @@ def test_shipped_specs_expand():
     s = sweep.scenario_for_run(roll)
     assert len(s.board.roll.sinusoids) == 1 and s.board.pitch.sinusoids[0].amplitude_deg == 0
     assert len(sweep.expand_study(sweep.load_study("robustness"))) == 50 * 5
+
+
+def test_impact_scan_runs_every_speed_of_its_grids_in_each_contact_setting():
+    runs = sweep.expand_study(sweep.load_study("impact_scan"))
+    assert len(runs) == (26 + 21 + 21) * 2
+    by_group = {}
+    for r in runs:
+        s = sweep.scenario_for_run(r)
+        speed = dict(r.params)["impact_speed_m_s"]
+        # the release angle gives that speed at the 5 deg impact: v^2 = 2 g L (cos 5 - cos a)
+        im = s.impact
+        v = math.sqrt(2 * 9.81 * im.length_m * (math.cos(math.radians(im.impact_angle_deg))
+                                                - math.cos(math.radians(im.release_angle_deg))))
+        assert v == pytest.approx(speed, rel=1e-9)
+        by_group.setdefault(r.group, set()).add((s.contact, im.catch, speed))
+    assert {c for g in by_group.values() for c, _, _ in g} == {"point", "hydroelastic"}
+    assert all(catch for _, catch, _ in by_group["pads_caught"])
+    assert not any(catch for _, catch, _ in by_group["pads"] | by_group["point"])
+    assert all(c == "point" for c, _, _ in by_group["point"])
     assert sweep.load_study("impact_threshold").bisection[0].parameter == "impact_speed_m_s"
 
 
