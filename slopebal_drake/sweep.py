@@ -1404,10 +1404,13 @@ def summarise_study(spec: StudySpec, out_dir: Path | str) -> list[Path]:
 
     - ``runs.csv``: one row per run (parameters, status, every study metric, error);
     - grid family ``F`` with two axes: ``F_<metric>.png``, one heatmap per estimator mode side
-      by side, for each of :data:`GRID_METRICS`; with one axis: ``F_<metric>.png`` curves per
-      mode; and ``F_summary.csv``: per mode the runs, successes and, for one axis, the largest
-      value held with every smaller value held too (``largest_held``), for two axes the largest
-      first-axis value held at each second-axis value, plus ``F_largest_held.png`` (bars);
+      by side, for each of :data:`GRID_METRICS` (and ``recovery_time_s`` where the runs have
+      one: impact studies); with one axis: ``F_<metric>.png`` curves per mode; and
+      ``F_summary.csv``: per mode the runs, successes and, for one axis, the largest value held
+      with every smaller value held too (``largest_held``) and the values held above the first
+      failure (``held_above_first_fall``, space-separated, empty for a single threshold), for
+      two axes the largest first-axis value held at each second-axis value, plus
+      ``F_largest_held.png`` (bars);
     - bisections: ``thresholds.csv`` (per bisection and mode: threshold, bracket, runs, status)
       and ``thresholds.png`` (bars);
     - Monte Carlo: ``monte_carlo_summary.csv`` (per mode: runs, success rate, mean / std /
@@ -1446,6 +1449,18 @@ def _largest_held(values: list[float], success: dict) -> float | None:
     return best
 
 
+def held_above_first_fall(values: list[float], success: dict) -> list[float]:
+    """The values that succeeded although a smaller one failed, ascending (empty when the
+    outcome has one threshold: every value held up to a point and none after it).
+
+    ``largest_held`` reads a one-axis grid as a bisection would, so a value held above the
+    first failure (a run that stands between falls) shows only here."""
+    first_fall = next((v for v in sorted(values) if not success.get(v, False)), None)
+    if first_fall is None:
+        return []
+    return [v for v in sorted(values) if v > first_fall and success.get(v, False)]
+
+
 def _summarise_grid(spec, family: GridFamily, rows: list[dict], out_dir: Path) -> list[Path]:
     from slopebal_drake import plotting
 
@@ -1463,6 +1478,8 @@ def _summarise_grid(spec, family: GridFamily, rows: list[dict], out_dir: Path) -
         if len(axes) == 1:
             success = {r[a0]: bool(r.get("success")) for r in mrows}
             entry[f"largest_held_{a0}"] = _largest_held(axes[0].values, success)
+            entry["held_above_first_fall"] = " ".join(
+                _fmt(v) for v in held_above_first_fall(axes[0].values, success))
         else:
             a1 = axes[1].name
             for v1 in axes[1].values:
@@ -1472,7 +1489,12 @@ def _summarise_grid(spec, family: GridFamily, rows: list[dict], out_dir: Path) -
         summary.append(entry)
     paths.append(_write_csv(out_dir / f"{family.name}_summary.csv", summary))
 
-    for metric in GRID_METRICS:
+    metrics = list(GRID_METRICS)
+    if any(r.get("recovery_time_s") is not None for r in rows):
+        # Impact runs: the time back within 1 deg of the waist pitch before the strike (a gap
+        # where a run fell or stood without recovering).
+        metrics.append("recovery_time_s")
+    for metric in metrics:
         if len(axes) == 2:
             a0, a1 = axes[0], axes[1]
             fig, axs = plt.subplots(1, len(modes), figsize=(3.6 * len(modes) + 1.2, 4.0),

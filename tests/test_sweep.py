@@ -436,7 +436,10 @@ def test_threshold_table_says_which_survivors_recovered():
 COMMITTED_STUDIES = Path(__file__).resolve().parent.parent / "docs" / "studies"
 
 
-@pytest.mark.parametrize("folder", sorted(COMMITTED_STUDIES.glob("impact_*")), ids=lambda p: p.name)
+BISECTION_STUDIES = sorted(p.parent for p in COMMITTED_STUDIES.glob("*/thresholds.csv"))
+
+
+@pytest.mark.parametrize("folder", BISECTION_STUDIES, ids=lambda p: p.name)
 def test_committed_threshold_tables_replay_from_their_runs(folder, tmp_path):
     """Each committed impact study's thresholds.csv is what its runs.csv gives, replayed by
     ``tools/rebuild_thresholds.py`` (the bisection re-walked on the recorded outcomes), which
@@ -450,6 +453,36 @@ def test_committed_threshold_tables_replay_from_their_runs(folder, tmp_path):
                    check=True, capture_output=True)
     assert (copy / "thresholds.csv").read_text() == (folder / "thresholds.csv").read_text()
     assert (copy / "thresholds.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"  # redrawn too
+
+@pytest.mark.parametrize("held, expected", [
+    ({1, 2, 3}, []),  # one threshold
+    (set(), []),  # nothing held: no value above the first fall held either
+    ({1, 2, 3, 4, 5, 6}, []),
+    ({1, 2, 4}, [4]),  # an island above the first fall
+    ({2, 3, 6}, [2, 3, 6]),  # the smallest fell
+])
+def test_held_above_first_fall_lists_the_values_held_beyond_the_first_failure(held, expected):
+    values = [6.0, 1.0, 3.0, 2.0, 5.0, 4.0]  # any order
+    success = {v: v in held for v in values}
+    assert sweep.held_above_first_fall(values, success) == expected
+
+
+def test_a_one_axis_impact_grid_plots_recovery_time_and_names_the_island(tmp_path):
+    spec = sweep.study_from_yaml_text(FAULTY_SPEC)
+    # Runs as study_rows gives them: 1-3 held (3 without recovering), 4 fell, 5 held.
+    rows = [{"group": "g", "mode": "logic", "rate": float(v), "status": "ok",
+             "success": v != 4, "recovery_time_s": {1: 0.8, 2: 1.1}.get(v),
+             "waist_pitch_span_deg": 1.0, "est_rms_error_deg": 0.1} for v in (1, 2, 3, 4, 5)]
+    paths = sweep._summarise_grid(spec, spec.grid[0], rows, tmp_path)
+    assert tmp_path / "g_recovery_time_s.png" in paths
+    summary = list(csv.DictReader(open(tmp_path / "g_summary.csv")))
+    assert summary[0]["largest_held_rate"] == "3.0"
+    assert summary[0]["held_above_first_fall"] == "5"
+    for r in rows:
+        r["recovery_time_s"] = None  # a study without recovery times draws no such plot
+    assert tmp_path / "g_recovery_time_s.png" not in sweep._summarise_grid(
+        spec, spec.grid[0], rows, tmp_path / "..")
+
 
 # ---- the runner: faults and resumption (no simulation) ------------------------------------
 def _results(out: Path) -> dict:
@@ -482,6 +515,7 @@ def test_failures_are_recorded_and_rerun_completes_only_the_missing(tmp_path, wo
     assert (out / "g_summary.csv").is_file() and (out / "g_success.png").is_file()
     summary = list(csv.DictReader(open(out / "g_summary.csv")))
     assert summary[0]["largest_held_rate"] == "1.0"  # 2 failed
+    assert summary[0]["held_above_first_fall"] == "4"  # 2 and 3 errors, 4 held, 5 and 6 fell
 
     # Re-run after losing two finished results: only those two run again.
     for rate in (4, 6):
