@@ -454,6 +454,7 @@ def test_committed_threshold_tables_replay_from_their_runs(folder, tmp_path):
     assert (copy / "thresholds.csv").read_text() == (folder / "thresholds.csv").read_text()
     assert (copy / "thresholds.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"  # redrawn too
 
+
 @pytest.mark.parametrize("held, expected", [
     ({1, 2, 3}, []),  # one threshold
     (set(), []),  # nothing held: no value above the first fall held either
@@ -480,8 +481,11 @@ def test_a_one_axis_impact_grid_plots_recovery_time_and_names_the_island(tmp_pat
     assert summary[0]["held_above_first_fall"] == "5"
     for r in rows:
         r["recovery_time_s"] = None  # a study without recovery times draws no such plot
-    assert tmp_path / "g_recovery_time_s.png" not in sweep._summarise_grid(
-        spec, spec.grid[0], rows, tmp_path / "..")
+    other = tmp_path / "no_recovery"
+    other.mkdir()
+    assert other / "g_recovery_time_s.png" not in sweep._summarise_grid(
+        spec, spec.grid[0], rows, other)
+    assert not (other / "g_recovery_time_s.png").exists()
 
 
 # ---- the runner: faults and resumption (no simulation) ------------------------------------
