@@ -188,6 +188,12 @@ def comparison_rows(data: dict) -> list[tuple[str, str, str]]:
         x = d.get(key)
         return f"{x:{fmt}} {unit}" if x is not None else "-"
 
+    def gate_row(d) -> list:
+        """The estimator's gate over the metrics window: how often it held its estimate."""
+        x = d.get("gate_closed_fraction")
+        return [] if x is None else [("gate closed (estimate held)", f"{100 * x:.1f} % of samples",
+                                      "-")]
+
     kind = data["kind"]
     rows = []
     errors = data.get("errors") or {}
@@ -231,6 +237,9 @@ def comparison_rows(data: dict) -> list[tuple[str, str, str]]:
                              num(v, "final_waist_pitch_offset_deg", "deg"), "-"))
                 rows.append((f"{mode}: bob leaning on the torso at the end",
                              num(v, "bob_lean_force_n", "N"), "-"))
+            if v.get("settling_time_s") is not None:  # the band around where it settled
+                rows.append((f"{mode}: settling time (within 1 deg of the settled pitch)",
+                             num(v, "settling_time_s", "s"), "-"))
     elif kind == "slope":
         p = data["paper"]
         rows += [
@@ -245,6 +254,7 @@ def comparison_rows(data: dict) -> list[tuple[str, str, str]]:
              rng(p["waist_pitch_range_deg"], "deg", ".0f")),
             ("alpha_y rms error", num(data, "alpha_rms_error_deg", "deg"), "-"),
         ]
+        rows += gate_row(data)
     elif kind == "surfboard":
         upright = data.get("bottle_upright")
         rows += [
@@ -255,6 +265,7 @@ def comparison_rows(data: dict) -> list[tuple[str, str, str]]:
             ("waist pitch range", rng(data.get("waist_pitch_range_deg"), "deg", ".2f"),
              "level"),
         ]
+        rows += gate_row(data)
     else:
         rows.append(("fell", fell, "-"))
     window = data.get("metrics_window_start_s")

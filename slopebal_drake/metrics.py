@@ -72,7 +72,8 @@ def slope_metrics(log: dict, t_start: float) -> dict:
         ``cop_x_range_m`` (F/T-measured x_cop), ``cop_x_range_true_m`` (simulator contact COP),
         ``waist_pitch_range_deg``, ``mean_abs_alpha_rate_deg_s`` (mean |d alpha_y^filter / dt|),
         ``true_mean_abs_board_rate_deg_s`` (mean |d board pitch / dt|, by differentiating the
-        logged true angle), and ``alpha_rms_error_deg`` (filtered estimate vs true board pitch).
+        logged true angle), ``alpha_rms_error_deg`` (filtered estimate vs true board pitch), and
+        ``gate_closed_fraction`` (see :func:`gate_closed_fraction`).
     """
     t = log["t"]
     w = _window(t, t_start)
@@ -87,7 +88,19 @@ def slope_metrics(log: dict, t_start: float) -> dict:
         "alpha_rms_error_deg": float(
             np.sqrt(np.mean((log["alpha_filter"][1][w] - board_pitch[w]) ** 2)) * DEG
         ),
+        "gate_closed_fraction": gate_closed_fraction(log, w),
     }
+
+
+def gate_closed_fraction(log: dict, window: np.ndarray) -> float | None:
+    """Fraction of the logged samples in ``window`` (a boolean mask over ``log["t"]``) at which
+    the estimator's ``gate`` was closed (below 0.5): the COP outside the firm region, so the
+    logic held its estimate (eq. 21).  ``None`` if the log has no ``gate`` channel.  It is read
+    at the loggers' period (5 ms by default), so a closure shorter than one sample can be
+    missed."""
+    if "gate" not in log:
+        return None
+    return float(np.mean(log["gate"][0][window] < 0.5))
 
 
 def surfboard_metrics(log: dict, t_start: float, *, max_tilt_deg: float = 20.0,
@@ -100,7 +113,8 @@ def surfboard_metrics(log: dict, t_start: float, *, max_tilt_deg: float = 20.0,
     tilt from the vertical and distance from the tray centre over the window, the response to the
     surfboard; ``bottle_max_tilt_whole_run_deg`` includes the start, where the bottle rocks on
     its tray while the robot settles from its rest pose into the closed loop's (2.8 deg at
-    0.3 s in ``experiment_III``, on the level board).
+    0.3 s in ``experiment_III``, on the level board).  ``gate_closed_fraction`` is the
+    window's, as in :func:`slope_metrics`.
     """
     t = log["t"]
     w = _window(t, t_start)
@@ -118,6 +132,7 @@ def surfboard_metrics(log: dict, t_start: float, *, max_tilt_deg: float = 20.0,
                   * DEG)
             for i in range(2)
         ],
+        "gate_closed_fraction": gate_closed_fraction(log, w),
     }
 
 
@@ -167,6 +182,13 @@ def impact_metrics(log: dict, t_impact: float, fell: bool) -> dict:
     After the strike the bob hangs against the torso (it touches the standing robot 5 deg from
     its vertical) and the compliant robot yields to that lean, so the offset is not 0, and the
     1 deg band of ``recovery_time_s`` is measured from a posture the robot no longer returns to.
+    ``settling_time_s`` is ``recovery_time_s`` with the band centred on that settled pitch
+    instead (``None`` where the offset is): how long the sway takes to die out, whatever the
+    bob's lean moved the posture to.  It is not the issue's recovery criterion, which keeps the
+    posture before the impact, and where a slow lean grazes that band's edge ``recovery_time_s``
+    jumps with the impact speed (``docs/studies.md``, ``impact_scan``).  The run's last 0.2 s
+    must be at rest for it to mean anything: a run that ends while still swaying reports its
+    last swing.
     With the ``bob_push`` channel: ``strike_impulse_n_s``, the impulse the bob gave the robot
     (toward -x for a strike from the front, as a magnitude) within :data:`STRIKE_WINDOW_S` of
     the first contact, the follow-through included; and ``bob_lean_force_n``, the bob's mean
@@ -182,9 +204,11 @@ def impact_metrics(log: dict, t_impact: float, fell: bool) -> dict:
     rec = (recovery_time(t, pitch, t_impact, reference, math.radians(1.0))
            if reached and not fell else None)
     error = log["alpha_est"] - log["board_angles"]
-    offset = None
+    offset = settling = None
     if not fell and t[-1] >= t_impact:
-        offset = float((np.mean(pitch[t >= t[-1] - 0.2]) - reference) * DEG)
+        settled = float(np.mean(pitch[t >= t[-1] - 0.2]))
+        offset = float((settled - reference) * DEG)
+        settling = recovery_time(t, pitch, t_impact, settled, math.radians(1.0))
     push = {}
     if "bob_push" in log:
         push = bob_push_metrics(t, log["bob_push"], fell)
@@ -195,6 +219,7 @@ def impact_metrics(log: dict, t_impact: float, fell: bool) -> dict:
         "max_alpha_est_error_deg": float(np.max(np.abs(error)) * DEG),
         "recovery_time_s": rec,
         "final_waist_pitch_offset_deg": offset,
+        "settling_time_s": settling,
         "gate_closed_fraction_after_impact": (
             float(1.0 - np.mean(log["gate"][0][t >= t_impact])) if (t >= t_impact).any()
             else None

@@ -828,7 +828,8 @@ def study_metrics(s: Scenario, kind: str, data: dict, logs: dict) -> dict:
     ``waist_roll_span_deg``, ``est_rms_error_deg`` and ``est_max_error_deg`` (filtered estimate
     vs the true board angles, both axes), ``est_rms_error_xy_deg``; ``board_peak_deg``;
     ``cop_x_range_m``, the range of the F/T COP along B's x axis (as Experiment II reports it); the
-    impact's ``impact_speed_m_s``, ``recovery_time_s``, ``final_waist_pitch_offset_deg``,
+    impact's ``impact_speed_m_s``, ``recovery_time_s``, ``settling_time_s``,
+    ``final_waist_pitch_offset_deg``,
     ``strike_impulse_n_s``, ``bob_lean_force_n`` and ``max_alpha_est_error_deg``; and
     ``realtime_factor``, ``simulated_s``.
     """
@@ -867,6 +868,7 @@ def study_metrics(s: Scenario, kind: str, data: dict, logs: dict) -> dict:
         v = data.get("variants", {}).get(s.controller.estimator_mode, {})
         out["impact_speed_m_s"] = impact_speed(s)
         out["recovery_time_s"] = v.get("recovery_time_s")
+        out["settling_time_s"] = v.get("settling_time_s")
         out["final_waist_pitch_offset_deg"] = v.get("final_waist_pitch_offset_deg")
         out["strike_impulse_n_s"] = v.get("strike_impulse_n_s")
         out["bob_lean_force_n"] = v.get("bob_lean_force_n")
@@ -1494,6 +1496,9 @@ def _summarise_grid(spec, family: GridFamily, rows: list[dict], out_dir: Path) -
         # Impact runs: the time back within 1 deg of the waist pitch before the strike (a gap
         # where a run fell or stood without recovering).
         metrics.append("recovery_time_s")
+    if any(r.get("settling_time_s") is not None for r in rows):
+        # ... and within 1 deg of where it settled (records made before this metric lack it).
+        metrics.append("settling_time_s")
     for metric in metrics:
         if len(axes) == 2:
             a0, a1 = axes[0], axes[1]

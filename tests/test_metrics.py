@@ -88,3 +88,33 @@ def test_bottle_tilt_is_the_windows_and_upright_is_the_whole_runs():
     assert m["bottle_upright"] is True
     tipped = np.where(np.abs(t - 0.3) < 0.01, 25.0, tilt)
     assert mt.surfboard_metrics(_surfboard_log(tipped, offset, t), 2.4)["bottle_upright"] is False
+
+
+def test_gate_closed_fraction_counts_the_windows_closed_samples_only():
+    # 8 s at 5 ms; the window starts between two samples, at 2.4025 s (1119 samples). The gate
+    # is closed for the first 0.5 s (before the window) and over [4.0, 4.5) s: 100 samples.
+    t = np.arange(0.0, 8.0, 0.005)
+    n = t.size
+    gate = np.where((t < 0.5) | ((t >= 4.0 - 1e-9) & (t < 4.5 - 1e-9)), 0.0, 1.0)
+    log = {"t": t, "p_cop": np.zeros((2, n)), "p_cop_true": np.zeros((2, n)),
+           "pelvis_rpy": np.zeros((3, n)), "alpha_filter": np.zeros((2, n)),
+           "alpha_filter_dot": np.zeros((2, n)), "board_angles": np.zeros((2, n)),
+           "gate": gate[None, :]}
+    assert mt.slope_metrics(log, 2.4025)["gate_closed_fraction"] == pytest.approx(100 / 1119)
+    del log["gate"]
+    assert mt.slope_metrics(log, 2.4025)["gate_closed_fraction"] is None
+
+
+def test_settling_time_is_measured_from_where_the_pitch_settles():
+    """Settling 0.9 deg away, the deviation from the settled pitch is -2.1 exp(-s / tau): within
+    1 deg after tau ln 2.1, while the recovery band (around the pitch before the impact) waits
+    for -0.9 - 2.1 exp(-s / tau) to pass -1, after tau ln 21."""
+    t, pitch = _step_response(-0.9, tau_s=0.3)
+    m = mt.impact_metrics(_log(pitch, t), T_IMPACT, fell=False)
+    assert m["settling_time_s"] == pytest.approx(0.3 * math.log(2.1), abs=0.006)
+    assert m["recovery_time_s"] == pytest.approx(0.3 * math.log(21.0), abs=0.006)
+
+
+def test_a_fall_has_no_settling_time():
+    t, pitch = _step_response(0.0)
+    assert mt.impact_metrics(_log(pitch, t), T_IMPACT, fell=True)["settling_time_s"] is None
