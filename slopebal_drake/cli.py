@@ -461,6 +461,46 @@ def _configure_margins(parser: argparse.ArgumentParser) -> None:
                              "simulated checks take several minutes)")
 
 
+def _configure_scenario(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("name", metavar="NAME_OR_YAML",
+                        help="a shipped scenario (experiment_I, experiment_II, ...) or a "
+                             "scenario .yaml path")
+    parser.add_argument("--out", metavar="FILE", default=None,
+                        help="write the YAML to FILE instead of printing it")
+
+
+@command("scenario", "print a scenario as YAML with every field filled in (the defaults too), "
+         "to copy, edit and run with `slopebal run FILE.yaml`", _configure_scenario)
+def _main_scenario(args: argparse.Namespace, rest: list[str]) -> int:
+    from pydrake.common.yaml import yaml_dump_typed
+
+    from slopebal_drake.scenario import ScenarioError, builtin_scenarios, load_scenario
+
+    if args.name not in builtin_scenarios() and not args.name.endswith((".yaml", ".yml")):
+        raise UsageError(f"argument NAME_OR_YAML: unknown scenario {args.name!r} (choose from "
+                         f"{', '.join(builtin_scenarios())}, or give a scenario .yaml path)")
+    try:
+        scenario = load_scenario(args.name)
+    except ScenarioError as e:
+        raise UsageError(f"argument NAME_OR_YAML: {e}") from None
+    # Fields left at None (a board axis without a ramp, K_s identified per variant) are not
+    # written: leaving them out of a scenario file means the same.
+    text = (f"# Scenario {scenario.name!r} with every field filled in (`slopebal scenario "
+            f"{args.name}`).\n# Fields, units and allowed values: slopebal_drake/scenario.py. "
+            "Run an edited copy with\n# `slopebal run FILE.yaml --out DIR`.\n"
+            + yaml_dump_typed(scenario))
+    if args.out is None:
+        print(text, end="")
+        return 0
+    path = Path(args.out)
+    try:
+        path.write_text(text)
+    except OSError as e:
+        raise UsageError(f"argument --out: cannot write {str(path)!r} ({e.strerror})") from None
+    print(f"wrote {path}")
+    return 0
+
+
 @command("margins", "stability margins of the reduced model and of the full robot into "
          "--out/margins.json", _configure_margins)
 def _main_margins(args: argparse.Namespace, rest: list[str]) -> int:

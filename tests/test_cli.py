@@ -218,3 +218,31 @@ def test_margins_into_a_used_folder_leaves_no_section_or_figure_of_the_earlier_r
     left = {p.name for p in out.iterdir()}
     assert "full_sagittal_bode.png" not in left and "notes.txt" in left, left
     assert {"reduced_sagittal_bode.png", "reduced_lateral_map_delay.png"} <= left, left
+
+
+@pytest.mark.parametrize("name", builtin_scenarios())
+def test_scenario_prints_yaml_that_loads_back_to_the_same_scenario(name, capsys):
+    from slopebal_drake.scenario import load_scenario, scenario_from_yaml_text
+
+    text = _help(["scenario", name], capsys)
+    assert text.startswith(f"# Scenario {name!r}")
+    assert scenario_from_yaml_text(text) == load_scenario(name)
+
+
+def test_scenario_file_edited_and_run_is_the_edited_scenario(tmp_path, capsys):
+    """The written file is a complete scenario: every field is there (the defaults too), and an
+    edit of one of them is what a run of the file gets."""
+    from slopebal_drake.scenario import load_scenario
+
+    path = tmp_path / "mine.yaml"
+    assert _help(["scenario", "experiment_II", "--out", str(path)], capsys) == f"wrote {path}\n"
+    text = path.read_text()
+    for field in ("time_step_s:", "filter_cutoff_hz:", "cop_region:", "latency_s:", "ramp_in_s:"):
+        assert field in text, field  # defaults, not in experiment_II.yaml, are written out
+    assert "filter_cutoff_hz:" not in Path(cli.__file__).with_name("scenarios").joinpath(
+        "experiment_II.yaml").read_text()
+    path.write_text(text.replace("filter_cutoff_hz: 8.0", "filter_cutoff_hz: 5.0"))
+    edited, shipped = load_scenario(path), load_scenario("experiment_II")
+    assert edited.controller.filter_cutoff_hz == 5.0
+    shipped.controller.filter_cutoff_hz = 5.0
+    assert edited == shipped
