@@ -186,7 +186,9 @@ def impact_metrics(log: dict, t_impact: float, fell: bool) -> dict:
     instead (``None`` where the offset is): how long the sway takes to die out, whatever the
     bob's lean moved the posture to.  It is not the issue's recovery criterion, which keeps the
     posture before the impact, and where a slow lean grazes that band's edge ``recovery_time_s``
-    jumps with the impact speed (``docs/studies.md``, ``impact_scan``).  The run's last 0.2 s
+    jumps with the impact speed (``docs/studies.md``, ``impact_scan``); it is a band crossing
+    too, and jumps where an overshoot grazes its own band (point contact, logic: 1.06 s at
+    0.66 m/s, 1.76 s at 0.68, the overshoot 0.987 and 1.095 deg).  The run's last 0.2 s
     must be at rest for it to mean anything: a run that ends while still swaying reports its
     last swing.
     With the ``bob_push`` channel: ``strike_impulse_n_s``, the impulse the bob gave the robot
