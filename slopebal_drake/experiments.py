@@ -240,6 +240,9 @@ def comparison_rows(data: dict) -> list[tuple[str, str, str]]:
             if v.get("settling_time_s") is not None:  # the band around where it settled
                 rows.append((f"{mode}: settling time (within 1 deg of the settled pitch)",
                              num(v, "settling_time_s", "s"), "-"))
+            if v.get("sway_iae_deg_s") is not None:  # no band: the sway's area
+                rows.append((f"{mode}: sway, integral of |pitch - settled pitch|",
+                             num(v, "sway_iae_deg_s", "deg s"), "-"))
     elif kind == "slope":
         p = data["paper"]
         rows += [

@@ -169,6 +169,12 @@ def bob_push_metrics(t: np.ndarray, push: np.ndarray, fell: bool) -> dict:
     return {"strike_impulse_n_s": float(abs(impulse[k_end])), "bob_lean_force_n": lean}
 
 
+def _trapezoid(y: np.ndarray, t: np.ndarray) -> float:
+    """The trapezoidal integral of ``y`` over ``t``: written out because numpy 1.26 (which
+    pyproject allows) has no ``trapezoid`` and numpy 2 deprecates ``trapz``."""
+    return float(np.sum(0.5 * (y[1:] + y[:-1]) * np.diff(t)))
+
+
 def impact_metrics(log: dict, t_impact: float, fell: bool) -> dict:
     """Experiment I's numbers for one estimator mode.
 
@@ -188,9 +194,11 @@ def impact_metrics(log: dict, t_impact: float, fell: bool) -> dict:
     posture before the impact, and where a slow lean grazes that band's edge ``recovery_time_s``
     jumps with the impact speed (``docs/studies.md``, ``impact_scan``); it is a band crossing
     too, and jumps where an overshoot grazes its own band (point contact, logic: 1.06 s at
-    0.66 m/s, 1.76 s at 0.68, the overshoot 0.987 and 1.095 deg).  The run's last 0.2 s
-    must be at rest for it to mean anything: a run that ends while still swaying reports its
-    last swing.
+    0.66 m/s, 1.76 s at 0.68, the overshoot 0.987 and 1.095 deg).  ``sway_iae_deg_s`` has no
+    band: the integral of the absolute error |waist pitch - settled pitch| from the impact to
+    the log's end [deg s] (trapezoidal; ``None`` where the offset is), which a swing grazing
+    1 deg changes only by its own small area.  The run's last 0.2 s must be at rest for either
+    to mean anything: a run that ends while still swaying reports its last swing.
     With the ``bob_push`` channel: ``strike_impulse_n_s``, the impulse the bob gave the robot
     (toward -x for a strike from the front, as a magnitude) within :data:`STRIKE_WINDOW_S` of
     the first contact, the follow-through included; and ``bob_lean_force_n``, the bob's mean
@@ -206,11 +214,13 @@ def impact_metrics(log: dict, t_impact: float, fell: bool) -> dict:
     rec = (recovery_time(t, pitch, t_impact, reference, math.radians(1.0))
            if reached and not fell else None)
     error = log["alpha_est"] - log["board_angles"]
-    offset = settling = None
+    offset = settling = iae = None
     if not fell and t[-1] >= t_impact:
         settled = float(np.mean(pitch[t >= t[-1] - 0.2]))
         offset = float((settled - reference) * DEG)
         settling = recovery_time(t, pitch, t_impact, settled, math.radians(1.0))
+        after = t >= t_impact
+        iae = float(_trapezoid(np.abs(pitch[after] - settled), t[after]) * DEG)
     push = {}
     if "bob_push" in log:
         push = bob_push_metrics(t, log["bob_push"], fell)
@@ -222,6 +232,7 @@ def impact_metrics(log: dict, t_impact: float, fell: bool) -> dict:
         "recovery_time_s": rec,
         "final_waist_pitch_offset_deg": offset,
         "settling_time_s": settling,
+        "sway_iae_deg_s": iae,
         "gate_closed_fraction_after_impact": (
             float(1.0 - np.mean(log["gate"][0][t >= t_impact])) if (t >= t_impact).any()
             else None

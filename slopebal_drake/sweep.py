@@ -829,7 +829,7 @@ def study_metrics(s: Scenario, kind: str, data: dict, logs: dict) -> dict:
     vs the true board angles, both axes), ``est_rms_error_xy_deg``; ``board_peak_deg``;
     ``cop_x_range_m``, the range of the F/T COP along B's x axis (as Experiment II reports it); the
     impact's ``impact_speed_m_s``, ``recovery_time_s``, ``settling_time_s``,
-    ``final_waist_pitch_offset_deg``,
+    ``sway_iae_deg_s``, ``final_waist_pitch_offset_deg``,
     ``strike_impulse_n_s``, ``bob_lean_force_n`` and ``max_alpha_est_error_deg``; and
     ``realtime_factor``, ``simulated_s``.
     """
@@ -869,6 +869,7 @@ def study_metrics(s: Scenario, kind: str, data: dict, logs: dict) -> dict:
         out["impact_speed_m_s"] = impact_speed(s)
         out["recovery_time_s"] = v.get("recovery_time_s")
         out["settling_time_s"] = v.get("settling_time_s")
+        out["sway_iae_deg_s"] = v.get("sway_iae_deg_s")
         out["final_waist_pitch_offset_deg"] = v.get("final_waist_pitch_offset_deg")
         out["strike_impulse_n_s"] = v.get("strike_impulse_n_s")
         out["bob_lean_force_n"] = v.get("bob_lean_force_n")
@@ -1499,6 +1500,8 @@ def _summarise_grid(spec, family: GridFamily, rows: list[dict], out_dir: Path) -
     if any(r.get("settling_time_s") is not None for r in rows):
         # ... and within 1 deg of where it settled (records made before this metric lack it).
         metrics.append("settling_time_s")
+    if any(r.get("sway_iae_deg_s") is not None for r in rows):
+        metrics.append("sway_iae_deg_s")  # the sway's area, no band (newer records only)
     for metric in metrics:
         if len(axes) == 2:
             a0, a1 = axes[0], axes[1]

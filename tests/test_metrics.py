@@ -118,3 +118,37 @@ def test_settling_time_is_measured_from_where_the_pitch_settles():
 def test_a_fall_has_no_settling_time():
     t, pitch = _step_response(0.0)
     assert mt.impact_metrics(_log(pitch, t), T_IMPACT, fell=True)["settling_time_s"] is None
+
+
+def test_sway_iae_is_the_area_between_the_pitch_and_where_it_settles():
+    """Settling 0.9 deg away, |pitch - settled| = 2.1 exp(-s / tau) after the impact: its
+    integral over the 5 s after it is 2.1 tau (1 - exp(-5 / tau)) deg s."""
+    t, pitch = _step_response(-0.9, tau_s=0.3)
+    m = mt.impact_metrics(_log(pitch, t), T_IMPACT, fell=False)
+    expected = 2.1 * 0.3 * (1.0 - math.exp(-5.0 / 0.3))
+    # The trapezoid between the reference sample at the impact and the kicked one after it,
+    # and the 5 ms samples of the decay, are within 0.01 deg s of the integral.
+    assert m["sway_iae_deg_s"] == pytest.approx(expected, abs=0.01)
+    assert mt.impact_metrics(_log(pitch, t), T_IMPACT, fell=True)["sway_iae_deg_s"] is None
+
+
+def test_a_swing_grazing_the_band_moves_the_settling_time_but_not_the_sway_iae():
+    """A 2 deg kick decaying with tau = 0.2 s, then a late swing (a Gaussian of height h,
+    sigma 0.1 s, 1.5 s after the impact): h = 0.98 deg stays inside the settling band, 1.02
+    leaves it, so the settling time moves from the kick's tau ln 2 to past 1.5 s, while the
+    sway's area grows by the swings' difference, 0.04 sigma sqrt(2 pi) deg s."""
+    t = np.arange(0.0, 6.0, 0.001)
+    s = t - T_IMPACT
+    after = s > 1e-9
+    sigma = 0.1
+
+    def metrics_for(h):
+        swing = h * np.exp(-0.5 * ((s - 1.5) / sigma) ** 2)
+        pitch = -1.4 + np.where(after, -2.0 * np.exp(-s / 0.2) + swing, 0.0)
+        return mt.impact_metrics(_log(pitch, t), T_IMPACT, fell=False)
+
+    inside, outside = metrics_for(0.98), metrics_for(1.02)
+    assert inside["settling_time_s"] == pytest.approx(0.2 * math.log(2.0), abs=0.002)
+    assert outside["settling_time_s"] > 1.5
+    assert outside["sway_iae_deg_s"] - inside["sway_iae_deg_s"] == pytest.approx(
+        0.04 * sigma * math.sqrt(2.0 * math.pi), rel=0.01)
