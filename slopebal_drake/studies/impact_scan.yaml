@@ -6,8 +6,8 @@
 # the bob left hanging (0.01 m/s) and with it taken away 0.5 s after the strike (0.01 m/s).
 # Result: <family>_summary.csv (largest_held: the largest speed held with every smaller one
 # held too; held_above_first_fall: speeds held above the first fall), <family>_success.png,
-# <family>_recovery_time_s.png and the other curves, runs.csv (per run: fell, fall time,
-# estimate error, recovery time).
+# <family>_recovery_time_s.png, _settling_time_s.png, _sway_iae_deg_s.png and the other curves,
+# runs.csv (per run: fell, fall time, estimate error, recovery and settling times, sway IAE).
 # Size: (26 + 21 + 21) speeds x 2 modes = 136 runs of 6 simulated s.
 name: impact_scan
 description: "Impact speed on a fine grid per contact model: one survival threshold per mode?"
