@@ -60,7 +60,9 @@ vertical) and the compliant robot yields to it: it settles about 0.7 deg behind 
 pitch (`final_waist_pitch_offset_deg`), which is why the recoveries above take 2.5-3 s: the
 1 deg band of `recovery_time_s` is centred on the posture before the strike. Centred on where
 the robot comes to rest instead (`settling_time_s`, a row of the tables), the sway is over in
-about 1 s (0.97 s at 0.64 m/s, against a 2.48 s recovery). With the
+about 1 s (0.97 s at 0.64 m/s, against a 2.48 s recovery). Both times are band crossings that
+can jump where a swing grazes 1 deg; `sway_iae_deg_s` (the integral of |pitch - settled pitch|
+after the strike, also a row) has no band, for comparing runs. With the
 bob taken back 0.5 s after the strike (`impact: {catch: true}`; the `impact_threshold_caught`
 study) the logic's limit on point contact rises to 0.721 m/s, always_update's to 0.667 m/s,
 the pads' limits to 0.538 (logic) and 0.481 m/s (always_update), and every logic recovery
