@@ -1407,8 +1407,9 @@ def summarise_study(spec: StudySpec, out_dir: Path | str) -> list[Path]:
 
     - ``runs.csv``: one row per run (parameters, status, every study metric, error);
     - grid family ``F`` with two axes: ``F_<metric>.png``, one heatmap per estimator mode side
-      by side, for each of :data:`GRID_METRICS` (and ``recovery_time_s`` where the runs have
-      one: impact studies); with one axis: ``F_<metric>.png`` curves per mode; and
+      by side, for each of :data:`GRID_METRICS` (and ``recovery_time_s``,
+      ``settling_time_s`` and ``sway_iae_deg_s`` where the runs have them: impact studies);
+      with one axis: ``F_<metric>.png`` curves per mode; and
       ``F_summary.csv``: per mode the runs, successes and, for one axis, the largest value held
       with every smaller value held too (``largest_held``) and the values held above the first
       failure (``held_above_first_fall``, space-separated, empty for a single threshold), for

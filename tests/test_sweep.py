@@ -455,6 +455,56 @@ def test_committed_threshold_tables_replay_from_their_runs(folder, tmp_path):
     assert (copy / "thresholds.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"  # redrawn too
 
 
+GRID_SUMMARIES = sorted(p for p in COMMITTED_STUDIES.glob("*/*_summary.csv")
+                        if (p.parent / "runs.csv").is_file()
+                        and "family" in p.read_text().splitlines()[0].split(","))
+
+
+@pytest.mark.parametrize("summary", GRID_SUMMARIES,
+                         ids=lambda p: f"{p.parent.name}/{p.stem}")
+def test_committed_grid_summaries_follow_from_their_runs(summary):
+    """Each committed grid family's <family>_summary.csv (the tables docs/studies.md quotes)
+    is what its runs.csv says, recounted here from the runs' success column: the runs and
+    successes per mode, and per value of a second axis (or once) the largest first-axis value
+    of the spec's grid with every smaller value held, and the values held above the first
+    fall."""
+    folder = summary.parent
+    spec = json.loads((folder / "study.json").read_text())
+    family = summary.name[: -len("_summary.csv")]
+    axes = next(f["axes"] for f in spec["grid"] if f["name"] == family)
+    runs = [r for r in csv.DictReader(open(folder / "runs.csv")) if r["group"] == family]
+    a0 = axes[0]["name"]
+
+    def held(rows, value):
+        return any(float(r[a0]) == value and r["success"] == "1" for r in rows)
+
+    def largest_held(rows):
+        best = ""
+        for v in sorted(axes[0]["values"]):
+            if not held(rows, v):
+                break
+            best = str(float(v))
+        return best
+
+    for row in csv.DictReader(open(summary)):
+        mine = [r for r in runs if r["mode"] == row["mode"]]
+        assert int(row["runs"]) == len(mine)
+        assert int(row["successes"]) == sum(r["success"] == "1" for r in mine)
+        assert int(row["errors"]) == sum(r["status"] != "ok" for r in mine)
+        if len(axes) == 1:
+            assert row[f"largest_held_{a0}"] == largest_held(mine)
+            values = sorted(axes[0]["values"])
+            first_fall = next((i for i, v in enumerate(values) if not held(mine, v)), len(values))
+            above = [v for v in values[first_fall:] if held(mine, v)]
+            assert [float(v) for v in row["held_above_first_fall"].split()] == above
+        else:
+            a1 = axes[1]["name"]
+            for v1 in axes[1]["values"]:
+                key = next(k for k in row if k.startswith(f"largest_held_{a0}_at_{a1}=")
+                           and float(k.split("=")[-1]) == v1)
+                assert row[key] == largest_held([r for r in mine if float(r[a1]) == v1])
+
+
 @pytest.mark.parametrize("held, expected", [
     ({1, 2, 3}, []),  # one threshold
     (set(), []),  # nothing held: no value above the first fall held either
