@@ -1543,6 +1543,12 @@ def _summarise_grid(spec, family: GridFamily, rows: list[dict], out_dir: Path) -
                 ax.plot([p[0] for p in pts], [p[1] for p in pts], "o-", label=mode)
             ax.set_xlabel(a0.name)
             ax.set_ylabel(metric)
+            # Values spanning more than 20x (an estimate error of 0.01 deg beside a fall's 28,
+            # a stuck stand's sway beside a recovery's) would flatten the small ones: log axis.
+            shown = [v for line in ax.get_lines() for v in line.get_ydata()
+                     if math.isfinite(v)]
+            if shown and min(shown) > 0.0 and max(shown) > 20.0 * min(shown):
+                ax.set_yscale("log")
             ax.legend(fontsize=8)
             ax.set_title(f"{spec.name} / {family.name}: {metric}")
         path = out_dir / f"{family.name}_{metric}.png"

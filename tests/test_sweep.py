@@ -538,6 +538,27 @@ def test_a_one_axis_impact_grid_plots_recovery_time_and_names_the_island(tmp_pat
     assert not (other / "g_recovery_time_s.png").exists()
 
 
+def test_one_axis_curves_spanning_more_than_20x_get_a_log_axis(tmp_path, monkeypatch):
+    """An estimate error of 0.01 deg beside a fall's 20 deg (2000x) is drawn on a log axis;
+    a waist span of 1-4 deg (4x) on a linear one."""
+    from slopebal_drake import plotting
+
+    scales = {}
+
+    def keep_scale(fig, path):
+        scales[Path(path).name] = fig.axes[0].get_yscale()
+        plotting.plt.close(fig)
+
+    monkeypatch.setattr(plotting, "save", keep_scale)
+    spec = sweep.study_from_yaml_text(FAULTY_SPEC)
+    rows = [{"group": "g", "mode": "logic", "rate": float(v), "status": "ok",
+             "success": v < 4, "waist_pitch_span_deg": float(v),
+             "est_rms_error_deg": 0.01 if v < 4 else 20.0} for v in (1, 2, 3, 4)]
+    sweep._summarise_grid(spec, spec.grid[0], rows, tmp_path)
+    assert scales["g_est_rms_error_deg.png"] == "log"
+    assert scales["g_waist_pitch_span_deg.png"] == "linear"
+
+
 # ---- the runner: faults and resumption (no simulation) ------------------------------------
 def _results(out: Path) -> dict:
     return {r["params"]["rate"]: r for r in sweep.load_results(out).values()}
