@@ -474,12 +474,9 @@ def _configure_scenario(parser: argparse.ArgumentParser) -> None:
 def _main_scenario(args: argparse.Namespace, rest: list[str]) -> int:
     from pydrake.common.yaml import yaml_dump_typed
 
-    from slopebal_drake.scenario import ScenarioError, builtin_scenarios, load_scenario
+    from slopebal_drake.scenario import ScenarioError, load_scenario
 
-    if args.name not in builtin_scenarios() and not args.name.endswith((".yaml", ".yml")):
-        raise UsageError(f"argument NAME_OR_YAML: unknown scenario {args.name!r} (choose from "
-                         f"{', '.join(builtin_scenarios())}, or give a scenario .yaml path)")
-    try:
+    try:  # an unknown name, a missing file and a bad field are its one-line errors
         scenario = load_scenario(args.name)
     except ScenarioError as e:
         raise UsageError(f"argument NAME_OR_YAML: {e}") from None

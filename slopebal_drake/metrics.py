@@ -234,8 +234,6 @@ def impact_metrics(log: dict, t_impact: float, fell: bool) -> dict:
         "settling_time_s": settling,
         "sway_iae_deg_s": iae,
         "gate_closed_fraction_after_impact": (
-            float(1.0 - np.mean(log["gate"][0][t >= t_impact])) if (t >= t_impact).any()
-            else None
-        ),
+            gate_closed_fraction(log, t >= t_impact) if reached else None),
         "reached_impact": reached,
     }

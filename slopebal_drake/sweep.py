@@ -114,6 +114,9 @@ LOG_PERIOD_S = 0.05  # the small log's sample period [s]
 DISTRIBUTIONS = ("uniform", "normal", "choice")
 #: Study metrics drawn as heatmaps for a two-axis grid family (and as curves for one axis).
 GRID_METRICS = ("success", "waist_pitch_span_deg", "est_rms_error_deg")
+#: ... and, for impact studies, the times back within 1 deg of the waist pitch before the
+#: strike and of where it settled, and the sway's area about the latter (no band).
+IMPACT_CURVES = ("recovery_time_s", "settling_time_s", "sway_iae_deg_s")
 #: Columns of ``runs.csv`` besides the parameters and metrics: no grid axis may take these names.
 RUN_COLUMNS = ("run_id", "group", "mode", "status", "error", "wall_s")
 
@@ -867,14 +870,9 @@ def study_metrics(s: Scenario, kind: str, data: dict, logs: dict) -> dict:
     if kind == "impact":
         v = data.get("variants", {}).get(s.controller.estimator_mode, {})
         out["impact_speed_m_s"] = impact_speed(s)
-        out["recovery_time_s"] = v.get("recovery_time_s")
-        out["settling_time_s"] = v.get("settling_time_s")
-        out["sway_iae_deg_s"] = v.get("sway_iae_deg_s")
-        out["final_waist_pitch_offset_deg"] = v.get("final_waist_pitch_offset_deg")
-        out["strike_impulse_n_s"] = v.get("strike_impulse_n_s")
-        out["bob_lean_force_n"] = v.get("bob_lean_force_n")
-        out["max_alpha_est_error_deg"] = v.get("max_alpha_est_error_deg")
-        out["reached_impact"] = v.get("reached_impact")
+        for key in (*IMPACT_CURVES, "final_waist_pitch_offset_deg", "strike_impulse_n_s",
+                    "bob_lean_force_n", "max_alpha_est_error_deg", "reached_impact"):
+            out[key] = v.get(key)
     return out
 
 
@@ -1494,15 +1492,9 @@ def _summarise_grid(spec, family: GridFamily, rows: list[dict], out_dir: Path) -
     paths.append(_write_csv(out_dir / f"{family.name}_summary.csv", summary))
 
     metrics = list(GRID_METRICS)
-    if any(r.get("recovery_time_s") is not None for r in rows):
-        # Impact runs: the time back within 1 deg of the waist pitch before the strike (a gap
-        # where a run fell or stood without recovering).
-        metrics.append("recovery_time_s")
-    if any(r.get("settling_time_s") is not None for r in rows):
-        # ... and within 1 deg of where it settled (records made before this metric lack it).
-        metrics.append("settling_time_s")
-    if any(r.get("sway_iae_deg_s") is not None for r in rows):
-        metrics.append("sway_iae_deg_s")  # the sway's area, no band (newer records only)
+    # Impact runs (a gap where a run fell or stood without recovering; records made before a
+    # metric existed lack it, and draw no such curve).
+    metrics += [m for m in IMPACT_CURVES if any(r.get(m) is not None for r in rows)]
     for metric in metrics:
         if len(axes) == 2:
             a0, a1 = axes[0], axes[1]
