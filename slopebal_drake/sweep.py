@@ -1426,7 +1426,7 @@ def summarise_study(spec: StudySpec, out_dir: Path | str) -> list[Path]:
         if fam_rows:
             paths += _summarise_grid(spec, family, fam_rows, out_dir)
     if spec.bisection:
-        paths += _summarise_bisections(spec, rows, out_dir)
+        paths += write_thresholds(spec, bisection_summary(spec, rows), out_dir)
     mc_rows = [r for r in rows if r["group"] == "monte_carlo"]
     if spec.monte_carlo is not None and mc_rows:
         paths += _summarise_monte_carlo(spec, mc_rows, out_dir)
@@ -1614,11 +1614,13 @@ def _recovery_columns(runs: dict, used: list, outcomes: dict, threshold) -> dict
     }
 
 
-def _summarise_bisections(spec, rows, out_dir: Path) -> list[Path]:
+def write_thresholds(spec: StudySpec, table: list[dict], out_dir: Path | str) -> list[Path]:
+    """Write a :func:`bisection_summary` table as ``out_dir/thresholds.csv`` and draw it as
+    ``out_dir/thresholds.png`` (one bar per bisection and mode); returns the two paths."""
     from slopebal_drake import plotting
 
     plt = plotting.plt
-    table = bisection_summary(spec, rows)
+    out_dir = Path(out_dir)
     paths = [_write_csv(out_dir / "thresholds.csv", table)]
     labels = [f"{e['bisection']}\n{e['mode']}" for e in table]
     # About an inch per bar, more for long names (0.075 in per character of 8 pt text), so

@@ -42,7 +42,7 @@ def rebuild(folder: Path) -> list[Path]:
             raise SystemExit(f"{folder}: {e['bisection']} / {e['mode']}: the replayed threshold "
                              f"{e['threshold']} ({e['runs']} runs) differs from the committed "
                              f"{before['threshold']} ({before['runs']} runs)")
-    return sweep._summarise_bisections(spec, rows, folder)  # thresholds.csv and .png
+    return sweep.write_thresholds(spec, table, folder)  # thresholds.csv and .png
 
 
 def main(argv=None) -> int:
