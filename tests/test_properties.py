@@ -51,7 +51,9 @@ def _step(system, context):
 
 # ---- estimator --------------------------------------------------------------------------------
 _KIN_PLANT = None
-_REGION = EstimatorParams()  # the paper's firm region and support polygon
+# The paper's firm-contact region (Sec. II-B, eq. 21; bounds inclusive) [m], typed here rather
+# than read from EstimatorParams.in_region, which the gate itself uses.
+_REGION_X, _REGION_Y = (-0.03, 0.10), (-0.095, 0.095)
 
 
 def _estimator(fault_monitor=False):
@@ -63,7 +65,8 @@ def _estimator(fault_monitor=False):
 
 def _outside_cop():
     point = st.tuples(st.floats(-0.3, 0.3, **_finite), st.floats(-0.3, 0.3, **_finite))
-    return point.filter(lambda p: not _REGION.in_region(*p))
+    return point.filter(lambda p: not (_REGION_X[0] <= p[0] <= _REGION_X[1]
+                                       and _REGION_Y[0] <= p[1] <= _REGION_Y[1]))
 
 
 _pose = st.tuples(

@@ -1,8 +1,9 @@
 """The reduced model of Fig. 3: the pendulum (3) closed by DiscreteAdmittance, against eq. (5).
 
 Expectations are computed here, not taken from the package: the plant step is written out from
-(3) with semi-implicit Euler, the ideal response of (4) is simulated by a separate continuous
-system, and the discrete state space of (3) with (11), (12), (14) is derived below
+(3) with semi-implicit Euler, the ideal response of (4) that eq. (5) is checked against is its
+closed form (:func:`_ideal_q`; the package's own continuous simulation of (4) is tested against
+it too), and the discrete state space of (3) with (11), (12), (14) is derived below
 (:func:`hand_state_space`) by composing the update equations as linear functionals.
 
 Measured (see the xfail reasons): the paper's gains do NOT give a stable loop in this model.
@@ -207,18 +208,54 @@ def test_sensing_delay_adds_exactly_d_samples():
 # ---- eq. (5): the closed loop replicates the virtual system ------------------------------------
 
 
+def _ideal_q(p, t, *, impulse=0.0, pulses=()):
+    """q(t) of the ideal system (4), ``I q'' + B_d q' + K_d q = tau_ext`` (q_0 = 0, at rest at
+    t = 0 but for the impulse), in closed form: with ``x = [q, q']``, ``A = [[0, 1], [-K_d/I,
+    -B_d/I]]`` and ``b = [0, 1/I]``, an impulse ``H`` gives ``x(t) = e^{At} [0, H/I]`` and a
+    torque step ``u`` from ``t_s`` gives ``x(t) = u A^{-1} (e^{A(t - t_s)} - 1) b``; a pulse is
+    a step up and a step down."""
+    A = np.array([[0.0, 1.0], [-p.K_d / p.I, -p.B_d / p.I]])
+    b = np.array([0.0, 1.0 / p.I])
+    A_inv = np.linalg.inv(A)
+
+    def step(s):  # response to a unit torque applied from s = 0
+        return np.array([(A_inv @ (expm(A * si) - np.eye(2)) @ b)[0] if si > 0 else 0.0
+                         for si in s])
+
+    q = np.array([(expm(A * tk) @ [0.0, impulse / p.I])[0] for tk in t])
+    for pulse in pulses:
+        q += pulse.torque * (step(t - pulse.t_start) - step(t - pulse.t_start - pulse.duration))
+    return q
+
+
+_H = 1.0  # impulse [N m s]
+_PULSE = (TorquePulse(t_start=0.1, duration=0.1, torque=20.0),)
+_DISTURBANCES = (("impulse", dict(impulse=_H)), ("pulse", dict(pulses=_PULSE)))
+
+
 def _rms_errors(p, t_final=3.0):
-    """Relative RMS error of q vs the ideal (4), for an impulse and for a pulse."""
-    H = 1.0  # [N m s]
-    pulse = [TorquePulse(t_start=0.1, duration=0.1, torque=20.0)]
+    """Relative RMS error of q vs the ideal (4) in closed form, for an impulse and a pulse."""
     errors = {}
-    for name, kw in (("impulse", dict(impulse=H)), ("pulse", dict(pulses=pulse))):
+    for name, kw in _DISTURBANCES:
         real = simulate_reduced(p, t_final, **kw)
-        ideal = simulate_virtual_spring_damper(p, t_final, **kw)
-        assert np.array_equal(real["t"], ideal["t"])
-        e, ref = real["q"] - ideal["q"], ideal["q"]
+        assert real["t"] == pytest.approx(np.arange(real["t"].size) * p.T, abs=1e-12)
+        ref = _ideal_q(p, real["t"], **kw)
+        e = real["q"] - ref
         errors[name] = float(np.sqrt(np.mean(e**2)) / np.sqrt(np.mean(ref**2)))
     return errors
+
+
+@pytest.mark.parametrize("zeta", [0.3, 1.43])
+def test_ideal_system_simulation_matches_its_closed_form(zeta):
+    """The package's ideal (4), simulated on its own (error-controlled), is the closed form's
+    q(k T) within 1e-6 RMS relative, under- and overdamped."""
+    p = ReducedModelParams()
+    p = p.replace(K_d=0.34 * p.K_s, B_d=zeta * 2 * math.sqrt(0.34 * p.K_s * p.I))
+    for _, kw in _DISTURBANCES:
+        ideal = simulate_virtual_spring_damper(p, 3.0, **kw)
+        ref = _ideal_q(p, ideal["t"], **kw)
+        rms = np.sqrt(np.mean((ideal["q"] - ref) ** 2)) / np.sqrt(np.mean(ref**2))
+        assert rms < 1e-6, (kw, rms)
 
 
 GRID_K_D_OVER_K_S = (0.075, 0.34, 0.9)  # K_d / K_s < 1 (sagittal default K_s)
