@@ -165,12 +165,18 @@ def test_impact_scan_runs_every_speed_of_its_grids_in_each_contact_setting():
     assert sweep.load_study("impact_threshold").bisection[0].parameter == "impact_speed_m_s"
 
 
+def _bob_speed(s) -> float:
+    """The bob's speed at the strike, from energy (no friction; Drake's g = 9.81 m/s^2):
+    ``v = sqrt(2 g L (cos(impact angle) - cos(release angle)))`` [m/s]."""
+    im = s.impact
+    return math.sqrt(2 * 9.81 * im.length_m * (math.cos(math.radians(im.impact_angle_deg))
+                                               - math.cos(math.radians(im.release_angle_deg))))
+
 
 def test_impact_gains_sets_only_the_sagittal_pair():
     """Each bisection of impact_gains runs Experiment I with its name's K_d^y, B_d^y, the
     experiments' lateral pair and stiff formula, the impact speed it bisects on, and the rigid
     robot variant where its name says so."""
-    import math
     import re
 
     spec = sweep.load_study("impact_gains")
@@ -184,11 +190,7 @@ def test_impact_gains_sets_only_the_sagittal_pair():
         assert s.controller.K_d == [base.controller.K_d[0], K]
         assert s.controller.B_d == [base.controller.B_d[0], B]
         assert s.controller.compliant == base.controller.compliant
-        # v = sqrt(2 g L (cos(impact angle) - cos(release angle))) at the strike
-        v = math.sqrt(2 * 9.81 * s.impact.length_m * (
-            math.cos(math.radians(s.impact.impact_angle_deg))
-            - math.cos(math.radians(s.impact.release_angle_deg))))
-        assert v == pytest.approx(1.15, rel=2e-3)
+        assert _bob_speed(s) == pytest.approx(1.15, rel=1e-9)
 
 
 def test_impact_springs_scales_only_the_groups_its_names_say():
@@ -213,7 +215,7 @@ def test_impact_springs_scales_only_the_groups_its_names_say():
         assert s.robot_variant == "series_elastic"
         assert s.contact == ("hydroelastic" if pads else base.contact)
         assert s.controller == dataclasses.replace(base.controller, estimator_mode="logic")
-        assert sweep.impact_speed(s) == pytest.approx(1.15, rel=1e-9)
+        assert _bob_speed(s) == pytest.approx(1.15, rel=1e-9)
 
 
 def _changed_fields(s, base):
@@ -240,7 +242,7 @@ def test_impact_threshold_hydroelastic_is_experiment_I_on_the_pads():
     assert s.controller == dataclasses.replace(base.controller, estimator_mode="logic")
     release = dataclasses.replace(s.impact, release_angle_deg=base.impact.release_angle_deg)
     assert release == base.impact
-    assert sweep.impact_speed(s) == pytest.approx(1.15, rel=1e-9)
+    assert _bob_speed(s) == pytest.approx(1.15, rel=1e-9)
 
 
 def test_impact_strike_moves_only_the_strike():
@@ -264,7 +266,7 @@ def test_impact_strike_moves_only_the_strike():
         moved = dataclasses.replace(base.impact, direction=side, target_height_m=int(h) / 100,
                                     release_angle_deg=s.impact.release_angle_deg)
         assert s.impact == moved
-        assert sweep.impact_speed(s) == pytest.approx(1.15, rel=1e-9)
+        assert _bob_speed(s) == pytest.approx(1.15, rel=1e-9)
 
 
 def test_impact_time_step_changes_only_the_plant_step():
@@ -285,7 +287,7 @@ def test_impact_time_step_changes_only_the_plant_step():
         assert s.controller.period_s == 1e-3
         assert s.contact == ("hydroelastic" if pads else base.contact)
         assert _changed_fields(s, base) <= {"impact", "controller", "time_step_s", "contact"}
-        assert sweep.impact_speed(s) == pytest.approx(1.15, rel=1e-9)
+        assert _bob_speed(s) == pytest.approx(1.15, rel=1e-9)
 
 
 def test_slope_gains_sets_only_the_sagittal_pair():
@@ -319,8 +321,9 @@ def test_set_scenario_value_paths_and_derived_parameters():
     with pytest.raises(ScenarioError, match="out of range"):
         sweep.set_scenario_value(s, "board.roll.sinusoids[3].period_s", 3.0)
     sweep.set_scenario_value(s, "impact_speed_m_s", 0.81)
-    assert sweep.impact_speed(s) == pytest.approx(0.81, rel=1e-12)
-    assert sweep.impact_speed(load_scenario("experiment_I")) == pytest.approx(1.15, abs=0.01)
+    assert _bob_speed(s) == pytest.approx(0.81, rel=1e-12)
+    assert sweep.impact_speed(s) == pytest.approx(0.81, rel=1e-12)  # the study tables' column
+    assert _bob_speed(load_scenario("experiment_I")) == pytest.approx(1.15, abs=0.01)
     sweep.set_scenario_value(s, "K_s_error_y", -0.3)
     from slopebal_drake.systems.discrete_admittance import K_S_IDENTIFIED
 
