@@ -15,6 +15,7 @@ import pytest
 from pydrake.common.eigen_geometry import Quaternion
 from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 from pydrake.multibody.plant import MultibodyPlant
+from pydrake.multibody.tree import JointActuatorIndex
 from pydrake.systems.analysis import Simulator
 
 from slopebal_drake.robot import model as m
@@ -28,6 +29,11 @@ RNG_SEED = 31337
 COM_TOL = 0.5e-3  # [m], acceptance
 FOOT_POS_TOL = 0.1e-3  # [m]
 FOOT_ANGLE_TOL = math.radians(0.1)  # [rad]
+# The F/T origins in B with the feet flat at the nominal stance (data sheet: legs at
+# y = +-0.0726 m, sensor 0.065 m below the ankle, ankle 0.09 m above the sole), typed here
+# rather than read from the model the IK takes its targets from [m].
+P_BS_LEFT = np.array([0.0, 0.0726, 0.09 - 0.065])
+P_BS_RIGHT = np.array([0.0, -0.0726, 0.09 - 0.065])
 
 
 class _Fk:
@@ -47,7 +53,7 @@ class _Fk:
         plant.SetFreeBodyPose(ctx, plant.GetBodyByName("pelvis", self.robot), RigidTransform())
         m.set_joint_posture(plant, ctx, self.robot, q)
         X_WL = plant.CalcRelativeTransform(ctx, self.W, self.left)
-        X_WB = X_WL.multiply(RigidTransform(m.P_BS_LEFT).inverse())
+        X_WB = X_WL.multiply(RigidTransform(P_BS_LEFT).inverse())
         X_BW = X_WB.inverse()
         X_BR = X_BW.multiply(plant.CalcRelativeTransform(ctx, self.W, self.right))
         p_BCom = X_BW.multiply(plant.CalcCenterOfMassPositionInWorld(ctx))
@@ -123,13 +129,13 @@ def test_sweep_meets_accuracy_warm_started(ik, fk):
         q_d = ik.get_q_d_output_port().Eval(context)
         X_BR, p_BCom, R_BP = fk.in_left_foot_base(q_d)
         e_com = np.linalg.norm(p_BCom - p_target)
-        e_foot = np.linalg.norm(X_BR.translation() - m.P_BS_RIGHT)
+        e_foot = np.linalg.norm(X_BR.translation() - P_BS_RIGHT)
         e_foot_angle = X_BR.rotation().ToAngleAxis().angle()
         e_waist = _angle(R_target, R_BP)
         X_BL, X_BR_abs, p_abs, R_abs = fk.absolute(ik.q_ik(context))
         e_abs = max(
-            np.linalg.norm(X_BL.translation() - m.P_BS_LEFT),
-            np.linalg.norm(X_BR_abs.translation() - m.P_BS_RIGHT),
+            np.linalg.norm(X_BL.translation() - P_BS_LEFT),
+            np.linalg.norm(X_BR_abs.translation() - P_BS_RIGHT),
         )
         e_abs_angle = max(
             X_BL.rotation().ToAngleAxis().angle(), X_BR_abs.rotation().ToAngleAxis().angle()
@@ -206,10 +212,11 @@ def test_desired_state_matches_simulation_plant_layout(ik, variant):
     system = ComInverseKinematics(actuated_joint_names=m.actuated_joint_names(plant, robot))
     context = system.CreateDefaultContext()
     q_d = system.get_q_d_output_port().Eval(context)
-    np.testing.assert_array_equal(
-        system.get_desired_state_output_port().Eval(context),
-        m.desired_state_from_posture(plant, robot, q_d),
-    )
+    desired = system.get_desired_state_output_port().Eval(context)
+    for i in range(plant.num_actuators()):  # actuator i drives joint J (or J's motor, "J_motor")
+        joint = plant.get_joint_actuator(JointActuatorIndex(i)).joint().name()
+        assert desired[i] == q_d[list(m.JOINT_NAMES).index(joint.removesuffix("_motor"))]
+    np.testing.assert_array_equal(desired[plant.num_actuators():], 0.0)  # at rest
 
 
 def test_initial_state_is_nominal_posture(ik):
@@ -217,7 +224,9 @@ def test_initial_state_is_nominal_posture(ik):
     np.testing.assert_allclose(
         ik.get_q_d_output_port().Eval(context), m.nominal_posture_vector(), atol=1e-12
     )
-    np.testing.assert_allclose(ik.p_BCom_nominal, m.nominal_com_in_base(), atol=1e-12)
+    # the rigid model's COM in the nominal posture, in the B of the left foot's stance pose
+    p_BCom = _Fk().in_left_foot_base(m.nominal_posture_vector())[1]
+    np.testing.assert_allclose(ik.p_BCom_nominal, p_BCom, atol=1e-12)
 
 
 def test_solve_com_posture_at_nominal_com_returns_nominal_posture():
