@@ -228,6 +228,37 @@ def test_paper_gains_unstable_and_the_simulation_diverges(lin):
 PUSH_TOL = 0.25
 
 
+def test_robot_inertia_about_base_sums_the_bodies_about_the_feet_midpoint():
+    """eq. (4)'s I: each body's inertia about its COM moved to B's origin (parallel axes,
+    ``I_c + m (|r|^2 1 - r r^T)``) and summed, in a B made here from the feet (origin midway
+    between the sole points 0.025 m below the F/T frames, axes the flat feet's), the robot at
+    its nominal posture placed anywhere."""
+    from pydrake.math import RigidTransform, RollPitchYaw
+
+    plant, robot = robot_model.make_controller_plant()
+    ctx = plant.CreateDefaultContext()
+    robot_model.set_joint_posture(plant, ctx, robot, robot_model.nominal_posture_vector())
+    rng = np.random.default_rng(7)
+    X_WP = RigidTransform(RollPitchYaw(rng.uniform(-0.3, 0.3, 3)), rng.uniform(-1, 1, 3))
+    plant.SetFreeBodyPose(ctx, plant.GetBodyByName("pelvis", robot), X_WP)
+    X_WL, X_WR = (plant.GetFrameByName(n, robot).CalcPoseInWorld(ctx) for n in ("l_foot", "r_foot"))
+    p_WBo = 0.5 * (X_WL.multiply([0.0, 0.0, -0.025]) + X_WR.multiply([0.0, 0.0, -0.025]))
+    R_BW = X_WL.rotation().matrix().T
+    I_B = np.zeros((3, 3))
+    for index in plant.GetBodyIndices(robot):
+        body = plant.get_body(index)
+        M = body.CalcSpatialInertiaInBodyFrame(ctx)
+        mass, c = M.get_mass(), M.get_com()
+        I_Bo = M.CalcRotationalInertia().CopyToFullMatrix3()  # about the body origin, body frame
+        I_com = I_Bo - mass * (c @ c * np.eye(3) - np.outer(c, c))
+        X = body.EvalPoseInWorld(ctx)
+        R = R_BW @ X.rotation().matrix()
+        r = R_BW @ (X.multiply(c) - p_WBo)
+        I_B += R @ I_com @ R.T + mass * (r @ r * np.eye(3) - np.outer(r, r))
+    got = fr.robot_inertia_about_base(plant, ctx, robot)
+    np.testing.assert_allclose(got, [I_B[0, 0], I_B[1, 1]], rtol=1e-10)
+
+
 @pytest.fixture(scope="module")
 def pushes(lin):
     return {axis: fr.push_response(lin, axis) for axis in fr.AXES}
