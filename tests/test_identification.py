@@ -57,14 +57,14 @@ def test_pushes_deflect_the_com_in_the_torque_direction(identified):
 
 def test_scaled_springs_add_their_compliance_in_series_with_the_rest():
     """Sagittal K_s with every spring 4x the data sheet's: the springs' share of the COM-level
-    compliance, 1/K_s(1x) - 1/K_s(rigid) (the stored identifications), is divided by 4 and the
+    compliance, 1/K_s(1x) - 1/K_s(rigid) (both identified afresh here), is divided by 4 and the
     rest kept, 1/K_s(4x) = 1/K_s(rigid) + (1/K_s(1x) - 1/K_s(rigid)) / 4, within 10 %."""
     from slopebal_drake.identification import KsIdentificationConfig
 
     scale = 4.0
     config = KsIdentificationConfig(spring_scale=m.SpringScale(scale, scale, scale))
     measured = identify_K_s("series_elastic", config).K_s[1]
-    k1 = AdmittanceParams.for_variant("series_elastic").K_s[1]
-    k_rigid = AdmittanceParams.for_variant("rigid").K_s[1]
+    k1 = _identify("series_elastic").K_s[1]
+    k_rigid = _identify("rigid").K_s[1]
     expected = 1.0 / (1.0 / k_rigid + (1.0 / k1 - 1.0 / k_rigid) / scale)
     assert measured == pytest.approx(expected, rel=0.10)
