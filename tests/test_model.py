@@ -153,7 +153,7 @@ def test_reflected_rotor_inertia_and_pd_gains():
     for i in range(plant.num_actuators()):
         a = plant.get_joint_actuator(JointActuatorIndex(i))
         reflected = a.default_rotor_inertia() * a.default_gear_ratio() ** 2
-        assert reflected == pytest.approx(0.139, abs=0.001)
+        assert reflected == pytest.approx(REFLECTED_INERTIA, rel=1e-9)
         assert a.has_controller() and a.get_controller_gains().p > 0
 
 

@@ -305,7 +305,9 @@ def test_injector_noise_burst_is_seeded():
     np.testing.assert_array_equal(a, b)
     assert not np.array_equal(a, burst(4))
     np.testing.assert_array_equal(a[10:], np.tile(STAND, (2, 1)))  # after the window
-    assert 1.0 < np.std(a[:10] - STAND) < 10.0
+    # 10 draws x 6 components of N(0, 5^2): the sample std is 5 within 4 standard errors
+    # (5 / sqrt(2 n), n = 60); a variance of 5 (std 2.24) or a std of 10 would be far outside
+    assert abs(np.std(a[:10] - STAND) - 5.0) < 4 * 5.0 / math.sqrt(2 * 60)
 
 
 @pytest.mark.parametrize("kwargs", [

@@ -39,7 +39,8 @@ def test_cli_stand_writes_metrics_and_plot(cli_run):
     assert METRIC_KEYS <= set(metrics)
     assert metrics["fell"] is False
     assert metrics["simulated_time_s"] == pytest.approx(0.5)
-    assert 0.0 < metrics["realtime_factor"] < 1e3
+    assert metrics["realtime_factor"] == pytest.approx(  # its definition; speed is for bench
+        metrics["simulated_time_s"] / metrics["wall_time_s"], rel=1e-12)
     png = (out / "stand.png").read_bytes()
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 10_000
 
