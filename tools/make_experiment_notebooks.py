@@ -52,8 +52,10 @@ N m s/rad; the logic variant's limit stays within 0.706-0.777 m/s, always_update
 
 On the hydroelastic foot pads (`impact_threshold_hydroelastic`) both limits are lower: logic
 survives 0.523 m/s, always_update 0.453 m/s (falls at 0.467), so between them on those pads
-the logic variant stands and always_update falls; at 0.49 m/s the logic variant is back within
-1 deg of its initial waist pitch in 2.90 s, within the 3 s the issue asks.
+the logic variant stands and always_update falls (but for one stuck stand of always_update at
+0.52 m/s, on tilted feet, that `impact_scan`'s finer grid found); at 0.49 m/s the logic
+variant is back within 1 deg of its initial waist pitch in 2.90 s, within the 3 s the issue
+asks.
 
 After the strike the bob hangs against the torso (it touches the standing robot 5 deg from its
 vertical) and the compliant robot yields to it: it settles about 0.7 deg behind its initial waist
@@ -86,7 +88,7 @@ carry it (legs alone 16x: 1.152 m/s, the waist alone 16x: 0.739 m/s; on the hydr
 every spring 16x gives 1.009 and 0.739 m/s). So the paper's contrast at
 the paper's 1.15 m/s needs about 8x the data sheet's 395 N m/rad in the legs on this model; at
 16x it holds with margin (a test). The stiffer robot rests closer over its ankles (COM 0.15 cm
-behind them at 16x) and the speed survived per cm of heel margin rises from 14.7 to 20.3 s^-1
+behind them at 16x) and the speed survived per cm of heel margin rises from 15.1 to 20.3 s^-1
 (rigid: 21). Nor is it where the bob strikes, which the paper does not say (`impact_strike`):
 on the shell's front face the logic variant's limit is 0.811, 0.703 and 0.613 m/s at 0.67,
 0.80 and 0.90 m (speed x height about 0.55 m^2/s), and from behind both variants stand at
