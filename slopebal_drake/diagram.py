@@ -45,8 +45,10 @@ from slopebal_drake.robot import model as m
 from slopebal_drake.robot.board import (
     BOARD_BODY,
     AxisProfile,
+    BoardParams,
     BoardProfile,
     Sinusoid,
+    board_friction_for_contact,
 )
 from slopebal_drake.robot.plant import PlantConfig, RobotOnBoard, build_robot_on_board
 from slopebal_drake.robot.urdf_writer import TORSO_SHELL_CENTER, TORSO_SHELL_SIZE
@@ -395,9 +397,11 @@ def _catch_time(im) -> float:
 
 
 def _plant_config(scenario: Scenario) -> PlantConfig:
+    board = BoardParams(friction=board_friction_for_contact(scenario.board.friction, m.FRICTION))
     return PlantConfig(
         variant=scenario.robot_variant, contact=scenario.contact,
         time_step=scenario.time_step_s, board_profile=board_profile_from_scenario(scenario),
+        board=board,
         posture=balanced_posture(),
         spring_scale=m.SpringScale(**dataclasses.asdict(scenario.spring_scale)),
     )
@@ -609,7 +613,8 @@ def collect_logs(loop: ClosedLoop, root_context) -> dict:
         ``alpha_true`` (2) [rad], ``p_cop_true`` (2, in B) [m], ``com_B`` (3) [m],
         ``pelvis_rpy`` (3) [rad],
         ``pelvis_height`` (1) [m], ``foot_tilt`` (2) [rad], ``bottle_tilt`` (1) [rad],
-        ``bottle_offset`` (1) [m], and ``bob_push`` with an impact.
+        ``bottle_offset`` (1) [m], ``feet_board`` (6: the left and right foot frames' origins
+        in the board's frame) [m], and ``bob_push`` with an impact.
     """
     logs = {}
     t = None
@@ -627,6 +632,7 @@ def collect_logs(loop: ClosedLoop, root_context) -> dict:
     logs["alpha_true"] = gt[[idx["alpha_x"], idx["alpha_y"]]]
     logs["p_cop_true"] = gt[[idx["cop_B_x"], idx["cop_B_y"]]]
     logs["com_B"] = gt[[idx["com_B_x"], idx["com_B_y"], idx["com_B_z"]]]
+    logs["feet_board"] = gt[idx["l_foot_board_x"]:idx["r_foot_board_z"] + 1]
     e = {n: i for i, n in enumerate(EVALUATION_FIELDS)}
     logs["pelvis_rpy"] = ev[[e["pelvis_roll"], e["pelvis_pitch"], e["pelvis_yaw"]]]
     logs["pelvis_height"] = ev[[e["pelvis_height"]]]

@@ -20,6 +20,7 @@ channel                   size   meaning
 ``foot_tilt``             2      true tilt of the left and right sole relative to the board [rad]
 ``bottle_tilt``           1      bottle axis vs world vertical [rad] (Experiment III)
 ``bottle_offset``         1      bottle's horizontal distance from the tray centre [m] (Exp. III)
+``feet_board``            6      true left and right foot-frame origins in the board frame [m]
 ``bob_push``              4      the bob's x force on the robot [N], its integral [N s], the
                                  pendulum's angle [rad] and rate [rad/s] (Exp. I only)
 ========================  =====  ================================================================
@@ -73,7 +74,8 @@ def slope_metrics(log: dict, t_start: float) -> dict:
         ``waist_pitch_range_deg``, ``mean_abs_alpha_rate_deg_s`` (mean |d alpha_y^filter / dt|),
         ``true_mean_abs_board_rate_deg_s`` (mean |d board pitch / dt|, by differentiating the
         logged true angle), ``alpha_rms_error_deg`` (filtered estimate vs true board pitch), and
-        ``gate_closed_fraction`` (see :func:`gate_closed_fraction`).
+        ``gate_closed_fraction`` (see :func:`gate_closed_fraction`) and ``max_foot_slip_m``
+        (:func:`max_foot_slip`, over the whole run).
     """
     t = log["t"]
     w = _window(t, t_start)
@@ -89,7 +91,20 @@ def slope_metrics(log: dict, t_start: float) -> dict:
             np.sqrt(np.mean((log["alpha_filter"][1][w] - board_pitch[w]) ** 2)) * DEG
         ),
         "gate_closed_fraction": gate_closed_fraction(log, w),
+        "max_foot_slip_m": max_foot_slip(log),
     }
+
+
+def max_foot_slip(log: dict) -> float | None:
+    """How far either foot slid on the board over the whole run [m]: the largest distance, in
+    the board's plane (its x and y), of a foot frame's origin from where it stood at the first
+    sample.  ``None`` if the log has no ``feet_board`` channel.  A foot that tilts on its edge
+    moves its (ankle-high) origin too, so a fall reads as a large slip."""
+    if "feet_board" not in log:
+        return None
+    feet = log["feet_board"]
+    return float(max(np.max(np.hypot(feet[k] - feet[k, 0], feet[k + 1] - feet[k + 1, 0]))
+                     for k in (0, 3)))
 
 
 def gate_closed_fraction(log: dict, window: np.ndarray) -> float | None:
@@ -114,7 +129,7 @@ def surfboard_metrics(log: dict, t_start: float, *, max_tilt_deg: float = 20.0,
     surfboard; ``bottle_max_tilt_whole_run_deg`` includes the start, where the bottle rocks on
     its tray while the robot settles from its rest pose into the closed loop's (2.8 deg at
     0.3 s in ``experiment_III``, on the level board).  ``gate_closed_fraction`` is the
-    window's, as in :func:`slope_metrics`.
+    window's, and ``max_foot_slip_m`` the whole run's, as in :func:`slope_metrics`.
     """
     t = log["t"]
     w = _window(t, t_start)
@@ -133,6 +148,7 @@ def surfboard_metrics(log: dict, t_start: float, *, max_tilt_deg: float = 20.0,
             for i in range(2)
         ],
         "gate_closed_fraction": gate_closed_fraction(log, w),
+        "max_foot_slip_m": max_foot_slip(log),
     }
 
 

@@ -34,6 +34,10 @@ CONTACT_MODELS = ("point", "hydroelastic")
 # The board's commanded angles are kept within +-30 deg (validate); its joints have no
 # position limits of their own (slopebal_drake.robot.board).
 BOARD_LIMIT_DEG = 30.0
+# board.friction's upper bound: Drake combines the soles' coefficient (1.0, the URDF's) with the
+# board's as their harmonic mean, which reaches at most 2 (slopebal_drake.robot.board); 1.5 is
+# already stickier than rubber on wood.
+BOARD_FRICTION_MAX = 1.5
 # The two-foot support polygon in B [m] (paper Fig. 6).
 POLYGON_X = (-0.06, 0.13)
 POLYGON_Y = (-0.123, 0.123)
@@ -79,6 +83,10 @@ class BoardScenario:
     pitch: AxisProfile = field(default_factory=AxisProfile)
     start_s: float = 1.0  # profile starts here; before it the board is flat [s]
     ramp_in_s: float = 1.4  # smooth (smoothstep) ramp-in of the whole profile [s]
+    # Coulomb friction coefficient (static = dynamic) between the soles and the board [-], in
+    # (0, BOARD_FRICTION_MAX]; the data sheet's Gazebo value by default.  A robot on a board
+    # tilted by theta needs at least tan(theta) not to slide (0.25 at Experiment II's 14 deg).
+    friction: float = 1.0
 
 
 @dataclass
@@ -478,6 +486,9 @@ def validate(s: Scenario) -> None:
             "controller.estimator_mode and run each mode as its own scenario")
 
     b = s.board
+    if not 0.0 < b.friction <= BOARD_FRICTION_MAX:
+        raise ScenarioError(f"board.friction must be in (0, {BOARD_FRICTION_MAX:g}] (got "
+                            f"{b.friction})")
     _non_negative("board.start_s", b.start_s)
     _non_negative("board.ramp_in_s", b.ramp_in_s)
     if b.start_s == 0.0 and b.ramp_in_s == 0.0:

@@ -117,6 +117,9 @@ GRID_METRICS = ("success", "waist_pitch_span_deg", "est_rms_error_deg")
 #: ... and, for impact studies, the times back within 1 deg of the waist pitch before the
 #: strike and of where it settled, and the sway's area about the latter (no band).
 IMPACT_CURVES = ("recovery_time_s", "settling_time_s", "sway_iae_deg_s")
+#: The curves drawn where the runs have them (records made before a metric existed lack it):
+#: the impact's, and how far a foot slid on the board.
+OPTIONAL_CURVES = (*IMPACT_CURVES, "max_foot_slip_m")
 #: Columns of ``runs.csv`` besides the parameters and metrics: no grid axis may take these names.
 RUN_COLUMNS = ("run_id", "group", "mode", "status", "error", "wall_s")
 
@@ -830,13 +833,14 @@ def study_metrics(s: Scenario, kind: str, data: dict, logs: dict) -> dict:
     whole log if the run ended before it): ``waist_pitch_range_deg`` / ``_span_deg``,
     ``waist_roll_span_deg``, ``est_rms_error_deg`` and ``est_max_error_deg`` (filtered estimate
     vs the true board angles, both axes), ``est_rms_error_xy_deg``; ``board_peak_deg``;
-    ``cop_x_range_m``, the range of the F/T COP along B's x axis (as Experiment II reports it); the
+    ``cop_x_range_m``, the range of the F/T COP along B's x axis (as Experiment II reports it);
+    ``max_foot_slip_m`` (how far a foot slid on the board, the whole run); the
     impact's ``impact_speed_m_s``, ``recovery_time_s``, ``settling_time_s``,
     ``sway_iae_deg_s``, ``final_waist_pitch_offset_deg``,
     ``strike_impulse_n_s``, ``bob_lean_force_n`` and ``max_alpha_est_error_deg``; and
     ``realtime_factor``, ``simulated_s``.
     """
-    from slopebal_drake.metrics import value_range
+    from slopebal_drake.metrics import max_foot_slip, value_range
 
     t = logs["t"]
     deg = 180.0 / math.pi
@@ -866,6 +870,7 @@ def study_metrics(s: Scenario, kind: str, data: dict, logs: dict) -> dict:
             "est_max_error_deg": float(np.max(np.abs(err))),
             "board_peak_deg": float(np.max(np.abs(logs["board_angles"])) * deg),
             "cop_x_range_m": value_range(logs["p_cop"][0][w]),
+            "max_foot_slip_m": max_foot_slip(logs),
         })
     if kind == "impact":
         v = data.get("variants", {}).get(s.controller.estimator_mode, {})
@@ -1405,8 +1410,9 @@ def summarise_study(spec: StudySpec, out_dir: Path | str) -> list[Path]:
 
     - ``runs.csv``: one row per run (parameters, status, every study metric, error);
     - grid family ``F`` with two axes: ``F_<metric>.png``, one heatmap per estimator mode side
-      by side, for each of :data:`GRID_METRICS` (and ``recovery_time_s``,
-      ``settling_time_s`` and ``sway_iae_deg_s`` where the runs have them: impact studies);
+      by side, for each of :data:`GRID_METRICS` and of :data:`OPTIONAL_CURVES` the runs
+      have (``recovery_time_s``, ``settling_time_s``, ``sway_iae_deg_s``: impact studies;
+      ``max_foot_slip_m``);
       with one axis: ``F_<metric>.png`` curves per mode; and
       ``F_summary.csv``: per mode the runs, successes and, for one axis, the largest value held
       with every smaller value held too (``largest_held``) and the values held above the first
@@ -1492,9 +1498,8 @@ def _summarise_grid(spec, family: GridFamily, rows: list[dict], out_dir: Path) -
     paths.append(_write_csv(out_dir / f"{family.name}_summary.csv", summary))
 
     metrics = list(GRID_METRICS)
-    # Impact runs (a gap where a run fell or stood without recovering; records made before a
-    # metric existed lack it, and draw no such curve).
-    metrics += [m for m in IMPACT_CURVES if any(r.get(m) is not None for r in rows)]
+    # The impact's curves have a gap where a run fell or stood without recovering.
+    metrics += [m for m in OPTIONAL_CURVES if any(r.get(m) is not None for r in rows)]
     for metric in metrics:
         if len(axes) == 2:
             a0, a1 = axes[0], axes[1]

@@ -90,6 +90,21 @@ def test_bottle_tilt_is_the_windows_and_upright_is_the_whole_runs():
     assert mt.surfboard_metrics(_surfboard_log(tipped, offset, t), 2.4)["bottle_upright"] is False
 
 
+def test_max_foot_slip_is_the_largest_in_plane_displacement_of_either_foot():
+    # Both feet start at their stance places on the board (x, y, z in the board frame). The
+    # left one sinks 2 mm (z: not a slip) and slides (3, 4) mm at t = 1 s, then back by half;
+    # the right one slides 1 mm along -y. The largest in-plane distance from the start: 5 mm.
+    t = np.arange(0.0, 2.0, 0.005)
+    feet = np.tile(np.array([0.0, 0.0726, 0.025, 0.0, -0.0726, 0.025])[:, None], (1, t.size))
+    feet[2, t >= 0.5] -= 0.002
+    feet[0, t >= 1.0] += 0.003
+    feet[1, t >= 1.0] += 0.004
+    feet[0:2, t >= 1.5] -= np.array([[0.0015], [0.002]])
+    feet[4, t >= 0.2] -= 0.001
+    assert mt.max_foot_slip({"t": t, "feet_board": feet}) == pytest.approx(0.005, rel=1e-9)
+    assert mt.max_foot_slip({"t": t}) is None
+
+
 def test_gate_closed_fraction_counts_the_windows_closed_samples_only():
     # 8 s at 5 ms; the window starts between two samples, at 2.4025 s (1119 samples). The gate
     # is closed for the first 0.5 s (before the window) and over [4.0, 4.5) s: 100 samples.

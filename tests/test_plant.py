@@ -7,7 +7,13 @@ import numpy as np
 import pytest
 
 from slopebal_drake.paths import models_dir
-from slopebal_drake.robot.board import AxisProfile, BoardProfile, Sinusoid, evaluate_profile
+from slopebal_drake.robot.board import (
+    AxisProfile,
+    BoardProfile,
+    Sinusoid,
+    board_friction_for_contact,
+    evaluate_profile,
+)
 from slopebal_drake.robot.plant import PlantConfig
 from slopebal_drake.stand import StandConfig, simulate_stand
 
@@ -246,3 +252,17 @@ def test_spring_scale_on_the_rigid_robot_is_refused():
 
     with pytest.raises(ValueError, match="spring_scale applies to the series-elastic robot"):
         PlantConfig(variant="rigid", spring_scale=model.SpringScale(legs=2.0))
+
+
+@pytest.mark.parametrize("mu_sole", [1.0, 0.8])
+def test_board_friction_gives_the_contact_its_coefficient_under_drakes_combination(mu_sole):
+    """Drake combines two geometries' friction as their harmonic mean 2 a b / (a + b): the board
+    value returned for a contact coefficient gives exactly that coefficient with the soles'."""
+    for mu in (0.05, 0.25, mu_sole, 1.2 * mu_sole, 1.9 * mu_sole):
+        b = board_friction_for_contact(mu, mu_sole)
+        assert b > 0
+        assert 2 * b * mu_sole / (b + mu_sole) == pytest.approx(mu, rel=1e-12)
+    assert board_friction_for_contact(mu_sole, mu_sole) == pytest.approx(mu_sole, rel=1e-15)
+    for bad in (0.0, -0.1, 2 * mu_sole):
+        with pytest.raises(ValueError, match="sole-board friction must be in"):
+            board_friction_for_contact(bad, mu_sole)

@@ -55,6 +55,24 @@ class BoardParams:
     relaxation_time: float = 0.01
 
 
+def board_friction_for_contact(mu_contact: float, mu_sole: float) -> float:
+    """The board surface's Coulomb coefficient that gives the sole-board contact ``mu_contact``.
+
+    Drake combines the coefficients of two touching geometries as ``2 mu_a mu_b / (mu_a +
+    mu_b)`` (the harmonic mean; MultibodyPlant's contact documentation), so the soles' own
+    ``mu_sole`` (set in the URDF) and this board value give ``mu_contact``.  Solving for the
+    board's: ``mu_contact mu_sole / (2 mu_sole - mu_contact)``, which needs
+    ``0 < mu_contact < 2 mu_sole``.
+
+    Raises:
+        ValueError: ``mu_contact`` outside ``(0, 2 mu_sole)``.
+    """
+    if not 0.0 < mu_contact < 2.0 * mu_sole:
+        raise ValueError(f"the sole-board friction must be in (0, {2.0 * mu_sole:g}) for soles "
+                         f"of friction {mu_sole:g} (got {mu_contact})")
+    return mu_contact * mu_sole / (2.0 * mu_sole - mu_contact)
+
+
 @dataclass(frozen=True)
 class Sinusoid:
     """One sinusoid ``amplitude * sin(2 pi t / period + phase)``.
