@@ -120,6 +120,8 @@ IMPACT_CURVES = ("recovery_time_s", "settling_time_s", "sway_iae_deg_s")
 #: The curves drawn where the runs have them (records made before a metric existed lack it):
 #: the impact's, and how far a foot slid on the board.
 OPTIONAL_CURVES = (*IMPACT_CURVES, "max_foot_slip_m")
+#: ``Axis.harder``: the axis is harder at larger values, or at smaller ones.
+AXIS_HARDER = ("larger", "smaller")
 #: Columns of ``runs.csv`` besides the parameters and metrics: no grid axis may take these names.
 RUN_COLUMNS = ("run_id", "group", "mode", "status", "error", "wall_s")
 
@@ -152,6 +154,9 @@ class Axis:
     values: list[float] = field(default_factory=list)
     paths: list[str] = field(default_factory=list)  # scenario paths or derived parameters
     scales: list[float] = field(default_factory=list)  # one per path; empty = all 1
+    # Which way the axis gets harder, for the summary's held / fell reading: "larger" values
+    # (amplitudes, speeds; the default) or "smaller" ones (a friction coefficient).
+    harder: str = "larger"
 
 
 @dataclass
@@ -360,6 +365,9 @@ def validate_study(spec: StudySpec) -> None:
             if any(a.name == other.name for other in g.axes[:j]):
                 raise StudyError(f"{ap}.name {a.name!r} is used twice in {prefix}.axes: each "
                                  "axis needs its own name")
+            if a.harder not in AXIS_HARDER:
+                raise StudyError(f"{ap}.harder must be one of {', '.join(AXIS_HARDER)} (got "
+                                 f"{a.harder!r})")
             if not a.values:
                 raise StudyError(f"{ap}.values must list at least one value")
             if len(set(a.values)) != len(a.values):
@@ -1418,7 +1426,9 @@ def summarise_study(spec: StudySpec, out_dir: Path | str) -> list[Path]:
       with every smaller value held too (``largest_held``) and the values held above the first
       failure (``held_above_first_fall``, space-separated, empty for a single threshold), for
       two axes the largest first-axis value held at each second-axis value, plus
-      ``F_largest_held.png`` (bars);
+      ``F_largest_held.png`` (bars); for a first axis that is harder at smaller values
+      (``harder: smaller``) the same read the other way: ``smallest_held``,
+      ``held_below_first_fall``, ``F_smallest_held.png``;
     - bisections: ``thresholds.csv`` (per bisection and mode: threshold, bracket, runs, status)
       and ``thresholds.png`` (bars);
     - Monte Carlo: ``monte_carlo_summary.csv`` (per mode: runs, success rate, mean / std /
@@ -1446,27 +1456,43 @@ def _metric(row: dict, name: str) -> float:
     return float(v)
 
 
-def _largest_held(values: list[float], success: dict) -> float | None:
-    """The largest value such that it and every smaller value succeeded (None if the
-    smallest failed)."""
+def _easiest_first(values: list[float], harder: str = "larger") -> list[float]:
+    return sorted(values, reverse=harder == "smaller")
+
+
+def _hardest_held(values: list[float], success: dict, harder: str = "larger") -> float | None:
+    """The hardest value such that it and every easier value succeeded (None if the easiest
+    failed): the largest for an axis ``harder`` at larger values, else the smallest."""
     best = None
-    for v in sorted(values):
+    for v in _easiest_first(values, harder):
         if not success.get(v, False):
             break
         best = v
     return best
 
 
-def held_above_first_fall(values: list[float], success: dict) -> list[float]:
-    """The values that succeeded although a smaller one failed, ascending (empty when the
-    outcome has one threshold: every value held up to a point and none after it).
+def held_above_first_fall(values: list[float], success: dict,
+                          harder: str = "larger") -> list[float]:
+    """The values that succeeded although an easier one failed, from the easiest (empty when
+    the outcome has one threshold: every value held up to a point and none after it).  For an
+    axis ``harder`` at smaller values, "above" reads "below".
 
-    ``largest_held`` reads a one-axis grid as a bisection would, so a value held above the
+    ``largest_held`` reads a one-axis grid as a bisection would, so a value held past the
     first failure (a run that stands between falls) shows only here."""
-    first_fall = next((v for v in sorted(values) if not success.get(v, False)), None)
-    if first_fall is None:
+    order = _easiest_first(values, harder)
+    first = next((i for i, v in enumerate(order) if not success.get(v, False)), None)
+    if first is None:
         return []
-    return [v for v in sorted(values) if v > first_fall and success.get(v, False)]
+    return [v for v in order[first + 1:] if success.get(v, False)]
+
+
+def held_columns(axis: Axis) -> tuple[str, str]:
+    """The summary's two column stems for a first axis: (``largest_held``,
+    ``held_above_first_fall``), or (``smallest_held``, ``held_below_first_fall``) for an axis
+    that is harder at smaller values."""
+    if axis.harder == "smaller":
+        return "smallest_held", "held_below_first_fall"
+    return "largest_held", "held_above_first_fall"
 
 
 def _summarise_grid(spec, family: GridFamily, rows: list[dict], out_dir: Path) -> list[Path]:
@@ -1482,18 +1508,19 @@ def _summarise_grid(spec, family: GridFamily, rows: list[dict], out_dir: Path) -
         entry = {"family": family.name, "mode": mode, "runs": len(mrows),
                  "successes": sum(bool(r.get("success")) for r in mrows),
                  "errors": sum(r["status"] != "ok" for r in mrows)}
-        a0 = axes[0].name
+        a0, harder = axes[0].name, axes[0].harder
+        held, past = held_columns(axes[0])
         if len(axes) == 1:
             success = {r[a0]: bool(r.get("success")) for r in mrows}
-            entry[f"largest_held_{a0}"] = _largest_held(axes[0].values, success)
-            entry["held_above_first_fall"] = " ".join(
-                _fmt(v) for v in held_above_first_fall(axes[0].values, success))
+            entry[f"{held}_{a0}"] = _hardest_held(axes[0].values, success, harder)
+            entry[past] = " ".join(
+                _fmt(v) for v in held_above_first_fall(axes[0].values, success, harder))
         else:
             a1 = axes[1].name
             for v1 in axes[1].values:
                 success = {r[a0]: bool(r.get("success")) for r in mrows if r[a1] == v1}
-                entry[f"largest_held_{a0}_at_{a1}={_fmt(v1)}"] = _largest_held(
-                    axes[0].values, success)
+                entry[f"{held}_{a0}_at_{a1}={_fmt(v1)}"] = _hardest_held(
+                    axes[0].values, success, harder)
         summary.append(entry)
     paths.append(_write_csv(out_dir / f"{family.name}_summary.csv", summary))
 
@@ -1552,19 +1579,21 @@ def _summarise_grid(spec, family: GridFamily, rows: list[dict], out_dir: Path) -
         plotting.save(fig, path)
         paths.append(path)
 
-    # Largest value held, per mode (bars; one group per second-axis value).
+    # Hardest value held, per mode (bars; one group per second-axis value).
+    held, _ = held_columns(axes[0])
+    word = held.split("_")[0]  # largest / smallest
     fig, ax = plt.subplots(figsize=(6, 3.6), layout="constrained")
-    keys = [k for k in summary[0] if k.startswith("largest_held")] if summary else []
+    keys = [k for k in summary[0] if k.startswith(held)] if summary else []
     width = 0.8 / max(1, len(modes))
     for i, entry in enumerate(summary):
         heights = [entry[k] if entry[k] is not None else 0.0 for k in keys]
         ax.bar(np.arange(len(keys)) + i * width, heights, width, label=entry["mode"])
     ax.set_xticks(np.arange(len(keys)) + width * (len(modes) - 1) / 2,
-                  [k.replace("largest_held_", "") for k in keys], rotation=20, fontsize=7)
-    ax.set_ylabel(f"largest {axes[0].name} held")
+                  [k.replace(f"{held}_", "") for k in keys], rotation=20, fontsize=7)
+    ax.set_ylabel(f"{word} {axes[0].name} held")
     ax.legend(fontsize=8)
-    ax.set_title(f"{spec.name} / {family.name}: largest {axes[0].name} held")
-    path = out_dir / f"{family.name}_largest_held.png"
+    ax.set_title(f"{spec.name} / {family.name}: {word} {axes[0].name} held")
+    path = out_dir / f"{family.name}_{held}.png"
     plotting.save(fig, path)
     paths.append(path)
     return paths

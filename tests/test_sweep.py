@@ -470,20 +470,25 @@ def test_committed_grid_summaries_follow_from_their_runs(summary):
     is what its runs.csv says, recounted here from the runs' success column: the runs and
     successes per mode, and per value of a second axis (or once) the largest first-axis value
     of the spec's grid with every smaller value held, and the values held above the first
-    fall."""
+    fall (for an axis that is harder at smaller values, the smallest with every larger one
+    held, and the values held below the first fall)."""
     folder = summary.parent
     spec = json.loads((folder / "study.json").read_text())
     family = summary.name[: -len("_summary.csv")]
     axes = next(f["axes"] for f in spec["grid"] if f["name"] == family)
     runs = [r for r in csv.DictReader(open(folder / "runs.csv")) if r["group"] == family]
     a0 = axes[0]["name"]
+    smaller = axes[0].get("harder", "larger") == "smaller"
+    easiest_first = sorted(axes[0]["values"], reverse=smaller)
+    stem, past = (("smallest_held", "held_below_first_fall") if smaller
+                  else ("largest_held", "held_above_first_fall"))
 
     def held(rows, value):
         return any(float(r[a0]) == value and r["success"] == "1" for r in rows)
 
     def largest_held(rows):
         best = ""
-        for v in sorted(axes[0]["values"]):
+        for v in easiest_first:
             if not held(rows, v):
                 break
             best = str(float(v))
@@ -495,15 +500,15 @@ def test_committed_grid_summaries_follow_from_their_runs(summary):
         assert int(row["successes"]) == sum(r["success"] == "1" for r in mine)
         assert int(row["errors"]) == sum(r["status"] != "ok" for r in mine)
         if len(axes) == 1:
-            assert row[f"largest_held_{a0}"] == largest_held(mine)
-            values = sorted(axes[0]["values"])
+            assert row[f"{stem}_{a0}"] == largest_held(mine)
+            values = easiest_first
             first_fall = next((i for i, v in enumerate(values) if not held(mine, v)), len(values))
             above = [v for v in values[first_fall:] if held(mine, v)]
-            assert [float(v) for v in row["held_above_first_fall"].split()] == above
+            assert [float(v) for v in row[past].split()] == above
         else:
             a1 = axes[1]["name"]
             for v1 in axes[1]["values"]:
-                key = next(k for k in row if k.startswith(f"largest_held_{a0}_at_{a1}=")
+                key = next(k for k in row if k.startswith(f"{stem}_{a0}_at_{a1}=")
                            and float(k.split("=")[-1]) == v1)
                 assert row[key] == largest_held([r for r in mine if float(r[a1]) == v1])
 
@@ -519,6 +524,37 @@ def test_held_above_first_fall_lists_the_values_held_beyond_the_first_failure(he
     values = [6.0, 1.0, 3.0, 2.0, 5.0, 4.0]  # any order
     success = {v: v in held for v in values}
     assert sweep.held_above_first_fall(values, success) == expected
+
+
+@pytest.mark.parametrize("held, expected", [
+    ({0.2, 0.3, 0.5, 1.0}, []),  # one threshold: everything slipperier than 0.2 fell
+    ({0.5, 1.0, 0.2}, [0.2]),  # 0.3 fell, 0.2 held below it
+    ({0.3, 0.5}, [0.5, 0.3]),  # the easiest, 1.0, fell; listed from the easiest
+])
+def test_held_below_first_fall_for_an_axis_harder_at_smaller_values(held, expected):
+    values = [0.15, 1.0, 0.3, 0.2, 0.5]  # any order
+    success = {v: v in held for v in values}
+    assert sweep.held_above_first_fall(values, success, harder="smaller") == expected
+
+
+def test_an_axis_harder_at_smaller_values_is_summarised_the_other_way(tmp_path):
+    spec = sweep.study_from_yaml_text(FAULTY_SPEC.replace(
+        "values: [1, 2, 3, 4, 5, 6]", "values: [1, 2, 3, 4, 5, 6]\n        harder: smaller"))
+    assert spec.grid[0].axes[0].harder == "smaller"
+    # 6-4 held, 3 fell, 2 held, 1 fell: the smallest held with every larger one is 4
+    rows = [{"group": "g", "mode": "logic", "rate": float(v), "status": "ok",
+             "success": v not in (1, 3), "waist_pitch_span_deg": 1.0,
+             "est_rms_error_deg": 0.1} for v in (1, 2, 3, 4, 5, 6)]
+    paths = sweep._summarise_grid(spec, spec.grid[0], rows, tmp_path)
+    summary = list(csv.DictReader(open(tmp_path / "g_summary.csv")))
+    assert summary[0]["smallest_held_rate"] == "4.0"
+    assert summary[0]["held_below_first_fall"] == "2"
+    assert "largest_held_rate" not in summary[0]
+    assert tmp_path / "g_smallest_held.png" in paths
+    with pytest.raises(sweep.StudyError, match=r"grid\[0\].axes\[0\].harder must be one of "
+                       "larger, smaller"):
+        sweep.study_from_yaml_text(FAULTY_SPEC.replace(
+            "values: [1, 2, 3, 4, 5, 6]", "values: [1, 2, 3, 4, 5, 6]\n        harder: up"))
 
 
 def test_a_one_axis_impact_grid_plots_recovery_time_and_names_the_island(tmp_path):
