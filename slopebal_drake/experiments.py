@@ -194,6 +194,11 @@ def comparison_rows(data: dict) -> list[tuple[str, str, str]]:
         return [] if x is None else [("gate closed (estimate held)", f"{100 * x:.1f} % of samples",
                                       "-")]
 
+    def slip_row(d) -> list:
+        """How far a foot slid on the board over the run (metrics.max_foot_slip)."""
+        x = d.get("max_foot_slip_m")
+        return [] if x is None else [("foot slip on the board (max)", f"{1e3 * x:.2f} mm", "-")]
+
     kind = data["kind"]
     rows = []
     errors = data.get("errors") or {}
@@ -208,6 +213,9 @@ def comparison_rows(data: dict) -> list[tuple[str, str, str]]:
     if any(v != 1.0 for v in scale.values()):  # a what-if robot: say so before its numbers
         factors = ", ".join(f"{g} x{v:g}" for g, v in scale.items())
         rows.append(("robot springs (data sheet x)", factors, "COMAN's (x1)"))
+    friction = data["scenario"].get("board", {}).get("friction", 1.0)
+    if friction != 1.0:  # a board other than the data sheet's: say so before its numbers
+        rows.append(("sole-board friction", f"{friction:g}", "1.0 (data sheet's Gazebo value)"))
     if data.get("replaced_blocks"):  # a user's block in the loop: not the paper's controller
         blocks = ", ".join(f"{b} = {cls}" for b, cls in data["replaced_blocks"].items())
         rows.append(("replaced controller blocks", blocks, "the paper's"))
@@ -257,7 +265,7 @@ def comparison_rows(data: dict) -> list[tuple[str, str, str]]:
              rng(p["waist_pitch_range_deg"], "deg", ".0f")),
             ("alpha_y rms error", num(data, "alpha_rms_error_deg", "deg"), "-"),
         ]
-        rows += gate_row(data)
+        rows += gate_row(data) + slip_row(data)
     elif kind == "surfboard":
         upright = data.get("bottle_upright")
         rows += [
@@ -268,7 +276,7 @@ def comparison_rows(data: dict) -> list[tuple[str, str, str]]:
             ("waist pitch range", rng(data.get("waist_pitch_range_deg"), "deg", ".2f"),
              "level"),
         ]
-        rows += gate_row(data)
+        rows += gate_row(data) + slip_row(data)
     else:
         rows.append(("fell", fell, "-"))
     window = data.get("metrics_window_start_s")

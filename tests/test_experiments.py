@@ -592,3 +592,20 @@ def test_an_impact_variant_stopped_by_the_solver_is_not_reported_as_standing():
     assert rows["logic: outcome"] == "recovers in 1.50 s"
     assert rows["always_update: outcome"] == "stopped by a solver error at t = 2.50 s"
     assert rows["always_update: solver error"].startswith("SAP:")
+
+
+def test_a_slope_run_reports_its_foot_slip_and_a_friction_other_than_the_data_sheets():
+    from slopebal_drake.experiments import comparison_rows, summarise
+    from slopebal_drake.run import RunResult
+
+    ok = RunResult(logs={"t": np.zeros(1)}, fell=False, fall_time_s=None, sim_time_s=15.0,
+                   wall_time_s=1.0)
+    s = load_scenario("experiment_II")
+    s.board.friction = 0.3
+    data = summarise("slope", {"logic": {"max_foot_slip_m": 0.0123}}, s, {"logic": ok})
+    rows = {q: run for q, run, _paper in comparison_rows(data)}
+    assert rows["foot slip on the board (max)"] == "12.30 mm"
+    assert rows["sole-board friction"] == "0.3"
+    s.board.friction = 1.0
+    data = summarise("slope", {"logic": {"max_foot_slip_m": 0.0123}}, s, {"logic": ok})
+    assert "sole-board friction" not in {q for q, _, _ in comparison_rows(data)}
