@@ -172,6 +172,22 @@ def replacement(text: str) -> tuple[str, Callable]:
     return block, factory
 
 
+def scenario_setting(text: str) -> tuple[str, float | str]:
+    """argparse type of ``--set PATH=VALUE``: a scenario field's dotted path (as in a study's
+    ``set:``, e.g. ``board.friction``, ``controller.K_d[1]``, or the derived
+    ``impact_speed_m_s``) and its value, a number where it reads as one (``true`` / ``false``
+    for 1 / 0), else text (``contact=hydroelastic``)."""
+    path, sep, value = (part.strip() for part in text.partition("="))
+    if not sep or not path or not value:
+        raise argparse.ArgumentTypeError(f"expected PATH=VALUE, got {text!r}")
+    if value.lower() in ("true", "false"):
+        return path, float(value.lower() == "true")
+    try:
+        return path, float(value)
+    except ValueError:
+        return path, value
+
+
 def _scenario_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--duration", type=positive_float, default=None,
                         help="simulated seconds (default: the scenario's)")
@@ -185,11 +201,24 @@ def _scenario_arguments(parser: argparse.ArgumentParser) -> None:
                         help="swap a controller block for your own system (repeatable): "
                              "MODULE is a module or a .py path, NAME a System class or factory; "
                              "see the README, 'Swap a block'")
+    parser.add_argument("--set", type=scenario_setting, action="append", default=[],
+                        metavar="PATH=VALUE", dest="settings",
+                        help="set a scenario field (repeatable, applied in order, before "
+                             "--duration and --contact): board.friction=0.3, "
+                             "controller.K_d[1]=300, impact_speed_m_s=0.64, contact=hydroelastic")
 
 
 def _apply_overrides(scenario, args):
     from slopebal_drake.scenario import ScenarioError, validate
 
+    if getattr(args, "settings", None):  # reproduce has no --set
+        from slopebal_drake.sweep import set_scenario_value
+
+        for path, value in args.settings:
+            try:
+                set_scenario_value(scenario, path, value)
+            except ScenarioError as e:
+                raise UsageError(f"argument --set: {e}") from None
     if args.duration is not None:
         scenario.duration_s = args.duration
     if args.contact is not None:

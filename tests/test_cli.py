@@ -6,6 +6,7 @@
 from __future__ import annotations
 
 import json
+import math
 import re
 from pathlib import Path
 
@@ -246,3 +247,23 @@ def test_scenario_file_edited_and_run_is_the_edited_scenario(tmp_path, capsys):
     assert edited.controller.filter_cutoff_hz == 5.0
     shipped.controller.filter_cutoff_hz = 5.0
     assert edited == shipped
+
+
+def test_run_set_changes_scenario_fields_in_order_before_duration(tmp_path, capsys):
+    """--set PATH=VALUE (repeatable) edits the scenario as a study's ``set:`` would: a nested
+    field, a list entry, a derived parameter; --duration still has the last word."""
+    out = tmp_path / "o"
+    assert cli.main(["run", "experiment_I", "--out", str(out), "--duration", "0.05", "--quiet",
+                     "--set", "board.friction=0.4", "--set", "controller.K_d[1]=300",
+                     "--set", "controller.K_d[1]=350", "--set", "impact_speed_m_s=0.64",
+                     "--set", "duration_s=9", "--set", "bottle.enabled=true"]) == 0
+    ran = json.loads((out / "metrics.json").read_text())["scenario"]
+    assert ran["board"]["friction"] == 0.4
+    assert ran["controller"]["K_d"] == [225.0, 350.0]  # the later --set wins
+    assert ran["duration_s"] == 0.05  # --duration after the --set's
+    assert ran["bottle"]["enabled"] is True
+    im = ran["impact"]  # the release angle that gives 0.64 m/s at the strike (energy)
+    v = math.sqrt(2 * 9.81 * im["length_m"] * (math.cos(math.radians(im["impact_angle_deg"]))
+                                              - math.cos(math.radians(im["release_angle_deg"]))))
+    assert v == pytest.approx(0.64, rel=1e-9)
+    assert "sole-board friction" in capsys.readouterr().out
