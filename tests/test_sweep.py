@@ -726,12 +726,12 @@ def test_a_bisection_run_belongs_to_its_spec_at_any_value_and_not_to_a_changed_o
     assert not sweep.belongs_to(longer, rec)
 
 
-def sleep_run(run):
-    """A stand-in for a simulation that takes 1 s of one core's time, whatever the worker.
-
-    Its own thread's CPU time (``process_time`` would count the worker's other threads too,
-    and the run could end in less than 1 s of wall time)."""
-    end = time.thread_time() + 1.0
+def marked_run(run):
+    """A stand-in for a simulation: leaves a marker per execution (so a test counts the runs
+    that really ran, not their wall time) and takes 0.05 s of its thread's CPU time."""
+    marker_dir = Path(os.environ[MARKERS_ENV])
+    (marker_dir / f"{run.run_id}.{os.getpid()}.{time.time_ns()}").write_text("")
+    end = time.thread_time() + 0.05
     while time.thread_time() < end:
         pass
     return {"metrics": {"success": True}, "log": {}}
@@ -742,27 +742,28 @@ def test_measure_speedup_times_each_worker_count_from_a_clean_folder(tmp_path, w
     stale = tmp_path / "workers_1" / "runs"
     stale.mkdir(parents=True)
     (stale / "left_over.json").write_text("{}")
-    result = sweep.measure_speedup(spec, tmp_path, workers=(1, 2), run_fn=sleep_run)
+    result = sweep.measure_speedup(spec, tmp_path, workers=(1, 2), run_fn=marked_run)
     assert json.loads((tmp_path / "speedup.json").read_text()) == result
     assert result["runs"] == 2 and result["failed"] == {"1": 0, "2": 0}
-    # every run of each timing ran (the stale folder was removed, nothing skipped)
+    # every run of each timing ran (the stale folder was removed, nothing skipped): 2 x 2
+    assert len(list(worker_env.iterdir())) == 4
     for n in (1, 2):
-        assert len(list((tmp_path / f"workers_{n}" / "runs").glob("*.json"))) == 2
+        records = list((tmp_path / f"workers_{n}" / "runs").glob("*.json"))
+        assert len(records) == 2
+        walls = [json.loads(r.read_text())["wall_s"] for r in records]
+        assert math.isclose(result["run_wall_s_mean"][str(n)], sum(walls) / 2)
     wall = result["wall_s"]
-    assert wall["1"] > 2.0  # two runs of 1 s CPU each, one after the other
     assert result["speedup"]["1"] == 1.0
     assert math.isclose(result["speedup"]["2"], wall["1"] / wall["2"])
-    for n in ("1", "2"):  # each run burns 1 s of CPU, so it takes at least 1 s of wall time
-        assert result["run_wall_s_mean"][n] >= 1.0
 
 
 def test_measure_speedup_repeats_alternate_the_counts_and_report_medians(tmp_path, worker_env):
     spec = sweep.study_from_yaml_text(FAULTY_SPEC.replace("[1, 2, 3, 4, 5, 6]", "[1, 4]"))
-    result = sweep.measure_speedup(spec, tmp_path, workers=(1, 2), repeats=3, run_fn=sleep_run)
+    result = sweep.measure_speedup(spec, tmp_path, workers=(1, 2), repeats=3, run_fn=marked_run)
     assert result["repeats"] == 3 and result["failed"] == {"1": 0, "2": 0}
     walls = result["wall_s_repeats"]
     assert [len(walls[n]) for n in ("1", "2")] == [3, 3]
-    assert all(w > 2.0 for w in walls["1"])  # every round ran both runs from scratch
+    assert len(list(worker_env.iterdir())) == 2 * 2 * 3  # every round ran both runs afresh
     ratios = [a / b for a, b in zip(walls["1"], walls["2"], strict=True)]
     for got, want in zip(result["speedup_repeats"]["2"], ratios, strict=True):
         assert math.isclose(got, want)
