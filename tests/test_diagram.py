@@ -89,7 +89,7 @@ def test_the_first_command_continues_the_posture_hold(name):
             assert np.abs(desired[n:]).max() < 0.5, (tick, desired[n:])  # [rad/s]
 
 
-def _slip_on_a_rolled_board(friction: float) -> float:
+def _slip_on_a_rolled_board(friction: float, contact: str = "point") -> float:
     """How far a foot slides [m] (``metrics.max_foot_slip``) when the board rolls to 10 deg at
     5 deg/s from 0.5 s and holds there until 4 s, with the experiments' controller."""
     from pydrake.systems.analysis import Simulator
@@ -100,6 +100,7 @@ def _slip_on_a_rolled_board(friction: float) -> float:
 
     s = scenario_from_yaml_text(f"""
 duration_s: 4.0
+contact: {contact}
 board: {{friction: {friction}, start_s: 0.5, ramp_in_s: 0.0,
          roll: {{ramp_to_deg: 10.0, ramp_rate_deg_s: 5.0}}}}
 controller: {{K_d: [225.0, 400.0], B_d: [135.0, 120.0], compliant: false}}
@@ -110,16 +111,18 @@ controller: {{K_d: [225.0, 400.0], B_d: [135.0, 120.0], compliant: false}}
     return max_foot_slip(collect_logs(loop, simulator.get_context()))
 
 
+@pytest.mark.parametrize("contact", ["point", "hydroelastic"])
 @pytest.mark.parametrize("ratio, slides", [(0.85, True), (1.2, False)])
-def test_the_feet_slide_down_a_board_steeper_than_the_friction_allows(ratio, slides):
+def test_the_feet_slide_down_a_board_steeper_than_the_friction_allows(ratio, slides, contact):
     """Coulomb: standing still on a plane tilted by theta takes a friction coefficient of at
     least tan(theta).  board.friction is the sole-board contact's coefficient (Drake combines
     the soles' and the board's, slopebal_drake.robot.board), so at 0.85 tan(10 deg) the robot
-    slides off (measured: 0.43 m by 4 s), and at 1.2 tan(10 deg) it stands, creeping by the
-    contact solver's regularised stiction only (measured: 5.7 mm; 0.2 mm at friction 1).
+    slides off (measured: 0.43 m by 4 s, 0.42 m on the pads), and at 1.2 tan(10 deg) it
+    stands, creeping by the contact solver's regularised stiction only (measured: 5.7 mm,
+    4.9 mm on the pads; 0.2 mm at friction 1).
     Were the coefficient combined otherwise (the board's value alone, or the larger of the
     two), one of the two cases would turn."""
-    slip = _slip_on_a_rolled_board(ratio * math.tan(math.radians(10.0)))
+    slip = _slip_on_a_rolled_board(ratio * math.tan(math.radians(10.0)), contact)
     if slides:
         assert slip > 0.1, slip
     else:
