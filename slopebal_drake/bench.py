@@ -241,14 +241,10 @@ def _scenario(name: str, contact: str):
 
 def _plant_only_builder(scenario):
     """(builder, handles): the plant of :func:`build_plant_only`, not yet built."""
-    from slopebal_drake.diagram import balanced_posture, board_profile_from_scenario
-    from slopebal_drake.robot.plant import PlantConfig, build_robot_on_board
+    from slopebal_drake.diagram import plant_config_from_scenario
+    from slopebal_drake.robot.plant import build_robot_on_board
 
-    config = PlantConfig(
-        variant=scenario.robot_variant, contact=scenario.contact,
-        time_step=scenario.time_step_s, board_profile=board_profile_from_scenario(scenario),
-        posture=balanced_posture(),
-    )
+    config = plant_config_from_scenario(scenario)  # the closed loop's plant, exactly
     builder = DiagramBuilder()
     handles = build_robot_on_board(builder, config)
     desired = m.desired_state_from_posture(handles.plant, handles.robot, handles.posture)

@@ -203,18 +203,22 @@ def _scenario_arguments(parser: argparse.ArgumentParser) -> None:
                              "see the README, 'Swap a block'")
     parser.add_argument("--set", type=scenario_setting, action="append", default=[],
                         metavar="PATH=VALUE", dest="settings",
-                        help="set a scenario field (repeatable, applied in order, before "
-                             "--duration and --contact): board.friction=0.3, "
-                             "controller.K_d[1]=300, impact_speed_m_s=0.64, contact=hydroelastic")
+                        help="set a scenario field (repeatable; applied in order, derived "
+                             "parameters such as impact_speed_m_s last, then --duration and "
+                             "--contact): board.friction=0.3, controller.K_d[1]=300, "
+                             "impact_speed_m_s=0.64, contact=hydroelastic")
 
 
 def _apply_overrides(scenario, args):
     from slopebal_drake.scenario import ScenarioError, validate
 
     if getattr(args, "settings", None):  # reproduce has no --set
-        from slopebal_drake.sweep import set_scenario_value
+        from slopebal_drake.sweep import DERIVED, set_scenario_value
 
-        for path, value in args.settings:
+        # Derived parameters last, as a study applies them: impact_speed_m_s sets the release
+        # angle for the pendulum's final length, K_s_error_* scale the final variant's K_s.
+        plain = [(p, v) for p, v in args.settings if p not in DERIVED]
+        for path, value in plain + [(p, v) for p, v in args.settings if p in DERIVED]:
             try:
                 set_scenario_value(scenario, path, value)
             except ScenarioError as e:

@@ -396,7 +396,9 @@ def _catch_time(im) -> float:
     return props.strike_time(im) + im.catch_delay_s if im.catch else math.inf
 
 
-def _plant_config(scenario: Scenario) -> PlantConfig:
+def plant_config_from_scenario(scenario: Scenario) -> PlantConfig:
+    """The plant's configuration for a scenario: robot variant and springs, contact model,
+    time step, the board's profile and surface (``board.friction``), the balanced posture."""
     board = BoardParams(friction=board_friction_for_contact(scenario.board.friction, m.FRICTION))
     return PlantConfig(
         variant=scenario.robot_variant, contact=scenario.contact,
@@ -417,7 +419,7 @@ def impact_target_point(scenario: Scenario) -> np.ndarray:
         ScenarioError: the target height is off the shell's face.
     """
     im = scenario.impact
-    probe = build_robot_on_board(DiagramBuilder(), _plant_config(scenario))
+    probe = build_robot_on_board(DiagramBuilder(), plant_config_from_scenario(scenario))
     ctx = probe.plant.CreateDefaultContext()
     return torso_strike_point(probe.plant, probe.robot, ctx, im.target_height_m, im.direction)
 
@@ -465,7 +467,7 @@ def build_diagram(scenario: Scenario, *, estimator_mode: str | None = None,
                 X_PelvisTray=X_PELVIS_TRAY,
             )
 
-    config = _plant_config(scenario)
+    config = plant_config_from_scenario(scenario)
     pendulum = None
     if scenario.impact.enabled:
         im = scenario.impact
@@ -613,8 +615,8 @@ def collect_logs(loop: ClosedLoop, root_context) -> dict:
         ``alpha_true`` (2) [rad], ``p_cop_true`` (2, in B) [m], ``com_B`` (3) [m],
         ``pelvis_rpy`` (3) [rad],
         ``pelvis_height`` (1) [m], ``foot_tilt`` (2) [rad], ``bottle_tilt`` (1) [rad],
-        ``bottle_offset`` (1) [m], ``feet_board`` (6: the left and right foot frames' origins
-        in the board's frame) [m], and ``bob_push`` with an impact.
+        ``bottle_offset`` (1) [m], ``feet_board`` (6: the left and right sole points under the
+        foot frames' origins, in the board's frame) [m], and ``bob_push`` with an impact.
     """
     logs = {}
     t = None

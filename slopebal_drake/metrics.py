@@ -20,7 +20,8 @@ channel                   size   meaning
 ``foot_tilt``             2      true tilt of the left and right sole relative to the board [rad]
 ``bottle_tilt``           1      bottle axis vs world vertical [rad] (Experiment III)
 ``bottle_offset``         1      bottle's horizontal distance from the tray centre [m] (Exp. III)
-``feet_board``            6      true left and right foot-frame origins in the board frame [m]
+``feet_board``            6      true left and right sole points (under the F/T frames) in the
+                                 board frame [m]
 ``bob_push``              4      the bob's x force on the robot [N], its integral [N s], the
                                  pendulum's angle [rad] and rate [rad/s] (Exp. I only)
 ========================  =====  ================================================================
@@ -97,9 +98,11 @@ def slope_metrics(log: dict, t_start: float) -> dict:
 
 def max_foot_slip(log: dict) -> float | None:
     """How far either foot slid on the board over the whole run [m]: the largest distance, in
-    the board's plane (its x and y), of a foot frame's origin from where it stood at the first
-    sample.  ``None`` if the log has no ``feet_board`` channel.  A foot that tilts on its edge
-    moves its (ankle-high) origin too, so a fall reads as a large slip."""
+    the board's plane (its x and y), of a foot's sole point (on the sole plane, under its F/T
+    frame) from where it stood at the first sample.  ``None`` if the log has no
+    ``feet_board`` channel.  A foot that tips about a sole edge by phi moves that point by
+    about d phi^2 / 2 (d its distance from that edge, 6-13 cm: 1-2 mm at 10 deg), and one
+    that falls over moves it far, so a fall reads as a large slip."""
     if "feet_board" not in log:
         return None
     feet = log["feet_board"]

@@ -25,6 +25,8 @@ from pathlib import Path
 
 from pydrake.common.yaml import yaml_load, yaml_load_typed
 
+from slopebal_drake.robot.model import FRICTION as _SOLE_FRICTION
+
 SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
 # imu_pi and cop_integral are baselines (slopebal_drake.systems.imu_pi_estimator, ...).
 ESTIMATOR_MODES = ("logic", "always_update", "none", "imu_pi", "cop_integral")
@@ -34,10 +36,10 @@ CONTACT_MODELS = ("point", "hydroelastic")
 # The board's commanded angles are kept within +-30 deg (validate); its joints have no
 # position limits of their own (slopebal_drake.robot.board).
 BOARD_LIMIT_DEG = 30.0
-# board.friction's upper bound: Drake combines the soles' coefficient (1.0, the URDF's) with the
-# board's as their harmonic mean, which reaches at most 2 (slopebal_drake.robot.board); 1.5 is
-# already stickier than rubber on wood.
-BOARD_FRICTION_MAX = 1.5
+# board.friction's upper bound: Drake combines the soles' coefficient (robot.model.FRICTION,
+# 1.0 in the URDF) with the board's as their harmonic mean, which stays below twice the soles'
+# (slopebal_drake.robot.board); 1.5 is already stickier than rubber on wood.
+BOARD_FRICTION_MAX = min(1.5, 1.99 * _SOLE_FRICTION)
 # The two-foot support polygon in B [m] (paper Fig. 6).
 POLYGON_X = (-0.06, 0.13)
 POLYGON_Y = (-0.123, 0.123)
@@ -86,6 +88,8 @@ class BoardScenario:
     # Coulomb friction coefficient (static = dynamic) between the soles and the board [-], in
     # (0, BOARD_FRICTION_MAX]; the data sheet's Gazebo value by default.  A robot on a board
     # tilted by theta needs at least tan(theta) not to slide (0.25 at Experiment II's 14 deg).
+    # It is the board surface's, so it also changes what else touches the board (a fallen
+    # torso), by Drake's combination with that body's own coefficient.
     friction: float = 1.0
 
 

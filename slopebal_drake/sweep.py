@@ -368,6 +368,9 @@ def validate_study(spec: StudySpec) -> None:
             if a.harder not in AXIS_HARDER:
                 raise StudyError(f"{ap}.harder must be one of {', '.join(AXIS_HARDER)} (got "
                                  f"{a.harder!r})")
+            if j > 0 and a.harder != "larger":  # the summary reads the first axis only
+                raise StudyError(f"{ap}.harder: only a grid's first axis may set it (the "
+                                 "summary reads the first axis's held / fell values)")
             if not a.values:
                 raise StudyError(f"{ap}.values must list at least one value")
             if len(set(a.values)) != len(a.values):
@@ -563,6 +566,8 @@ def _coerce(path: str, value: float | str, hint):
     if isinstance(value, str):
         raise ScenarioError(f"setting {path!r}: a number field (got the string {value!r}"
                             f"{number_text_hint(value)})")
+    if not math.isfinite(value):  # before round(): NaN and inf have no integer
+        raise ScenarioError(f"setting {path!r}: must be a finite number (got {value})")
     if hint is int:
         if value != round(value):
             raise ScenarioError(f"setting {path!r}: an integer field (got {value})")
@@ -1456,6 +1461,12 @@ def _metric(row: dict, name: str) -> float:
     return float(v)
 
 
+def _cell_text(v: float) -> str:
+    """A heatmap cell's number: one decimal from 1 up, else two significant digits (a foot
+    slip of 0.004 m would read 0.0)."""
+    return f"{v:.1f}" if abs(v) >= 1.0 else f"{v:.2g}"
+
+
 def _easiest_first(values: list[float], harder: str = "larger") -> list[float]:
     return sorted(values, reverse=harder == "smaller")
 
@@ -1554,7 +1565,7 @@ def _summarise_grid(spec, family: GridFamily, rows: list[dict], out_dir: Path) -
                 for (i, j), v in np.ndenumerate(grid):
                     if math.isfinite(v):
                         ax.text(j, i, "ok" if metric == "success" and v else
-                                ("fell" if metric == "success" else f"{v:.1f}"),
+                                ("fell" if metric == "success" else _cell_text(v)),
                                 ha="center", va="center", fontsize=7)
             axs[0, 0].set_ylabel(a1.name)
             fig.colorbar(image, ax=axs[0, :].tolist(), shrink=0.9, label=metric)
@@ -1586,8 +1597,14 @@ def _summarise_grid(spec, family: GridFamily, rows: list[dict], out_dir: Path) -
     keys = [k for k in summary[0] if k.startswith(held)] if summary else []
     width = 0.8 / max(1, len(modes))
     for i, entry in enumerate(summary):
-        heights = [entry[k] if entry[k] is not None else 0.0 for k in keys]
-        ax.bar(np.arange(len(keys)) + i * width, heights, width, label=entry["mode"])
+        # Nothing held draws no bar but says so: a bar at 0 would read as "held down to 0",
+        # the best outcome, on an axis that is harder at smaller values.
+        heights = [entry[k] if entry[k] is not None else math.nan for k in keys]
+        x = np.arange(len(keys)) + i * width
+        ax.bar(x, heights, width, label=entry["mode"])
+        for xk, h in zip(x, heights, strict=True):
+            if not math.isfinite(h):
+                ax.text(xk, 0.0, "none\nheld", ha="center", va="bottom", fontsize=6)
     ax.set_xticks(np.arange(len(keys)) + width * (len(modes) - 1) / 2,
                   [k.replace(f"{held}_", "") for k in keys], rotation=20, fontsize=7)
     ax.set_ylabel(f"{word} {axes[0].name} held")

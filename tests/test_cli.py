@@ -251,11 +251,13 @@ def test_scenario_file_edited_and_run_is_the_edited_scenario(tmp_path, capsys):
 
 def test_run_set_changes_scenario_fields_in_order_before_duration(tmp_path, capsys):
     """--set PATH=VALUE (repeatable) edits the scenario as a study's ``set:`` would: a nested
-    field, a list entry, a derived parameter; --duration still has the last word."""
+    field, a list entry, a derived parameter (applied last: the speed is for the pendulum's
+    final length, though the length comes after it); --duration still has the last word."""
     out = tmp_path / "o"
     assert cli.main(["run", "experiment_I", "--out", str(out), "--duration", "0.05", "--quiet",
                      "--set", "board.friction=0.4", "--set", "controller.K_d[1]=300",
                      "--set", "controller.K_d[1]=350", "--set", "impact_speed_m_s=0.64",
+                     "--set", "impact.length_m=0.9",
                      "--set", "duration_s=9", "--set", "bottle.enabled=true"]) == 0
     ran = json.loads((out / "metrics.json").read_text())["scenario"]
     assert ran["board"]["friction"] == 0.4
@@ -263,6 +265,7 @@ def test_run_set_changes_scenario_fields_in_order_before_duration(tmp_path, caps
     assert ran["duration_s"] == 0.05  # --duration after the --set's
     assert ran["bottle"]["enabled"] is True
     im = ran["impact"]  # the release angle that gives 0.64 m/s at the strike (energy)
+    assert im["length_m"] == 0.9
     v = math.sqrt(2 * 9.81 * im["length_m"] * (math.cos(math.radians(im["impact_angle_deg"]))
                                               - math.cos(math.radians(im["release_angle_deg"]))))
     assert v == pytest.approx(0.64, rel=1e-9)

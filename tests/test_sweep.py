@@ -555,6 +555,19 @@ def test_an_axis_harder_at_smaller_values_is_summarised_the_other_way(tmp_path):
                        "larger, smaller"):
         sweep.study_from_yaml_text(FAULTY_SPEC.replace(
             "values: [1, 2, 3, 4, 5, 6]", "values: [1, 2, 3, 4, 5, 6]\n        harder: up"))
+    two_axes = FAULTY_SPEC + """      - name: period
+        values: [2.0, 3.0]
+        paths: ["board.pitch.sinusoids[0].period_s"]
+        harder: smaller
+"""
+    with pytest.raises(sweep.StudyError, match=r"axes\[1\].harder: only a grid's first axis"):
+        sweep.study_from_yaml_text(two_axes)
+
+
+@pytest.mark.parametrize("v, text", [(0.0043, "0.0043"), (0.158, "0.16"), (3.21, "3.2"),
+                                     (-12.0, "-12.0")])
+def test_heatmap_cells_keep_two_digits_of_small_values(v, text):
+    assert sweep._cell_text(v) == text  # a 4 mm foot slip in metres would read "0.0" at .1f
 
 
 def test_a_one_axis_impact_grid_plots_recovery_time_and_names_the_island(tmp_path):

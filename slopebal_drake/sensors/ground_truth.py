@@ -110,7 +110,10 @@ class GroundTruth(LeafSystem):
         ``pelvis_pose`` (RigidTransform): ``X_WPelvis``.
         ``pelvis_height`` (1): pelvis origin height in ``W`` [m].
         ``pelvis_tilt`` (1): angle between the pelvis z axis and ``W``'s z axis [rad].
-        ``foot_positions_board`` (6): left, right foot-frame origins in the board frame [m].
+        ``foot_positions_board`` (6): left, right sole points (on the sole plane, under the
+        foot (F/T) frames' origins: ``model.P_FOOT_SOLE``) in the board frame [m]; z = 0 while
+        a foot stands flat on the board, and a foot that tips about a sole edge moves its
+        point only to second order in the tilt.
         ``summary`` (23), see :data:`SUMMARY_FIELDS`: ``board_angles`` (2), ``alpha`` (2),
         ``com_W`` (3), ``com_B`` (3), ``cop_B`` (2), the contact force's z component in B
         (1) [N], the pelvis origin in W (3) [m], ``pelvis_tilt`` (1),
@@ -225,7 +228,7 @@ class GroundTruth(LeafSystem):
             out.append(
                 X_WBoard.InvertAndCompose(
                     self._plant.EvalBodyPoseInWorld(self._ctx, b)
-                ).translation()
+                ).multiply(m.P_FOOT_SOLE)
             )
         return np.concatenate(out)
 
@@ -304,8 +307,8 @@ class GroundTruth(LeafSystem):
                 [f_B[2]],
                 X_WP.translation(),
                 [math.acos(min(1.0, max(-1.0, z_P)))],
-                X_BoardW.multiply(X_WL.translation()),
-                X_BoardW.multiply(X_WR.translation()),
+                X_BoardW.multiply(X_WL.multiply(m.P_FOOT_SOLE)),
+                X_BoardW.multiply(X_WR.multiply(m.P_FOOT_SOLE)),
             ]
         )
         output.SetFromVector(out)
