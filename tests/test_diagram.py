@@ -117,8 +117,8 @@ def test_the_feet_slide_down_a_board_steeper_than_the_friction_allows(ratio, sli
     """Coulomb: standing still on a plane tilted by theta takes a friction coefficient of at
     least tan(theta).  board.friction is the sole-board contact's coefficient (Drake combines
     the soles' and the board's, slopebal_drake.robot.board), so at 0.85 tan(10 deg) the robot
-    slides off (measured: 0.43 m by 4 s, 0.42 m on the pads), and at 1.2 tan(10 deg) it
-    stands, creeping by the contact solver's regularised stiction only (measured: 5.7 mm,
+    slides off (measured: 0.42 m by 4 s, 0.41 m on the pads), and at 1.2 tan(10 deg) it
+    stands, creeping by the contact solver's regularised stiction only (measured: 5.8 mm,
     4.9 mm on the pads; 0.2 mm at friction 1).
     Were the coefficient combined otherwise (the board's value alone, or the larger of the
     two), one of the two cases would turn."""
