@@ -140,6 +140,11 @@ def _a_file(tmp_path):
     return path
 
 
+def _flat(*extra):
+    """The argv of a flat_balance run into ``d / "o"`` with ``extra`` arguments."""
+    return lambda d: ["run", "flat_balance", "--out", d / "o", *extra]
+
+
 BAD_ARGUMENTS = [
     ("unknown_experiment", lambda d: ["run", "experiment_IV", "--out", d / "o"],
      ["unknown experiment 'experiment_IV'", "experiment_II"]),
@@ -160,32 +165,24 @@ BAD_ARGUMENTS = [
     ("scenario_out_cannot_be_written",
      lambda d: ["scenario", "flat_balance", "--out", _a_file(d) / "sub.yaml"],
      ["argument --out", "cannot write"]),
-    ("set_without_value", lambda d: ["run", "flat_balance", "--out", d / "o", "--set",
-                                     "board.friction"],
+    ("set_without_value", _flat("--set", "board.friction"),
      ["argument --set", "expected PATH=VALUE, got 'board.friction'"]),
-    ("set_unknown_field", lambda d: ["run", "flat_balance", "--out", d / "o", "--set",
-                                     "board.grip=1"],
+    ("set_unknown_field", _flat("--set", "board.grip=1"),
      ["argument --set", "unknown field 'grip' of BoardScenario", "friction"]),
-    ("set_out_of_range", lambda d: ["run", "flat_balance", "--out", d / "o", "--set",
-                                    "board.friction=2"],
+    ("set_out_of_range", _flat("--set", "board.friction=2"),
      ["board.friction must be in (0, 1.5] (got 2.0)"]),
-    ("set_nan_for_an_integer", lambda d: ["run", "flat_balance", "--out", d / "o", "--set",
-                                          "seed=nan"],
+    ("set_nan_for_an_integer", _flat("--set", "seed=nan"),
      ["argument --set", "setting 'seed': must be a finite number (got nan)"]),
-    ("set_text_for_a_number", lambda d: ["run", "flat_balance", "--out", d / "o", "--set",
-                                         "board.friction=slippery"],
+    ("set_text_for_a_number", _flat("--set", "board.friction=slippery"),
      ["argument --set", "board.friction", "got the string 'slippery'"]),
-    ("replace_without_module", lambda d: ["run", "flat_balance", "--out", d / "o", "--replace",
-                                          "estimator=Feet"],
+    ("replace_without_module", _flat("--replace", "estimator=Feet"),
      ["argument --replace", "expected BLOCK=MODULE:NAME"]),
-    ("replace_unknown_block", lambda d: ["run", "flat_balance", "--out", d / "o", "--replace",
-                                         "planner=math:sqrt"],
+    ("replace_unknown_block", _flat("--replace", "planner=math:sqrt"),
      ["argument --replace", "'planner' is not a replaceable controller block", "estimator"]),
     ("replace_missing_file", lambda d: ["run", "flat_balance", "--out", d / "o", "--replace",
                                         f"estimator={d / 'nope.py'}:Feet"],
      ["argument --replace", "cannot import", "nope.py"]),
-    ("replace_missing_name", lambda d: ["run", "flat_balance", "--out", d / "o", "--replace",
-                                        "estimator=math:NoSuchEstimator"],
+    ("replace_missing_name", _flat("--replace", "estimator=math:NoSuchEstimator"),
      ["argument --replace", "'math' has no callable 'NoSuchEstimator'"]),
     ("out_empty", lambda d: ["run", "flat_balance", "--out", ""],
      ["argument --out", "expected a folder path, got ''"]),
