@@ -213,16 +213,12 @@ def _apply_overrides(scenario, args):
     from slopebal_drake.scenario import ScenarioError, validate
 
     if getattr(args, "settings", None):  # reproduce has no --set
-        from slopebal_drake.sweep import DERIVED, set_scenario_value
+        from slopebal_drake.sweep import apply_settings
 
-        # Derived parameters last, as a study applies them: impact_speed_m_s sets the release
-        # angle for the pendulum's final length, K_s_error_* scale the final variant's K_s.
-        plain = [(p, v) for p, v in args.settings if p not in DERIVED]
-        for path, value in plain + [(p, v) for p, v in args.settings if p in DERIVED]:
-            try:
-                set_scenario_value(scenario, path, value)
-            except ScenarioError as e:
-                raise UsageError(f"argument --set: {e}") from None
+        try:  # as a study's set: applies them (derived parameters last)
+            apply_settings(scenario, args.settings)
+        except ScenarioError as e:
+            raise UsageError(f"argument --set: {e}") from None
     if args.duration is not None:
         scenario.duration_s = args.duration
     if args.contact is not None:

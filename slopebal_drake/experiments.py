@@ -31,7 +31,7 @@ from slopebal_drake import faults
 from slopebal_drake import metrics as mt
 from slopebal_drake.diagram import build_diagram
 from slopebal_drake.run import RunResult, simulate
-from slopebal_drake.scenario import Scenario, validate
+from slopebal_drake.scenario import BoardScenario, Scenario, validate
 
 # The board motion ramps in over [start, start + ramp_in]; metrics use what follows.
 EXPERIMENT_KINDS = ("impact", "slope", "surfboard", "stand")
@@ -213,9 +213,11 @@ def comparison_rows(data: dict) -> list[tuple[str, str, str]]:
     if any(v != 1.0 for v in scale.values()):  # a what-if robot: say so before its numbers
         factors = ", ".join(f"{g} x{v:g}" for g, v in scale.items())
         rows.append(("robot springs (data sheet x)", factors, "COMAN's (x1)"))
-    friction = data["scenario"].get("board", {}).get("friction", 1.0)
-    if friction != 1.0:  # a board other than the data sheet's: say so before its numbers
-        rows.append(("sole-board friction", f"{friction:g}", "1.0 (data sheet's Gazebo value)"))
+    default = BoardScenario().friction  # the data sheet's
+    friction = data["scenario"].get("board", {}).get("friction", default)
+    if friction != default:  # a board other than the data sheet's: say so before its numbers
+        rows.append(("sole-board friction", f"{friction:g}",
+                     f"{default} (data sheet's Gazebo value)"))
     if data.get("replaced_blocks"):  # a user's block in the loop: not the paper's controller
         blocks = ", ".join(f"{b} = {cls}" for b, cls in data["replaced_blocks"].items())
         rows.append(("replaced controller blocks", blocks, "the paper's"))

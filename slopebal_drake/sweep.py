@@ -630,14 +630,22 @@ def _load_base(base: str) -> Scenario:
     return load_scenario(base)
 
 
+def apply_settings(s: Scenario, settings) -> None:
+    """Set each ``(path, value)`` of ``settings`` with :func:`set_scenario_value` (in place):
+    the fields in order, then the derived parameters (:data:`DERIVED`), whatever their place,
+    so that ``impact_speed_m_s`` sets the release angle for the pendulum's final length and
+    ``K_s_error_*`` scale the final variant's ``K_s``.  Raises :class:`ScenarioError`."""
+    settings = list(settings)
+    for path, value in ([(p, v) for p, v in settings if p not in DERIVED]
+                        + [(p, v) for p, v in settings if p in DERIVED]):
+        set_scenario_value(s, path, value)
+
+
 def scenario_for_run(run: RunSpec) -> Scenario:
-    """The validated scenario of one run: the base, its settings (derived ones last), the
+    """The validated scenario of one run: the base, its settings (:func:`apply_settings`), the
     mode, the duration and the seed."""
     s = _base_scenario(run.base)
-    plain = [(p, v) for p, v in run.settings if p not in DERIVED]
-    derived = [(p, v) for p, v in run.settings if p in DERIVED]
-    for path, value in plain + derived:
-        set_scenario_value(s, path, value)
+    apply_settings(s, run.settings)
     s.compare_estimator_modes = []
     s.controller.estimator_mode = run.mode
     if run.duration_s is not None:

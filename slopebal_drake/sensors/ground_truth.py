@@ -46,6 +46,12 @@ SUMMARY_FIELDS: tuple[str, ...] = (
 SUMMARY_INDEX = {name: i for i, name in enumerate(SUMMARY_FIELDS)}
 
 
+def _soles_in_board(X_BoardW, feet) -> np.ndarray:
+    """The sole points under the foot frames (``model.P_FOOT_SOLE``) of the poses ``feet``
+    (``X_WFoot``, left then right), in the board frame, concatenated (6) [m]."""
+    return np.concatenate([X_BoardW.multiply(X_WF.multiply(m.P_FOOT_SOLE)) for X_WF in feet])
+
+
 def _cross(a, b) -> np.ndarray:
     """3-vector cross product (numpy's np.cross costs ~50 us per call)."""
     return np.array(
@@ -222,15 +228,9 @@ class GroundTruth(LeafSystem):
 
     def _feet_in_board(self, context) -> np.ndarray:
         self._sync(context)
-        X_WBoard = self._plant.EvalBodyPoseInWorld(self._ctx, self._board_body)
-        out = []
-        for b in self._feet:
-            out.append(
-                X_WBoard.InvertAndCompose(
-                    self._plant.EvalBodyPoseInWorld(self._ctx, b)
-                ).multiply(m.P_FOOT_SOLE)
-            )
-        return np.concatenate(out)
+        plant, ctx = self._plant, self._ctx
+        return _soles_in_board(plant.EvalBodyPoseInWorld(ctx, self._board_body).inverse(),
+                               [plant.EvalBodyPoseInWorld(ctx, b) for b in self._feet])
 
     def contact_wrench_W(self, context):
         """Total contact force on the feet and its moment about ``W``'s origin, in ``W``.
@@ -307,8 +307,7 @@ class GroundTruth(LeafSystem):
                 [f_B[2]],
                 X_WP.translation(),
                 [math.acos(min(1.0, max(-1.0, z_P)))],
-                X_BoardW.multiply(X_WL.multiply(m.P_FOOT_SOLE)),
-                X_BoardW.multiply(X_WR.multiply(m.P_FOOT_SOLE)),
+                _soles_in_board(X_BoardW, (X_WL, X_WR)),
             ]
         )
         output.SetFromVector(out)
