@@ -630,15 +630,30 @@ def _load_base(base: str) -> Scenario:
     return load_scenario(base)
 
 
+#: Derived parameters that set a field of an optional body (``impact``, ``bottle``).
+_DERIVED_BLOCK = {"impact_speed_m_s": "impact"}
+
+
 def apply_settings(s: Scenario, settings) -> None:
     """Set each ``(path, value)`` of ``settings`` with :func:`set_scenario_value` (in place):
     the fields in order, then the derived parameters (:data:`DERIVED`), whatever their place,
     so that ``impact_speed_m_s`` sets the release angle for the pendulum's final length and
-    ``K_s_error_*`` scale the final variant's ``K_s``.  Raises :class:`ScenarioError`."""
+    ``K_s_error_*`` scale the final variant's ``K_s``.
+
+    A setting of the pendulum or the bottle (``impact.*``, ``bottle.*``, ``impact_speed_m_s``)
+    is refused when that body ends up disabled (its ``enabled`` false): the run would ignore
+    it.  Raises :class:`ScenarioError`."""
     settings = list(settings)
     for path, value in ([(p, v) for p, v in settings if p not in DERIVED]
                         + [(p, v) for p, v in settings if p in DERIVED]):
         set_scenario_value(s, path, value)
+    for path, _ in settings:
+        block = _DERIVED_BLOCK.get(path, path.split(".")[0])
+        if (block in ("impact", "bottle") and path != f"{block}.enabled"
+                and not getattr(s, block).enabled):
+            raise ScenarioError(f"setting {path!r}: this scenario has no {block} "
+                                f"({block}.enabled is false), so the run would ignore it; "
+                                f"set {block}.enabled=1 too")
 
 
 def scenario_for_run(run: RunSpec) -> Scenario:

@@ -175,6 +175,8 @@ BAD_ARGUMENTS = [
      ["argument --set", "setting 'seed': must be a finite number (got nan)"]),
     ("set_text_for_a_number", _flat("--set", "board.friction=slippery"),
      ["argument --set", "board.friction", "got the string 'slippery'"]),
+    ("set_impact_speed_without_a_pendulum", _flat("--set", "impact_speed_m_s=0.5"),
+     ["argument --set", "'impact_speed_m_s'", "no impact (impact.enabled is false)"]),
     ("replace_without_module", _flat("--replace", "estimator=Feet"),
      ["argument --replace", "expected BLOCK=MODULE:NAME"]),
     ("replace_unknown_block", _flat("--replace", "planner=math:sqrt"),

@@ -331,6 +331,25 @@ def test_set_scenario_value_paths_and_derived_parameters():
                                               0.7 * K_S_IDENTIFIED["series_elastic"][1]])
 
 
+def test_apply_settings_refuses_settings_of_a_disabled_body():
+    """Settings of the pendulum or the bottle are refused where that body is disabled (the run
+    would ignore them); enabling it in the same settings, in any order, makes them count."""
+    s = load_scenario("experiment_II")  # no pendulum, no bottle
+    assert not s.impact.enabled and not s.bottle.enabled
+    for path, value in [("impact_speed_m_s", 0.5), ("impact.mass_kg", 3.0),
+                        ("bottle.mass_kg", 0.3)]:
+        with pytest.raises(ScenarioError, match=rf"'{re.escape(path)}': this scenario has no"):
+            sweep.apply_settings(load_scenario("experiment_II"), [(path, value)])
+    sweep.apply_settings(s, [("impact_speed_m_s", 0.5), ("impact.length_m", 1.0),
+                             ("impact.enabled", 1), ("bottle.mass_kg", 0.3),
+                             ("bottle.enabled", 1)])
+    assert s.impact.enabled and s.impact.length_m == 1.0 and s.bottle.mass_kg == 0.3
+    assert _bob_speed(s) == pytest.approx(0.5, rel=1e-12)  # for the final 1 m rod
+    with pytest.raises(ScenarioError, match="'impact.mass_kg': this scenario has no impact"):
+        sweep.apply_settings(load_scenario("experiment_I"),
+                             [("impact.mass_kg", 3.0), ("impact.enabled", 0)])
+
+
 def test_set_scenario_value_takes_strings_for_text_fields_only():
     s = load_scenario("experiment_I")
     sweep.set_scenario_value(s, "contact", "hydroelastic")
