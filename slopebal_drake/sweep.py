@@ -640,13 +640,19 @@ def apply_settings(s: Scenario, settings) -> None:
     so that ``impact_speed_m_s`` sets the release angle for the pendulum's final length and
     ``K_s_error_*`` scale the final variant's ``K_s``.
 
-    A setting of the pendulum or the bottle (``impact.*``, ``bottle.*``, ``impact_speed_m_s``)
-    is refused when that body ends up disabled (its ``enabled`` false): the run would ignore
-    it.  Raises :class:`ScenarioError`."""
+    Settings the run would ignore are refused: one of the pendulum or the bottle
+    (``impact.*``, ``bottle.*``, ``impact_speed_m_s``) when that body ends up disabled (its
+    ``enabled`` false), and ``controller.estimator_mode`` when ``compare_estimator_modes``
+    lists the modes to run.  Raises :class:`ScenarioError`."""
     settings = list(settings)
     for path, value in ([(p, v) for p, v in settings if p not in DERIVED]
                         + [(p, v) for p, v in settings if p in DERIVED]):
         set_scenario_value(s, path, value)
+    if s.compare_estimator_modes and any(p == "controller.estimator_mode" for p, _ in settings):
+        raise ScenarioError(
+            "setting 'controller.estimator_mode': this scenario runs each mode of "
+            f"compare_estimator_modes ({', '.join(s.compare_estimator_modes)}), so the run would "
+            "ignore it; set compare_estimator_modes[0] (and [1], ...) instead")
     for path, _ in settings:
         block = _DERIVED_BLOCK.get(path, path.split(".")[0])
         if (block in ("impact", "bottle") and path != f"{block}.enabled"
@@ -660,6 +666,10 @@ def scenario_for_run(run: RunSpec) -> Scenario:
     """The validated scenario of one run: the base, its settings (:func:`apply_settings`), the
     mode, the duration and the seed."""
     s = _base_scenario(run.base)
+    for path, _ in run.settings:  # each run's mode is one of estimator_modes, set below
+        if path == "controller.estimator_mode" or path.split("[")[0] == "compare_estimator_modes":
+            raise ScenarioError(f"setting {path!r}: a study runs each mode of its "
+                                "estimator_modes instead; list the modes there")
     apply_settings(s, run.settings)
     s.compare_estimator_modes = []
     s.controller.estimator_mode = run.mode

@@ -350,6 +350,32 @@ def test_apply_settings_refuses_settings_of_a_disabled_body():
                              [("impact.mass_kg", 3.0), ("impact.enabled", 0)])
 
 
+def test_estimator_mode_settings_the_run_would_ignore_are_refused():
+    """Experiment I runs each mode of compare_estimator_modes, so a --set of
+    controller.estimator_mode would not reach the run; a study runs its estimator_modes, so
+    neither setting would."""
+    with pytest.raises(ScenarioError, match="compare_estimator_modes \\(logic, always_update\\)"):
+        sweep.apply_settings(load_scenario("experiment_I"), [("controller.estimator_mode", "none")])
+    s = load_scenario("experiment_II")  # one mode: the setting is the run's
+    sweep.apply_settings(s, [("controller.estimator_mode", "none")])
+    assert s.controller.estimator_mode == "none"
+    s = load_scenario("experiment_I")
+    sweep.apply_settings(s, [("compare_estimator_modes[0]", "none")])
+    assert s.compare_estimator_modes == ["none", "always_update"]
+    for path in ("controller.estimator_mode", "compare_estimator_modes[0]"):
+        text = f"""
+name: modes
+base: experiment_II
+set: {{"{path}": none}}
+estimator_modes: [logic]
+grid:
+  - {{name: g, axes: [{{name: kd, paths: ["controller.K_d[1]"], values: [300.0]}}]}}
+"""
+        with pytest.raises(sweep.StudyError, match=re.escape(f"setting {path!r}: a study runs "
+                                                             "each mode of its estimator_modes")):
+            sweep.study_from_yaml_text(text)
+
+
 def test_set_scenario_value_takes_strings_for_text_fields_only():
     s = load_scenario("experiment_I")
     sweep.set_scenario_value(s, "contact", "hydroelastic")
