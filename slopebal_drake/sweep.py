@@ -630,8 +630,8 @@ def _load_base(base: str) -> Scenario:
     return load_scenario(base)
 
 
-#: Derived parameters that set a field of an optional body (``impact``, ``bottle``).
-_DERIVED_BLOCK = {"impact_speed_m_s": "impact"}
+#: The optional body (a scenario field with an ``enabled`` flag) a derived parameter sets.
+_DERIVED_BODY = {"impact_speed_m_s": "impact"}
 
 
 def apply_settings(s: Scenario, settings) -> None:
@@ -654,12 +654,12 @@ def apply_settings(s: Scenario, settings) -> None:
             f"compare_estimator_modes ({', '.join(s.compare_estimator_modes)}), so the run would "
             "ignore it; set compare_estimator_modes[0] (and [1], ...) instead")
     for path, _ in settings:
-        block = _DERIVED_BLOCK.get(path, path.split(".")[0])
-        if (block in ("impact", "bottle") and path != f"{block}.enabled"
-                and not getattr(s, block).enabled):
-            raise ScenarioError(f"setting {path!r}: this scenario has no {block} "
-                                f"({block}.enabled is false), so the run would ignore it; "
-                                f"set {block}.enabled=1 too")
+        name = _DERIVED_BODY.get(path, path.split(".")[0])
+        body = getattr(s, name, None)  # an optional body is one with an enabled flag
+        if hasattr(body, "enabled") and path != f"{name}.enabled" and not body.enabled:
+            raise ScenarioError(f"setting {path!r}: this scenario has no {name} "
+                                f"({name}.enabled is false), so the run would ignore it; "
+                                f"set {name}.enabled=1 too")
 
 
 def scenario_for_run(run: RunSpec) -> Scenario:
