@@ -69,6 +69,10 @@ from slopebal_drake.systems.foot_force_torque_resultant import (
 from slopebal_drake.systems.imu_pi_estimator import ImuPiEstimator, ImuPiParams
 from slopebal_drake.systems.inclination_filter import FilterParams, InclinationFilter
 from slopebal_drake.systems.logic_terrain_estimator import EstimatorParams, LogicTerrainEstimator
+from slopebal_drake.systems.spring_sag_compensator import (
+    SagCompensatorParams,
+    SpringSagCompensator,
+)
 
 
 @dataclass(frozen=True)
@@ -85,6 +89,9 @@ class ControllerParams:
         ik: :class:`ComIkParams` of block ``ik``.
         baseline: :class:`ImuPiParams` or :class:`CopIntegralParams` to replace the logic
             estimator's ``alpha_est`` by a baseline (None: the paper's logic estimator).
+        sag: :class:`SagCompensatorParams` to add block ``sag`` (not the paper's: the springs'
+            low-passed deflection taken off the motor targets, reading the sensor input
+            ``deflection``); None (default): no such block, the IK's output is the command.
     """
 
     resultant: FootForceTorqueParams = field(default_factory=FootForceTorqueParams)
@@ -95,6 +102,8 @@ class ControllerParams:
     ik: ComIkParams = field(default_factory=ComIkParams)
     # A baseline estimator in place of the logic estimator's alpha_est (None: the logic one).
     baseline: ImuPiParams | CopIntegralParams | None = None
+    # Spring-sag compensation after the IK (not in the paper; None: off, as the paper).
+    sag: SagCompensatorParams | None = None
 
 
 #: Estimator modes that are baselines (a block replacing the logic estimator's output), mapped
@@ -124,12 +133,17 @@ class Controller:
     ik: ComInverseKinematics
     params: ControllerParams
     foot_estimator: LogicTerrainEstimator | None = None  # beside a baseline or a replacement
+    sag: SpringSagCompensator | None = None  # with params.sag
 
 
 #: The controller's exported sensor inputs, in port order: the F/T wrenches (6 each,
 #: ``[torque [N m]; force [N]]`` in the sensor frames), the IMU quaternion wxyz (4, pelvis in W)
 #: and the link-side joint angles (23, ``JOINT_NAMES`` order) [rad].
 SENSOR_INPUTS = ("wrench_left", "wrench_right", "imu_orientation", "q")
+
+#: The sensor input the controller exports only with ``params.sag`` (spring-sag compensation):
+#: the springs' deflection ``q_link - q_motor`` (23, ``JOINT_NAMES`` order) [rad].
+DEFLECTION_INPUT = "deflection"
 
 
 class ReplacementError(ValueError):
@@ -274,9 +288,18 @@ def build_controller(params: ControllerParams, actuated_joint_names: list[str],
         for port in ports[1:]:
             builder.ConnectInput(index, port)
 
-    builder.ExportOutput(ik.GetOutputPort("desired_state"), "desired_state")
+    sag = None
+    if params.sag is None:
+        builder.ExportOutput(ik.GetOutputPort("desired_state"), "desired_state")
+    else:
+        sag = builder.AddNamedSystem("sag", SpringSagCompensator(actuated_joint_names,
+                                                                 params.sag))
+        builder.Connect(ik.GetOutputPort("desired_state"), sag.GetInputPort("desired_state_link"))
+        builder.ExportInput(sag.GetInputPort("deflection"), DEFLECTION_INPUT)
+        builder.ExportOutput(sag.GetOutputPort("desired_state"), "desired_state")
+        systems["sag"] = sag
     for name in ("resultant", "estimator", "filter", "compensator", "admittance", "ik",
-                 "foot_estimator"):
+                 "foot_estimator", "sag"):
         system = systems.get(name)
         for k in range(system.num_output_ports() if system is not None else 0):
             port = system.get_output_port(k)
@@ -284,7 +307,7 @@ def build_controller(params: ControllerParams, actuated_joint_names: list[str],
     diagram = builder.Build()
     diagram.set_name("controller")
     return Controller(diagram, resultant, estimator, lowpass, compensator, admittance, ik, params,
-                      foot_estimator)
+                      foot_estimator, sag)
 
 
 def _first_line(e: Exception) -> str:

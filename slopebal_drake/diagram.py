@@ -66,6 +66,7 @@ from slopebal_drake.systems.discrete_admittance import AdmittanceParams
 from slopebal_drake.systems.foot_force_torque_resultant import FootForceTorqueParams
 from slopebal_drake.systems.inclination_filter import FilterParams
 from slopebal_drake.systems.logic_terrain_estimator import EstimatorParams
+from slopebal_drake.systems.spring_sag_compensator import SagCompensatorParams
 
 TORSO_BODY = "torso"
 # The tray on the waist, in the pelvis frame: in front of the torso, 0.11 m above the pelvis
@@ -229,10 +230,13 @@ def controller_params_from_scenario(s: Scenario, nominal_com_B: np.ndarray,
         y_cop_minus=ym, y_cop_plus=yp, T=c.period_s,
     )
     lowpass = FilterParams(cutoff_hz=c.filter_cutoff_hz, T=c.period_s)
+    sc = c.sag_compensation
+    sag = (SagCompensatorParams(time_constant_s=sc.time_constant_s, gain=sc.gain, T=c.period_s)
+           if sc.enabled else None)
     return ControllerParams(resultant=FootForceTorqueParams(T=c.period_s), estimator=estimator,
                             filter=lowpass, compensator=CompensatorParams(T=c.period_s),
                             admittance=admittance, ik=ComIkParams(T=c.period_s),
-                            baseline=baseline)
+                            baseline=baseline, sag=sag)
 
 
 class EvaluationMonitor(LeafSystem):
@@ -588,6 +592,10 @@ def _with_latency(builder, sensors: Sensors, scenario: Scenario):
     sources = {"wrench_left": (sensors.ft, "wrench_left"),
                "wrench_right": (sensors.ft, "wrench_right"),
                "imu_orientation": (sensors.imu, "orientation"), "q": (sensors.encoders, "q")}
+    encoder_ports = {"q": "q"}
+    if scenario.controller.sag_compensation.enabled:  # the springs' deflection is late too
+        sources["deflection"] = (sensors.encoders, "deflection")
+        encoder_ports["deflection"] = "deflection"
     sizes = {name: system.GetOutputPort(port).size()
              for name, (system, port) in sources.items()}
     delay = builder.AddNamedSystem(
@@ -597,7 +605,7 @@ def _with_latency(builder, sensors: Sensors, scenario: Scenario):
     return SimpleNamespace(
         ft=_DelayedPorts(delay, {"wrench_left": "wrench_left", "wrench_right": "wrench_right"}),
         imu=_DelayedPorts(delay, {"orientation": "imu_orientation"}),
-        encoders=_DelayedPorts(delay, {"q": "q"}),
+        encoders=_DelayedPorts(delay, encoder_ports),
         ground_truth=sensors.ground_truth,
     )
 

@@ -18,6 +18,7 @@ import dataclasses
 
 import numpy as np
 
+from slopebal_drake.controller import DEFLECTION_INPUT
 from slopebal_drake.scenario import Scenario
 from slopebal_drake.sensors.faults import SIGNALS, FaultInjection, SensorFaultInjector
 
@@ -62,6 +63,9 @@ def connect_sensors(builder, sensors, controller_diagram,
         sources = {name: injector.GetOutputPort(name) for name in SIGNALS}
     for name in SIGNALS:
         builder.Connect(sources[name], controller_diagram.GetInputPort(name))
+    if controller_diagram.HasInputPort(DEFLECTION_INPUT):  # spring-sag compensation (no faults)
+        builder.Connect(sensors.encoders.GetOutputPort("deflection"),
+                        controller_diagram.GetInputPort(DEFLECTION_INPUT))
     return injector
 
 

@@ -156,6 +156,17 @@ class FaultScenario:
 
 
 @dataclass
+class SagCompensationScenario:
+    """Spring-sag compensation (not in the paper; off by default): the series-elastic
+    joints' measured deflection, low-passed, taken off the motor targets
+    (:class:`~slopebal_drake.systems.spring_sag_compensator.SpringSagCompensator`)."""
+
+    enabled: bool = False
+    time_constant_s: float = 1.0  # low-pass time constant [s], > 0
+    gain: float = 1.0  # fraction of the filtered deflection compensated, in [0, 1]
+
+
+@dataclass
 class ControllerScenario:
     """The controller's parameters (defaults are the paper's, Section III)."""
 
@@ -174,6 +185,8 @@ class ControllerScenario:
     # Model error: the controller's mass m (eq. 14) is (1 + mass_error) times the simulated
     # robot's mass (the robot itself is unchanged).
     mass_error: float = 0.0
+    # Spring-sag compensation after the IK (a what-if beyond the paper; off by default).
+    sag_compensation: SagCompensationScenario = field(default_factory=SagCompensationScenario)
 
 
 @dataclass
@@ -592,6 +605,15 @@ def validate(s: Scenario) -> None:
                     f"the {s.robot_variant} robot (got {c.K_d[i]:g}): the paper's design "
                     "condition K_d < K_s"
                 )
+    sc = c.sag_compensation
+    _positive("controller.sag_compensation.time_constant_s", sc.time_constant_s)
+    if not 0.0 <= sc.gain <= 1.0:
+        raise ScenarioError(f"controller.sag_compensation.gain must be in [0, 1] (got "
+                            f"{sc.gain})")
+    if sc.enabled and s.robot_variant != "series_elastic":
+        raise ScenarioError(
+            f"controller.sag_compensation.enabled must be false for robot_variant "
+            f"{s.robot_variant!r}, which has no springs to sag")
     nyquist = 0.5 / c.period_s
     if not 0 < c.filter_cutoff_hz < nyquist:
         raise ScenarioError(

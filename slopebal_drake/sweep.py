@@ -640,10 +640,11 @@ def apply_settings(s: Scenario, settings) -> None:
     so that ``impact_speed_m_s`` sets the release angle for the pendulum's final length and
     ``K_s_error_*`` scale the final variant's ``K_s``.
 
-    Settings the run would ignore are refused: one of the pendulum or the bottle
-    (``impact.*``, ``bottle.*``, ``impact_speed_m_s``) when that body ends up disabled (its
-    ``enabled`` false), and ``controller.estimator_mode`` when ``compare_estimator_modes``
-    lists the modes to run.  Raises :class:`ScenarioError`."""
+    Settings the run would ignore are refused: one of a section with an ``enabled`` flag
+    (the pendulum and the bottle: ``impact.*``, ``bottle.*``, ``impact_speed_m_s``; the
+    controller's ``controller.sag_compensation.*``) when that section ends up disabled, and
+    ``controller.estimator_mode`` when ``compare_estimator_modes`` lists the modes to run.
+    Raises :class:`ScenarioError`."""
     settings = list(settings)
     for path, value in ([(p, v) for p, v in settings if p not in DERIVED]
                         + [(p, v) for p, v in settings if p in DERIVED]):
@@ -654,12 +655,16 @@ def apply_settings(s: Scenario, settings) -> None:
             f"compare_estimator_modes ({', '.join(s.compare_estimator_modes)}), so the run would "
             "ignore it; set compare_estimator_modes[0] (and [1], ...) instead")
     for path, _ in settings:
-        name = _DERIVED_BODY.get(path, path.split(".")[0])
-        body = getattr(s, name, None)  # an optional body is one with an enabled flag
-        if hasattr(body, "enabled") and path != f"{name}.enabled" and not body.enabled:
-            raise ScenarioError(f"setting {path!r}: this scenario has no {name} "
-                                f"({name}.enabled is false), so the run would ignore it; "
-                                f"set {name}.enabled=1 too")
+        parts = _DERIVED_BODY.get(path, path).split(".")
+        obj = s
+        for depth in range(1, len(parts) + 1):
+            # an optional part (a body, a controller option) is a section with an enabled flag
+            obj = getattr(obj, parts[depth - 1], None)
+            name = ".".join(parts[:depth])
+            if hasattr(obj, "enabled") and path != f"{name}.enabled" and not obj.enabled:
+                raise ScenarioError(f"setting {path!r}: this scenario has no {name} "
+                                    f"({name}.enabled is false), so the run would ignore it; "
+                                    f"set {name}.enabled=1 too")
 
 
 def scenario_for_run(run: RunSpec) -> Scenario:

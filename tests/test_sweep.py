@@ -350,6 +350,20 @@ def test_apply_settings_refuses_settings_of_a_disabled_body():
                              [("impact.mass_kg", 3.0), ("impact.enabled", 0)])
 
 
+def test_apply_settings_refuses_settings_of_a_disabled_controller_option():
+    """The same for a section deeper down: controller.sag_compensation has an enabled flag,
+    off by default, and its time constant would be ignored while it is off."""
+    path = "controller.sag_compensation.time_constant_s"
+    with pytest.raises(ScenarioError, match=re.escape(
+            f"'{path}': this scenario has no controller.sag_compensation "
+            "(controller.sag_compensation.enabled is false)")):
+        sweep.apply_settings(load_scenario("experiment_I"), [(path, 0.5)])
+    s = load_scenario("experiment_I")
+    sweep.apply_settings(s, [(path, 0.5), ("controller.sag_compensation.enabled", 1)])
+    assert s.controller.sag_compensation.enabled
+    assert s.controller.sag_compensation.time_constant_s == 0.5
+
+
 def test_estimator_mode_settings_the_run_would_ignore_are_refused():
     """Experiment I runs each mode of compare_estimator_modes, so a --set of
     controller.estimator_mode would not reach the run; a study runs its estimator_modes, so

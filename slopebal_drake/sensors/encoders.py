@@ -22,10 +22,15 @@ class Encoders(LeafSystem):
         output_ports:
         - q
         - v
+        - deflection
 
     Input ``robot_state``: the plant's state port of the robot instance.
 
-    Outputs ``q`` (23) [rad] and ``v`` (23) [rad/s], link-side, ``JOINT_NAMES`` order.
+    Outputs ``q`` (23) [rad] and ``v`` (23) [rad/s], link-side, ``JOINT_NAMES`` order, and
+    ``deflection`` (23) [rad]: each spring's deflection ``q_link - q_motor`` (COMAN's motor- and
+    link-side position sensors, ``coman_datasheet.md``), 0 at a rigid joint.  The noise options
+    apply to ``q`` and ``v``; ``deflection`` is noise-free (only the opt-in
+    :class:`~slopebal_drake.systems.spring_sag_compensator.SpringSagCompensator` reads it).
 
     Args:
         plant: finalized MultibodyPlant.
@@ -58,6 +63,8 @@ class Encoders(LeafSystem):
                                      prerequisites_of_calc=pos)
         self.DeclareVectorOutputPort("v", BasicVector(m.NUM_JOINTS), self._v,
                                      prerequisites_of_calc=vel)
+        self.DeclareVectorOutputPort("deflection", BasicVector(m.NUM_JOINTS), self._deflection,
+                                     prerequisites_of_calc={self._x.ticket()})
 
     def get_robot_state_input_port(self):
         """Connect to ``plant.get_state_output_port(robot)``."""
@@ -69,6 +76,9 @@ class Encoders(LeafSystem):
         if not self._n_q.off:
             q = q + self._n_q.sample(context.get_time())
         output.SetFromVector(q)
+
+    def _deflection(self, context, output):
+        output.SetFromVector(self._map.spring_deflections(self._x.Eval(context)[: self._nq]))
 
     def _v(self, context, output):
         x = self._x.Eval(context)
