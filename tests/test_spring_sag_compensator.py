@@ -164,3 +164,44 @@ def test_compensation_brings_the_resting_com_to_the_commanded_one(stands):
     gap0, gap1 = com0_d - com0, com1_d - com1
     assert gap0 > 0.005, gap0  # [m], the sagged robot rests behind its reference
     assert abs(gap1) < abs(gap0) / 3, (gap0, gap1)
+
+
+@pytest.fixture(scope="module")
+def strikes_at_0_80():
+    """Experiment I at 0.80 m/s, the logic variant, without and with the compensation (its
+    default 1 s time constant), until 3.5 s after the strike."""
+    from slopebal_drake.diagram import build_diagram
+    from slopebal_drake.experiments import impact_time
+    from slopebal_drake.run import simulate
+    from slopebal_drake.scenario import load_scenario
+    from slopebal_drake.sweep import apply_settings
+
+    runs = {}
+    for enabled in (False, True):
+        s = load_scenario("experiment_I")
+        apply_settings(s, [("impact_speed_m_s", 0.80),
+                           ("controller.sag_compensation.enabled", int(enabled))])
+        s.duration_s = impact_time(s) + 3.5
+        runs[enabled] = (s, simulate(build_diagram(s, estimator_mode="logic"), s.duration_s,
+                                     progress=False))
+    return runs
+
+
+def test_taking_the_sag_out_lets_the_logic_variant_survive_a_strike_it_falls_to_without(
+        strikes_at_0_80):
+    """The rest-margin explanation of Experiment I's limit (docs/experiment_I.md): the limit is
+    about 15 1/s times the distance from the resting COM to the heel edge, and the sag puts
+    that COM 1.3 cm behind the ankles (limit 0.703 m/s, falls at 0.721).  With the sag taken
+    out the COM rests about 0.2 cm behind them, which at the same rate gives about 0.87 m/s:
+    at 0.80 m/s the uncompensated robot falls and the compensated one recovers within the
+    paper's 3 s with its estimate held near flat."""
+    from slopebal_drake import metrics as mt
+    from slopebal_drake.experiments import impact_time
+
+    _, plain = strikes_at_0_80[False]
+    s, compensated = strikes_at_0_80[True]
+    assert plain.fell
+    assert not compensated.fell
+    m_ = mt.impact_metrics(compensated.logs, impact_time(s), compensated.fell)
+    assert m_["recovery_time_s"] is not None and m_["recovery_time_s"] <= 3.0
+    assert np.max(np.abs(compensated.logs["alpha_est"])) < math.radians(0.5)

@@ -6,10 +6,11 @@
 # low-passed measured deflection puts the static link angles where the IK asks, so the COM
 # should rest where the controller commands it (0.4 cm behind the ankles: 5.6 cm, about
 # 0.85 m/s at the same rate).  impact_threshold's bisection (0.2-2.5 m/s, to 0.02 m/s) at three
-# low-pass time constants and at half the gain, point contact.
-# Size: 4 bisections x 2 modes x (2 bracket runs + at most 7 midpoints), 6 simulated s each.
+# low-pass time constants and at half the gain, point contact, and at 1 s on the hydroelastic
+# pads (limits without it: 0.523 logic, 0.453 always_update).
+# Size: 5 bisections x 2 modes x (2 bracket runs + at most 7 midpoints), 6 simulated s each.
 name: impact_sag
-description: "Largest impact speed survived with spring-sag compensation (point contact)"
+description: "Largest impact speed survived with spring-sag compensation"
 base: experiment_I
 duration_s: 6.0
 estimator_modes: [logic, always_update]
@@ -43,3 +44,10 @@ bisection:
     tolerance: 0.02
     max_iterations: 7
     set: {controller.sag_compensation.time_constant_s: 1.0, controller.sag_compensation.gain: 0.5}
+  - name: pads_tau_1
+    parameter: impact_speed_m_s
+    low: 0.2
+    high: 2.5
+    tolerance: 0.02
+    max_iterations: 7
+    set: {controller.sag_compensation.time_constant_s: 1.0, contact: hydroelastic}
