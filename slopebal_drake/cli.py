@@ -488,6 +488,12 @@ def _configure_margins(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--skip-full", action="store_true",
                         help="reduced model only (the full robot's linearisation and its "
                              "simulated checks take several minutes)")
+    parser.add_argument("--set", type=scenario_setting, action="append", default=[],
+                        metavar="PATH=VALUE", dest="settings",
+                        help="set a field of the full robot's scenario (flat_balance, the "
+                             "experiments' controller; repeatable, as for run): "
+                             "controller.K_d[1]=300, controller.sag_compensation.enabled=1. "
+                             "The reduced model is the paper's Fig. 3 and takes none")
 
 
 def _configure_scenario(parser: argparse.ArgumentParser) -> None:
@@ -537,6 +543,20 @@ def _main_margins(args: argparse.Namespace, rest: list[str]) -> int:
     )
     from slopebal_drake.experiments import remove_previous_outputs
 
+    settings = tuple(getattr(args, "settings", []))
+    setup = None
+    if settings:
+        if getattr(args, "skip_full", False):
+            raise UsageError("argument --set: it sets the full robot's scenario, which "
+                             "--skip-full skips; drop one of them")
+        from slopebal_drake.analysis.full_robot import FullRobotSetup, analysis_scenario
+        from slopebal_drake.scenario import ScenarioError
+
+        setup = FullRobotSetup(settings=settings)
+        try:  # checked before the reduced model's minutes
+            analysis_scenario(setup)
+        except ScenarioError as e:
+            raise UsageError(f"argument --set: {e}") from None
     out = Path(args.out)
     _check_writable(out)
     # margins.json merges the sections this command writes: an earlier run's must go first.
@@ -545,11 +565,12 @@ def _main_margins(args: argparse.Namespace, rest: list[str]) -> int:
     path = write_margins_json(out, reduced=reduced)
     sections = [("reduced", reduced)]
     if not getattr(args, "skip_full", False):
-        from slopebal_drake.analysis.full_robot import run_full_margins
+        from slopebal_drake.analysis.full_robot import FullRobotSetup, run_full_margins
 
         # The full robot's maps come from one linearisation but each point is an eigenvalue
         # problem of ~150 states: at most 15 x 15.
         full = run_full_margins(out, grid=min(args.grid, 15),
+                                setup=setup if setup is not None else FullRobotSetup(),
                                 progress=lambda msg: print(f"full robot: {msg}", flush=True))
         path = write_margins_json(out, full=full)
         sections.append(("full", full))

@@ -221,6 +221,37 @@ def test_margins_into_a_used_folder_leaves_no_section_or_figure_of_the_earlier_r
     assert {"reduced_sagittal_bode.png", "reduced_lateral_map_delay.png"} <= left, left
 
 
+def test_margins_set_reaches_the_full_robots_setup(tmp_path, monkeypatch, capsys):
+    """``margins --set`` sets the full robot's scenario, in order, and nothing else: the
+    reduced model (the paper's Fig. 3) is computed as without it.  The computations are
+    replaced by recorders here; the linearisation itself is tested in
+    tests/test_full_robot_linearization.py."""
+    from slopebal_drake.analysis import full_robot, margins
+
+    seen = {}
+
+    def reduced(out, **kw):
+        seen["reduced"] = kw
+        return {}
+
+    def full(out, **kw):
+        seen["full"] = kw["setup"]
+        return {}
+
+    monkeypatch.setattr(margins, "run_reduced_margins", reduced)
+    monkeypatch.setattr(full_robot, "run_full_margins", full)
+    argv = ["margins", "--out", str(tmp_path / "m"), "--grid", "3",
+            "--set", "controller.sag_compensation.enabled=1",
+            "--set", "controller.sag_compensation.time_constant_s=0.5"]
+    assert cli.main(argv) == 0
+    assert seen["reduced"] == {"grid": 3}
+    assert seen["full"].settings == (("controller.sag_compensation.enabled", 1.0),
+                                     ("controller.sag_compensation.time_constant_s", 0.5))
+    s = full_robot.analysis_scenario(seen["full"])
+    assert s.name == "flat_balance" and s.controller.sag_compensation.enabled
+    assert s.controller.sag_compensation.time_constant_s == 0.5
+
+
 @pytest.mark.parametrize("name", builtin_scenarios())
 def test_scenario_prints_yaml_that_loads_back_to_the_same_scenario(name, capsys):
     from slopebal_drake.scenario import load_scenario, scenario_from_yaml_text

@@ -656,3 +656,26 @@ def test_a_controller_period_of_two_plant_steps_is_accepted():
     s = load_scenario("flat_balance")
     s.controller.period_s = 2.0 * s.time_step_s
     fr.check_period_is_whole_plant_steps(s)  # no error: the map over 2 steps is autonomous
+
+
+def test_settings_apply_to_a_copy_of_the_setups_controller():
+    """FullRobotSetup.settings are set after the controller override, on a copy: the setup's
+    own ControllerScenario (whose lists a shallow copy would share) is left as it was."""
+    controller = load_scenario("flat_balance").controller
+    setup = fr.FullRobotSetup(controller=controller, settings=[("controller.K_d[1]", 300.0)])
+    assert setup.settings == (("controller.K_d[1]", 300.0),)
+    s = fr.analysis_scenario(setup)
+    assert s.controller.K_d == [225.0, 300.0]
+    assert controller.K_d == [225.0, 400.0]
+
+
+def test_sag_compensation_lengthens_the_settling_to_six_time_constants():
+    """With controller.sag_compensation on, the second settling phase is at least six of its
+    time constants (its low-pass within e^-6 of converged), so the equilibrium is one."""
+    setup = fr.FullRobotSetup(settle_damped_s=0.1, settle_s=0.1, settings=(
+        ("controller.sag_compensation.enabled", 1), ("controller.sag_compensation.time_constant_s",
+                                                     0.1)))
+    eq = fr.settle(fr.build_analysis_loop(setup), setup)
+    assert eq.time == pytest.approx(0.1 + 6 * 0.1)
+    plain = setup.replace(settings=())
+    assert fr.settle(fr.build_analysis_loop(plain), plain).time == pytest.approx(0.2)

@@ -66,6 +66,7 @@ Measured at the experiments' gains (``flat_balance``; numbers in ``margins.json`
 from __future__ import annotations
 
 import contextlib
+import copy
 import dataclasses
 import math
 import time
@@ -129,10 +130,15 @@ class FullRobotSetup:
             controller standing on the level board.
         controller: replaces the scenario's ``controller`` section (e.g. :func:`paper_controller`);
             None: the scenario's.
+        settings: ``(path, value)`` pairs set on the scenario after ``controller``, as
+            ``slopebal run --set`` does (:func:`slopebal_drake.sweep.apply_settings`), e.g.
+            ``(("controller.sag_compensation.enabled", 1),)``; empty: none.
         settle_damped_s: first settling phase [s], with the joints' damping raised to
             ``settle_damping`` (the arms' springs ring for seconds otherwise; damping does not
             move the equilibrium).
-        settle_s: second phase with the model's damping [s].
+        settle_s: second phase with the model's damping [s]; with the scenario's
+            ``controller.sag_compensation`` on, at least :data:`SAG_SETTLE_TIME_CONSTANTS`
+            times its time constant, so that its low-pass has converged.
         settle_damping: joint damping during the first phase [N m s/rad].
         ik_tol: the IK's Newton residual tolerance for the analysis [m, rad].
         ik_max_iterations: its Newton step limit.
@@ -154,6 +160,7 @@ class FullRobotSetup:
 
     scenario: str = "flat_balance"
     controller: ControllerScenario | None = None
+    settings: tuple = ()
     settle_damped_s: float = 1.5
     settle_s: float = 1.0
     settle_damping: float = 30.0
@@ -164,6 +171,7 @@ class FullRobotSetup:
     max_one_step_error: float = 1e-2
 
     def __post_init__(self):
+        object.__setattr__(self, "settings", tuple(tuple(pair) for pair in self.settings))
         if not MIN_FD_STEP <= self.h <= MAX_FD_STEP:  # also rejects nan
             raise ValueError(f"FullRobotSetup.h = {self.h!r} must be in [{MIN_FD_STEP:g}, "
                              f"{MAX_FD_STEP:g}] (see its docstring for why)")
@@ -180,12 +188,23 @@ def paper_controller(scenario: str = "flat_balance") -> ControllerScenario:
     return dataclasses.replace(c, compliant=True, K_d=[225.0, 110.0], B_d=[135.0, 50.0], K_s=None)
 
 
+#: With spring-sag compensation the second settling phase lasts at least this many of its
+#: low-pass time constants (its state within e^-6 = 0.25 % of the converged one).
+SAG_SETTLE_TIME_CONSTANTS = 6.0
+
+
 def analysis_scenario(setup: FullRobotSetup) -> Scenario:
-    """The setup's scenario, with its controller override applied and validated."""
+    """The setup's scenario, with its controller override and settings applied, validated
+    (:class:`~slopebal_drake.scenario.ScenarioError` naming a bad setting)."""
     s = load_scenario(setup.scenario)
     if setup.controller is not None:
         s = dataclasses.replace(s, controller=dataclasses.replace(setup.controller))
-        validate(s)
+    if setup.settings:
+        from slopebal_drake.sweep import apply_settings
+
+        s = copy.deepcopy(s)  # the override above shares its lists with the setup's
+        apply_settings(s, setup.settings)
+    validate(s)
     return s
 
 
@@ -288,7 +307,11 @@ def settle(loop: ClosedLoop, setup: FullRobotSetup) -> Equilibrium:
     simulator.AdvanceTo(setup.settle_damped_s)
     for j, d in zip(joints, damping, strict=True):
         j.SetDamping(pc, d)
-    t_end = setup.settle_damped_s + setup.settle_s
+    settle_s = setup.settle_s
+    sag = loop.scenario.controller.sag_compensation
+    if sag.enabled:
+        settle_s = max(settle_s, SAG_SETTLE_TIME_CONSTANTS * sag.time_constant_s)
+    t_end = setup.settle_damped_s + settle_s
     simulator.AdvanceTo(t_end)
     eq_ctx = ctx.Clone()
     x0 = _pack(ctx)
@@ -2140,6 +2163,8 @@ def run_full_margins(out_dir: str | Path, *, setup: FullRobotSetup = FullRobotSe
         "evaluations": closed.evaluations + opened.evaluations,
         "gain_swap_reconstruction_error": swap.reconstruction_error(),
     }
+    result["setup"] = {"scenario": setup.scenario,
+                       "settings": {path: value for path, value in setup.settings}}
     say("destabilising setting: the paper's printed gains with eq. (12)")
     dest = destabilising_check(lin, setup)
     result["destabilising"] = {"paper_gains": dest}
