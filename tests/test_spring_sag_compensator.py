@@ -205,3 +205,45 @@ def test_taking_the_sag_out_lets_the_logic_variant_survive_a_strike_it_falls_to_
     m_ = mt.impact_metrics(compensated.logs, impact_time(s), compensated.fell)
     assert m_["recovery_time_s"] is not None and m_["recovery_time_s"] <= 3.0
     assert np.max(np.abs(compensated.logs["alpha_est"])) < math.radians(0.5)
+
+
+def test_with_the_compensation_the_controller_still_reads_only_sensors():
+    """The compensated controller has one more input, the springs' deflection, and it comes
+    from the encoders (their port ``deflection``); the other inputs are as without it."""
+    from slopebal_drake.controller import DEFLECTION_INPUT, SENSOR_INPUTS
+    from slopebal_drake.diagram import build_diagram
+    from slopebal_drake.scenario import load_scenario
+
+    s = load_scenario("flat_balance")
+    s.controller.sag_compensation.enabled = True
+    loop = build_diagram(s)
+    ctrl = loop.controller.diagram
+    names = [ctrl.get_input_port(i).get_name() for i in range(ctrl.num_input_ports())]
+    assert sorted(names) == sorted([*SENSOR_INPUTS, DEFLECTION_INPUT])
+    sensors = {loop.sensors.ft, loop.sensors.imu, loop.sensors.encoders}
+    for (system, index), (source, port) in loop.diagram.connection_map().items():
+        if system is ctrl:
+            assert source in sensors, f"controller input {index} fed by {source.get_name()}"
+            if ctrl.get_input_port(index).get_name() == DEFLECTION_INPUT:
+                assert source is loop.sensors.encoders
+                assert source.get_output_port(port).get_name() == "deflection"
+
+
+def test_with_sensing_latency_the_deflection_is_late_too():
+    """sensors.latency_s delays every signal the controller reads, the deflection included:
+    the controller's deflection input is the latency block's output of that name."""
+    from slopebal_drake.controller import DEFLECTION_INPUT
+    from slopebal_drake.diagram import build_diagram
+    from slopebal_drake.scenario import load_scenario
+
+    s = load_scenario("flat_balance")
+    s.controller.sag_compensation.enabled = True
+    s.sensors.latency_s = 3e-3
+    loop = build_diagram(s)
+    ctrl = loop.controller.diagram
+    index = ctrl.GetInputPort(DEFLECTION_INPUT).get_index()
+    source, port = loop.diagram.connection_map()[(ctrl, index)]
+    assert source.get_name() == "sensor_latency"
+    assert source.get_output_port(port).get_name() == "deflection"
+    simulator = Simulator(loop.diagram)
+    simulator.AdvanceTo(0.05)  # it runs
