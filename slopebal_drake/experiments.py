@@ -218,6 +218,11 @@ def comparison_rows(data: dict) -> list[tuple[str, str, str]]:
     if friction != default:  # a board other than the data sheet's: say so before its numbers
         rows.append(("sole-board friction", f"{friction:g}",
                      f"{default} (data sheet's Gazebo value)"))
+    sag = data["scenario"].get("controller", {}).get("sag_compensation", {})
+    if sag.get("enabled"):  # a what-if block in the loop: not the paper's controller
+        rows.append(("spring-sag compensation",
+                     f"on (time constant {sag['time_constant_s']:g} s, gain {sag['gain']:g})",
+                     "none (the paper's)"))
     if data.get("replaced_blocks"):  # a user's block in the loop: not the paper's controller
         blocks = ", ".join(f"{b} = {cls}" for b, cls in data["replaced_blocks"].items())
         rows.append(("replaced controller blocks", blocks, "the paper's"))

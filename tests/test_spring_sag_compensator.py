@@ -247,3 +247,21 @@ def test_with_sensing_latency_the_deflection_is_late_too():
     assert source.get_output_port(port).get_name() == "deflection"
     simulator = Simulator(loop.diagram)
     simulator.AdvanceTo(0.05)  # it runs
+
+
+def test_a_run_with_the_compensation_says_so_in_its_table(tmp_path, capsys):
+    """A what-if controller's numbers must not pass for the paper's: the printed table names
+    the compensation and its settings before the numbers."""
+    import json
+
+    from slopebal_drake import cli
+
+    status = cli.main(["run", "flat_balance", "--out", str(tmp_path / "out"), "--duration",
+                       "0.05", "--quiet", "--set", "controller.sag_compensation.enabled=1",
+                       "--set", "controller.sag_compensation.time_constant_s=0.5"])
+    out = capsys.readouterr().out
+    assert status == 0
+    assert "spring-sag compensation" in out and "on (time constant 0.5 s, gain 1)" in out
+    data = json.loads((tmp_path / "out" / "metrics.json").read_text())
+    assert data["scenario"]["controller"]["sag_compensation"] == {
+        "enabled": True, "time_constant_s": 0.5, "gain": 1.0}
