@@ -201,12 +201,16 @@ def _scenario_arguments(parser: argparse.ArgumentParser) -> None:
                         help="swap a controller block for your own system (repeatable): "
                              "MODULE is a module or a .py path, NAME a System class or factory; "
                              "see the README, 'Swap a block'")
+    _add_set_option(parser, "set a scenario field (repeatable; applied in order, derived "
+                            "parameters such as impact_speed_m_s last, then --duration and "
+                            "--contact): board.friction=0.3, controller.K_d[1]=300, "
+                            "impact_speed_m_s=0.64, contact=hydroelastic")
+
+
+def _add_set_option(parser: argparse.ArgumentParser, help_text: str) -> None:
+    """``--set PATH=VALUE`` (repeatable) into ``args.settings``, as ``(path, value)`` pairs."""
     parser.add_argument("--set", type=scenario_setting, action="append", default=[],
-                        metavar="PATH=VALUE", dest="settings",
-                        help="set a scenario field (repeatable; applied in order, derived "
-                             "parameters such as impact_speed_m_s last, then --duration and "
-                             "--contact): board.friction=0.3, controller.K_d[1]=300, "
-                             "impact_speed_m_s=0.64, contact=hydroelastic")
+                        metavar="PATH=VALUE", dest="settings", help=help_text)
 
 
 def _apply_overrides(scenario, args):
@@ -488,12 +492,10 @@ def _configure_margins(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--skip-full", action="store_true",
                         help="reduced model only (the full robot's linearisation and its "
                              "simulated checks take several minutes)")
-    parser.add_argument("--set", type=scenario_setting, action="append", default=[],
-                        metavar="PATH=VALUE", dest="settings",
-                        help="set a field of the full robot's scenario (flat_balance, the "
-                             "experiments' controller; repeatable, as for run): "
-                             "controller.K_d[1]=300, controller.sag_compensation.enabled=1. "
-                             "The reduced model is the paper's Fig. 3 and takes none")
+    _add_set_option(parser, "set a field of the full robot's scenario (flat_balance, the "
+                            "experiments' controller; repeatable, as for run): "
+                            "controller.K_d[1]=300, controller.sag_compensation.enabled=1. "
+                            "The reduced model is the paper's Fig. 3 and takes none")
 
 
 def _configure_scenario(parser: argparse.ArgumentParser) -> None:
