@@ -13,12 +13,20 @@ bisection's own ``base`` and ``set`` on top (e.g. the spring scales of
 has ``FOOT_HEEL + x_com`` to go before the COM is over the heel edge, a forward one (the back
 of the torso, ``impact.direction: back``, as in ``docs/studies/impact_strike``)
 ``FOOT_TOE - x_com`` to the toe edge; ``threshold / margin`` compares the modes on that footing.
+
+Several CSVs can be given; ``--plot FILE.png`` then draws every row's threshold against its
+margin, with the lines of constant rate through the origin (``docs/figures/
+impact_limit_vs_heel_margin.png``: ``python tools/impact_rest_margin.py
+docs/studies/impact_threshold/thresholds.csv docs/studies/impact_springs/thresholds.csv
+docs/studies/impact_sag/thresholds.csv --plot docs/figures/impact_limit_vs_heel_margin.png``).
 """
 
 import csv
 import json
 import sys
 from pathlib import Path
+
+import numpy as np
 
 from slopebal_drake.diagram import build_diagram
 from slopebal_drake.experiments import impact_time
@@ -30,15 +38,16 @@ from slopebal_drake.sweep import set_scenario_value
 DEFAULT_CSV = Path(__file__).resolve().parents[1] / "docs/studies/impact_threshold/thresholds.csv"
 
 
-def main(path: str | Path = DEFAULT_CSV) -> int:
+def rest_margins(path: str | Path) -> list[dict]:
+    """One row per bisection and mode of the study behind ``path`` (its thresholds.csv): the
+    resting COM x [m] before the strike, the margin to the edge the push drives it toward [m],
+    the threshold [m/s], and which study, bisection, mode and edge."""
     rows = list(csv.DictReader(open(path)))
     spec_path = Path(path).with_name("study.json")
     spec = json.loads(spec_path.read_text()) if spec_path.is_file() else {}
     base, settings = spec.get("base", "experiment_I"), spec.get("set", {})
     bisections = {b["name"]: b for b in spec.get("bisection", [])}
-    print(f"base scenario: {base}, settings: {settings or 'none'}")
-    print(f"{'bisection':16s} {'mode':14s} {'rest COM x':>11s} {'margin to edge':>19s} "
-          f"{'threshold':>10s} {'threshold / margin':>19s}")
+    out = []
     for row in rows:
         mode, threshold = row["mode"], float(row["threshold"])
         group = bisections.get(row.get("bisection"), {})
@@ -52,10 +61,80 @@ def main(path: str | Path = DEFAULT_CSV) -> int:
         x_com = float(logs["com_B"][0][window].mean())
         forward = s.impact.direction == "back"  # the push drives the COM toward the toes
         margin = FOOT_TOE - x_com if forward else FOOT_HEEL + x_com
-        edge = "toe" if forward else "heel"
-        print(f"{row.get('bisection', ''):16s} {mode:14s} {100 * x_com:+8.2f} cm "
-              f"{100 * margin:9.2f} cm ({edge}) {threshold:7.3f} m/s "
-              f"{threshold / margin:13.1f} 1/s")
+        out.append({"study": spec.get("name", Path(path).parent.name),
+                    "bisection": row.get("bisection", ""), "mode": mode, "x_com": x_com,
+                    "margin": margin, "edge": "toe" if forward else "heel",
+                    "threshold": threshold, "contact": s.contact,
+                    "robot_variant": s.robot_variant})
+    return out
+
+
+def plot(rows: list[dict], path: str | Path) -> None:
+    """Threshold against margin, one marker per study (filled: logic; open: the other modes),
+    point contact and the hydroelastic pads apart, and the lines of constant rate."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.6), sharey=True)
+    markers = ["o", "s", "^", "D", "v", "P"]
+    studies = list(dict.fromkeys(r["study"] for r in rows))
+    for ax, contact in zip(axes, ("point", "hydroelastic"), strict=True):
+        for k, study in enumerate(studies):
+            for logic in (True, False):
+                sel = [r for r in rows if r["study"] == study and r["contact"] == contact
+                       and (r["mode"] == "logic") == logic]
+                if not sel:
+                    continue
+                ax.scatter([100 * r["margin"] for r in sel], [r["threshold"] for r in sel],
+                           marker=markers[k % len(markers)], s=40, color=f"C{k}",
+                           facecolors=f"C{k}" if logic else "none",
+                           label=f"{study}, {'logic' if logic else 'other modes'}")
+                for r in sel:
+                    if logic:
+                        ax.annotate(r["bisection"], (100 * r["margin"], r["threshold"]),
+                                    fontsize=6, xytext=(3, -8), textcoords="offset points")
+        margins = np.linspace(0.0, 7.0, 2)
+        for rate, style in ((10.0, ":"), (15.0, "--"), (20.0, "-.")):
+            ax.plot(margins, rate * margins / 100.0, style, color="0.5", lw=0.8)
+            x = min(6.95, 100.0 * 1.3 / rate)  # where the line is still inside the axes
+            ax.annotate(f"{rate:g} 1/s", (x, rate * x / 100.0), fontsize=7, color="0.4",
+                        ha="right", va="bottom")
+        ax.axhline(1.15, color="k", lw=0.8)
+        ax.annotate("paper's impact, 1.15 m/s", (0.2, 1.16), fontsize=7)
+        ax.set_xlim(3.5, 7.0)
+        ax.set_ylim(0.3, 1.35)
+        ax.set_xlabel("resting COM to the heel edge before the strike [cm]")
+        ax.set_title(f"{contact} contact")
+        ax.grid(alpha=0.3)
+        if ax.collections:
+            ax.legend(fontsize=6, loc="upper left")
+    axes[0].set_ylabel("largest impact speed survived [m/s]")
+    fig.suptitle("Experiment I's limit against the heel margin (series-elastic robot; "
+                 "bisections of the committed studies)", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main(paths=(DEFAULT_CSV,), plot_path: str | Path | None = None) -> int:
+    rows = []
+    for path in paths:
+        spec_path = Path(path).with_name("study.json")
+        spec = json.loads(spec_path.read_text()) if spec_path.is_file() else {}
+        print(f"{path}: base scenario {spec.get('base', 'experiment_I')}, settings: "
+              f"{spec.get('set') or 'none'}")
+        print(f"{'bisection':16s} {'mode':14s} {'rest COM x':>11s} {'margin to edge':>19s} "
+              f"{'threshold':>10s} {'threshold / margin':>19s}")
+        for r in rest_margins(path):
+            print(f"{r['bisection']:16s} {r['mode']:14s} {100 * r['x_com']:+8.2f} cm "
+                  f"{100 * r['margin']:9.2f} cm ({r['edge']}) {r['threshold']:7.3f} m/s "
+                  f"{r['threshold'] / r['margin']:13.1f} 1/s")
+            rows.append(r)
+    if plot_path is not None:
+        plot([r for r in rows if r["edge"] == "heel"], plot_path)
+        print(f"wrote {plot_path}")
     return 0
 
 
@@ -63,7 +142,9 @@ if __name__ == "__main__":
     import argparse
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("csv", nargs="?",
-                        help="a thresholds.csv of an impact study (the default study's)")
+    parser.add_argument("csv", nargs="*",
+                        help="thresholds.csv files of impact studies (the default study's)")
+    parser.add_argument("--plot", metavar="FILE", default=None,
+                        help="also draw threshold against margin into FILE (.png)")
     args = parser.parse_args()
-    sys.exit(main(*([args.csv] if args.csv else [])))
+    sys.exit(main(args.csv or [DEFAULT_CSV], args.plot))
