@@ -92,8 +92,13 @@ behind them at 16x) and the speed survived per cm of heel margin rises from 15.1
 (rigid: 21). Nor is it where the bob strikes, which the paper does not say (`impact_strike`):
 on the shell's front face the logic variant's limit is 0.811, 0.703 and 0.613 m/s at 0.67,
 0.80 and 0.90 m (speed x height about 0.55 m^2/s), and from behind both variants stand at
-1.15 m/s with their feet flat (limits 2.662 and 2.159 m/s at 0.80 m). The tables are read
-from the studies' results when they are present
+1.15 m/s with their feet flat (limits 2.662 and 2.159 m/s at 0.80 m). Taking the sag out
+in the controller instead (`controller.sag_compensation`, a what-if beyond the paper: each
+spring's measured deflection, low-passed, taken off its motor's target; `impact_sag`) puts
+the resting COM 0.1-0.7 cm behind the ankles and raises the logic's limit to 0.81-0.88 m/s at
+the same 15 s^-1 per cm: the sag sets where the robot rests, the springs' stiffness the rate,
+and only the rate reaches 1.15 m/s (`docs/figures/impact_limit_vs_heel_margin.png`). The
+tables are read from the studies' results when they are present
 (`results/studies/<study>`, else the copies committed in `docs/studies/`)."""
 
 THRESHOLD_TABLE = """import csv
@@ -104,7 +109,7 @@ import slopebal_drake
 REPO = Path(slopebal_drake.__file__).resolve().parents[1]
 for study in ("impact_threshold", "impact_gains", "impact_threshold_hydroelastic",
               "impact_threshold_caught", "impact_springs", "impact_strike",
-              "impact_threshold_settled"):
+              "impact_threshold_settled", "impact_sag"):
     for root in (REPO / "results" / "studies", REPO / "docs" / "studies"):
         table = root / study / "thresholds.csv"
         if table.is_file():
