@@ -8,6 +8,7 @@
     - wrench_right
     - imu_orientation
     - q
+    - deflection (with params.sag)
     output_ports:
     - desired_state
     - <block>.<port> (monitoring)
@@ -26,6 +27,8 @@ Signal flow (each arrow is one connection in the sub-diagram)::
                                      \\-> alpha (gravity torque, eq. 14) -> DiscreteAdmittance
     DiscreteAdmittance -> p_BCom_d -> ComInverseKinematics <- R_body <- AttitudeCompensator
     ComInverseKinematics -> desired_state
+    (with params.sag: ComInverseKinematics -> SpringSagCompensator <- deflection; its output is
+    desired_state, the IK's motor targets less the springs' low-passed deflection)
 
 Estimator modes (``params.estimator.mode``): ``"logic"`` (the paper), ``"always_update"`` (the
 paper's "without logic" comparison: the gate always open) and ``"none"`` (flat-ground
