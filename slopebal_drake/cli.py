@@ -538,6 +538,11 @@ def _main_scenario(args: argparse.Namespace, rest: list[str]) -> int:
 @command("margins", "stability margins of the reduced model and of the full robot into "
          "--out/margins.json", _configure_margins)
 def _main_margins(args: argparse.Namespace, rest: list[str]) -> int:
+    from slopebal_drake.analysis.full_robot import (
+        FullRobotSetup,
+        analysis_scenario,
+        run_full_margins,
+    )
     from slopebal_drake.analysis.margins import (
         MARGIN_OUTPUTS,
         run_reduced_margins,
@@ -545,16 +550,13 @@ def _main_margins(args: argparse.Namespace, rest: list[str]) -> int:
     )
     from slopebal_drake.experiments import remove_previous_outputs
 
-    settings = tuple(getattr(args, "settings", []))
-    setup = None
-    if settings:
+    setup = FullRobotSetup(settings=getattr(args, "settings", []))
+    if setup.settings:
         if getattr(args, "skip_full", False):
             raise UsageError("argument --set: it sets the full robot's scenario, which "
                              "--skip-full skips; drop one of them")
-        from slopebal_drake.analysis.full_robot import FullRobotSetup, analysis_scenario
         from slopebal_drake.scenario import ScenarioError
 
-        setup = FullRobotSetup(settings=settings)
         try:  # checked before the reduced model's minutes
             analysis_scenario(setup)
         except ScenarioError as e:
@@ -567,12 +569,9 @@ def _main_margins(args: argparse.Namespace, rest: list[str]) -> int:
     path = write_margins_json(out, reduced=reduced)
     sections = [("reduced", reduced)]
     if not getattr(args, "skip_full", False):
-        from slopebal_drake.analysis.full_robot import FullRobotSetup, run_full_margins
-
         # The full robot's maps come from one linearisation but each point is an eigenvalue
         # problem of ~150 states: at most 15 x 15.
-        full = run_full_margins(out, grid=min(args.grid, 15),
-                                setup=setup if setup is not None else FullRobotSetup(),
+        full = run_full_margins(out, grid=min(args.grid, 15), setup=setup,
                                 progress=lambda msg: print(f"full robot: {msg}", flush=True))
         path = write_margins_json(out, full=full)
         sections.append(("full", full))

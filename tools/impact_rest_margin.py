@@ -17,8 +17,10 @@ of the torso, ``impact.direction: back``, as in ``docs/studies/impact_strike``)
 Several CSVs can be given; ``--plot FILE.png`` then draws every row's threshold against its
 margin, with the lines of constant rate through the origin (``docs/figures/
 impact_limit_vs_heel_margin.png``: ``python tools/impact_rest_margin.py
-docs/studies/impact_threshold/thresholds.csv docs/studies/impact_springs/thresholds.csv
-docs/studies/impact_sag/thresholds.csv --plot docs/figures/impact_limit_vs_heel_margin.png``).
+docs/studies/impact_threshold/thresholds.csv
+docs/studies/impact_threshold_hydroelastic/thresholds.csv
+docs/studies/impact_springs/thresholds.csv docs/studies/impact_sag/thresholds.csv --plot
+docs/figures/impact_limit_vs_heel_margin.png``).
 """
 
 import csv
@@ -38,13 +40,18 @@ from slopebal_drake.sweep import set_scenario_value
 DEFAULT_CSV = Path(__file__).resolve().parents[1] / "docs/studies/impact_threshold/thresholds.csv"
 
 
+def study_spec(path: str | Path) -> dict:
+    """The ``study.json`` beside a thresholds.csv (empty if there is none)."""
+    spec_path = Path(path).with_name("study.json")
+    return json.loads(spec_path.read_text()) if spec_path.is_file() else {}
+
+
 def rest_margins(path: str | Path) -> list[dict]:
     """One row per bisection and mode of the study behind ``path`` (its thresholds.csv): the
     resting COM x [m] before the strike, the margin to the edge the push drives it toward [m],
     the threshold [m/s], and which study, bisection, mode and edge."""
     rows = list(csv.DictReader(open(path)))
-    spec_path = Path(path).with_name("study.json")
-    spec = json.loads(spec_path.read_text()) if spec_path.is_file() else {}
+    spec = study_spec(path)
     base, settings = spec.get("base", "experiment_I"), spec.get("set", {})
     bisections = {b["name"]: b for b in spec.get("bisection", [])}
     out = []
@@ -121,8 +128,7 @@ def plot(rows: list[dict], path: str | Path) -> None:
 def main(paths=(DEFAULT_CSV,), plot_path: str | Path | None = None) -> int:
     rows = []
     for path in paths:
-        spec_path = Path(path).with_name("study.json")
-        spec = json.loads(spec_path.read_text()) if spec_path.is_file() else {}
+        spec = study_spec(path)
         print(f"{path}: base scenario {spec.get('base', 'experiment_I')}, settings: "
               f"{spec.get('set') or 'none'}")
         print(f"{'bisection':16s} {'mode':14s} {'rest COM x':>11s} {'margin to edge':>19s} "

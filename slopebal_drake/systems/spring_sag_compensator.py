@@ -12,7 +12,6 @@ scenario), off in every shipped experiment.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -20,7 +19,7 @@ from pydrake.systems.framework import BasicVector, LeafSystem
 
 from slopebal_drake.robot import model as m
 
-from ._params import check_positive, set_frozen
+from ._params import as_finite, check_positive, set_frozen
 
 _OWNER = "SagCompensatorParams"
 
@@ -46,11 +45,8 @@ class SagCompensatorParams:
         set_frozen(self, "T", check_positive(_OWNER, "T", self.T))
         set_frozen(self, "time_constant_s",
                    check_positive(_OWNER, "time_constant_s", self.time_constant_s))
-        try:
-            g = float(self.gain)
-        except (TypeError, ValueError):
-            g = math.nan
-        if not (math.isfinite(g) and 0.0 <= g <= 1.0):
+        g = as_finite(_OWNER, "gain", self.gain)
+        if not 0.0 <= g <= 1.0:
             raise ValueError(f"{_OWNER}.gain must be in [0, 1] (got {self.gain!r})")
         set_frozen(self, "gain", g)
 
