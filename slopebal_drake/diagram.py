@@ -544,7 +544,7 @@ def build_diagram(scenario: Scenario, *, estimator_mode: str | None = None,
     loggers = {}
     for channel, port_name in CONTROLLER_CHANNELS.items():
         if channel in faults.FAULT_CHANNELS and not ctrl.HasOutputPort(port_name):
-            continue  # a replaced block without a fault monitor
+            continue  # a replaced block without a fault monitor, or an option left off
         loggers[channel] = LogVectorOutput(ctrl.GetOutputPort(port_name), builder, log_period)
     loggers["ground_truth"] = LogVectorOutput(
         sensors.ground_truth.GetOutputPort("summary"), builder, log_period)

@@ -20,13 +20,17 @@ import numpy as np
 
 from slopebal_drake.controller import DEFLECTION_INPUT
 from slopebal_drake.scenario import Scenario
-from slopebal_drake.sensors.faults import SIGNALS, FaultInjection, SensorFaultInjector
+from slopebal_drake.sensors.faults import FaultInjection, SensorFaultInjector
 
 #: Controller blocks with a fault monitor (names in the controller sub-diagram).
 FAULT_BLOCKS = ("resultant", "estimator", "filter", "compensator", "admittance")
+#: Blocks with a fault monitor that only an option adds (``sag``: ``ControllerParams.sag``);
+#: logged and reported when the controller has them.
+OPTIONAL_FAULT_BLOCKS = ("sag",)
 
 #: Logged channels: ``<block>_fault_count`` -> the controller's exported port.
-FAULT_CHANNELS = {f"{b}_fault_count": f"{b}.fault_count" for b in FAULT_BLOCKS}
+FAULT_CHANNELS = {f"{b}_fault_count": f"{b}.fault_count"
+                  for b in (*FAULT_BLOCKS, *OPTIONAL_FAULT_BLOCKS)}
 
 
 def injections_from_scenario(s: Scenario) -> list[FaultInjection]:
@@ -46,8 +50,10 @@ def connect_sensors(builder, sensors, controller_diagram,
                     injections=()) -> SensorFaultInjector | None:
     """Connect the sensors' outputs to the controller's sensor inputs.
 
-    With ``injections``, a :class:`SensorFaultInjector` named ``fault_injector`` sits between
-    them (returned); without, the sensors are connected directly (None is returned).
+    The controller reads :data:`~slopebal_drake.sensors.faults.ALWAYS_READ`, and ``deflection``
+    when it has that input (the spring-sag compensation).  With ``injections``, a
+    :class:`SensorFaultInjector` named ``fault_injector`` sits between them (returned); without,
+    the sensors are connected directly (None is returned).
     """
     sources = {
         "wrench_left": sensors.ft.GetOutputPort("wrench_left"),
@@ -55,17 +61,18 @@ def connect_sensors(builder, sensors, controller_diagram,
         "imu_orientation": sensors.imu.GetOutputPort("orientation"),
         "q": sensors.encoders.GetOutputPort("q"),
     }
+    if controller_diagram.HasInputPort(DEFLECTION_INPUT):  # spring-sag compensation
+        sources[DEFLECTION_INPUT] = sensors.encoders.GetOutputPort("deflection")
+    names = tuple(sources)
     injector = None
     if injections:
-        injector = builder.AddNamedSystem("fault_injector", SensorFaultInjector(injections))
-        for name in SIGNALS:
+        injector = builder.AddNamedSystem("fault_injector",
+                                          SensorFaultInjector(injections, signals=names))
+        for name in names:
             builder.Connect(sources[name], injector.GetInputPort(name))
-        sources = {name: injector.GetOutputPort(name) for name in SIGNALS}
-    for name in SIGNALS:
+        sources = {name: injector.GetOutputPort(name) for name in names}
+    for name in names:
         builder.Connect(sources[name], controller_diagram.GetInputPort(name))
-    if controller_diagram.HasInputPort(DEFLECTION_INPUT):  # spring-sag compensation (no faults)
-        builder.Connect(sensors.encoders.GetOutputPort("deflection"),
-                        controller_diagram.GetInputPort(DEFLECTION_INPUT))
     return injector
 
 
@@ -92,15 +99,16 @@ def fault_metrics(logs: dict) -> dict:
 
     Returns:
         ``{"faults": {block: {"ticks", "first_time_s"}}, "first_fault_time_s"}``: for every
-        block of :data:`FAULT_BLOCKS`, the number of controller ticks with a non-finite input
-        and the first logged time its count was non-zero (within one log period after the
-        fault; None if there was none), and ``ik``: the same for the IK's failed solves;
-        ``first_fault_time_s`` is the earliest of them (None without faults).  Blocks whose
-        channel is missing from ``logs`` are left out.
+        block of :data:`FAULT_BLOCKS` (and of :data:`OPTIONAL_FAULT_BLOCKS`, when present),
+        the number of controller ticks with a non-finite input and the first logged time its
+        count was non-zero (within one log period after the fault; None if there was none),
+        and ``ik``: the same for the IK's failed solves; ``first_fault_time_s`` is the
+        earliest of them (None without faults).  Blocks whose channel is missing from ``logs``
+        are left out.
     """
     t = np.asarray(logs["t"])
     out = {}
-    for block in FAULT_BLOCKS:
+    for block in (*FAULT_BLOCKS, *OPTIONAL_FAULT_BLOCKS):
         channel = f"{block}_fault_count"
         if channel in logs:
             out[block] = _count_record(t, np.asarray(logs[channel])[0])

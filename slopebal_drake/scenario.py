@@ -44,7 +44,8 @@ BOARD_FRICTION_MAX = min(1.5, 1.99 * _SOLE_FRICTION)
 POLYGON_X = (-0.06, 0.13)
 POLYGON_Y = (-0.123, 0.123)
 # Injectable sensor faults (slopebal_drake.sensors.faults): signal -> size, and the kinds.
-FAULT_SIGNALS = {"wrench_left": 6, "wrench_right": 6, "imu_orientation": 4, "q": 23}
+FAULT_SIGNALS = {"wrench_left": 6, "wrench_right": 6, "imu_orientation": 4, "q": 23,
+                 "deflection": 23}  # deflection: read only with controller.sag_compensation
 FAULT_KINDS = ("dropout", "spike", "nan", "inf", "noise")
 
 
@@ -146,7 +147,9 @@ class FaultScenario:
     ``magnitude``, seeded).  Active for ``start_s <= t < start_s + duration_s``.
     """
 
-    signal: str = "wrench_left"  # "wrench_left" | "wrench_right" | "imu_orientation" | "q"
+    # "wrench_left" | "wrench_right" | "imu_orientation" | "q" | "deflection" (the springs'
+    # deflections [rad]: only with controller.sag_compensation.enabled, which reads them)
+    signal: str = "wrench_left"
     kind: str = "dropout"  # see FAULT_KINDS
     start_s: float = 1.0  # [s]
     duration_s: float = 0.01  # [s]
@@ -634,6 +637,11 @@ def validate(s: Scenario) -> None:
         prefix = f"faults[{i}]"
         _choice(f"{prefix}.signal", f.signal, tuple(FAULT_SIGNALS))
         _choice(f"{prefix}.kind", f.kind, FAULT_KINDS)
+        if f.signal == "deflection" and not c.sag_compensation.enabled:
+            raise ScenarioError(
+                f"{prefix}.signal 'deflection' needs controller.sag_compensation.enabled = "
+                f"true: only the spring-sag compensation reads it (got it disabled)"
+            )
         if not 0 <= f.start_s < s.duration_s:
             raise ScenarioError(
                 f"{prefix}.start_s must be in [0, duration_s = {s.duration_s:g}) s (got "

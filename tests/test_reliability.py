@@ -24,7 +24,7 @@ from slopebal_drake.diagram import CONTROLLER_CHANNELS, build_diagram
 from slopebal_drake.faults import FAULT_BLOCKS, FAULT_CHANNELS, fault_metrics
 from slopebal_drake.robot.model import make_controller_plant, nominal_posture_vector
 from slopebal_drake.run import simulate
-from slopebal_drake.scenario import FaultScenario, Scenario, load_scenario
+from slopebal_drake.scenario import FaultScenario, Scenario, load_scenario, validate
 from slopebal_drake.sensors.faults import SIGNALS, FaultInjection, SensorFaultInjector
 from slopebal_drake.systems import (
     AdmittanceParams,
@@ -325,11 +325,13 @@ def test_injection_rejects_bad_options(kwargs):
 
 def test_scenario_fault_signals_match_the_injector():
     from slopebal_drake import scenario
+    from slopebal_drake.controller import DEFLECTION_INPUT, SENSOR_INPUTS
+    from slopebal_drake.sensors.faults import ALWAYS_READ, FAULT_KINDS
 
     assert scenario.FAULT_SIGNALS == SIGNALS
-    from slopebal_drake.sensors.faults import FAULT_KINDS
-
     assert scenario.FAULT_KINDS == FAULT_KINDS
+    # the injector passes what the controller reads: its sensor inputs, and the deflection
+    assert ALWAYS_READ == SENSOR_INPUTS and set(SIGNALS) == {*SENSOR_INPUTS, DEFLECTION_INPUT}
 
 
 # ---------------------------------------------------------------------------------------------
@@ -348,9 +350,10 @@ def _scenario(duration, faults=(), **changes) -> Scenario:
     return s
 
 
-def _run(key, duration, faults=()):
+def _run(key, duration, faults=(), sag=False):
     if key not in _RUNS:
         s = _scenario(duration, faults)
+        s.controller.sag_compensation.enabled = sag
         loop = build_diagram(s)
         _RUNS[key] = (loop, simulate(loop, duration, progress=False))
     return _RUNS[key]
@@ -378,7 +381,9 @@ def _assert_finite_and_standing(result):
 
 def test_fault_channels_are_logged_and_no_injector_without_faults(baseline):
     loop, result = baseline
-    assert set(FAULT_CHANNELS) <= set(CONTROLLER_CHANNELS) <= set(result.logs)
+    assert set(FAULT_CHANNELS) <= set(CONTROLLER_CHANNELS)
+    assert set(CONTROLLER_CHANNELS) - {"sag_fault_count"} <= set(result.logs)
+    assert "sag_fault_count" not in result.logs  # no spring-sag compensation, no channel
     with pytest.raises(RuntimeError):
         loop.diagram.GetSubsystemByName("fault_injector")
     record = fault_metrics(result.logs)
@@ -408,6 +413,33 @@ def test_non_finite_sensor_values_are_held_and_recorded(baseline):
         assert record[block]["ticks"] == 0, block  # the first blocks held: none got through
     d_com, d_tilt = _deviation(result, baseline[1])
     assert d_com < 1e-3 and d_tilt < math.radians(0.2), (d_com, d_tilt)
+
+
+def test_non_finite_deflection_is_held_by_the_sag_block_and_recorded():
+    """With the spring-sag compensation on, NaN on every spring deflection for 5 ms: only the
+    sag block sees it (5 held ticks, the first logged within a log period of the fault), the
+    robot stands, and it moves less than 1 mm from the same run without the fault."""
+    fault = FaultScenario("deflection", "nan", 0.300, 0.005)
+    loop, result = _run("deflection_nan", 0.6, [fault], sag=True)
+    _, clean = _run("sag_baseline", 0.6, sag=True)
+    _assert_finite_and_standing(result)
+    record = fault_metrics(result.logs)["faults"]
+    assert record["sag"]["ticks"] == 5
+    assert 0.300 <= record["sag"]["first_time_s"] <= 0.300 + 0.006
+    for block in (*FAULT_BLOCKS, "ik"):
+        assert record[block]["ticks"] == 0, block
+    assert fault_metrics(clean.logs)["faults"]["sag"]["ticks"] == 0
+    d_com, d_tilt = _deviation(result, clean)
+    assert d_com < 1e-3 and d_tilt < math.radians(0.2), (d_com, d_tilt)
+
+
+def test_a_deflection_fault_needs_the_sag_compensation():
+    """A fault on ``deflection`` while nothing reads it is refused, in one line naming both."""
+    s = _scenario(0.6, [FaultScenario("deflection", "nan", 0.3, 0.005)])
+    with pytest.raises(ValueError, match=r"faults\[0\]\.signal .*sag_compensation\.enabled"):
+        validate(s)
+    with pytest.raises(ValueError, match="not read by this controller"):
+        SensorFaultInjector([FaultInjection("deflection", "nan", 0.3)])
 
 
 LONG_NAN = [FaultScenario("wrench_left", "nan", FAULT_AT, 0.1),

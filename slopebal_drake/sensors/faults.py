@@ -1,7 +1,8 @@
 """Sensor fault injection: a pass-through between the sensors and the controller (issue 8).
 
 A :class:`FaultInjection` describes one fault on one sensor signal during a time window;
-:class:`SensorFaultInjector` passes the controller's four sensor signals through unchanged
+:class:`SensorFaultInjector` passes the controller's sensor signals (the four it always reads,
+and the springs' deflections when the spring-sag compensation reads them) through unchanged
 except while a fault is active.  Faults are deterministic: a ``noise`` burst is drawn from
 ``(seed, k)``, ``k`` the sample index, like :class:`~slopebal_drake.sensors.noise.NoiseStream`.
 """
@@ -16,8 +17,14 @@ from pydrake.systems.framework import BasicVector, LeafSystem
 
 from slopebal_drake.robot import model as m
 
-#: The controller's sensor signals and their sizes (``docs/design.md``, controller inputs).
-SIGNALS = {"wrench_left": 6, "wrench_right": 6, "imu_orientation": 4, "q": m.NUM_JOINTS}
+#: The controller's sensor signals and their sizes (``docs/design.md``, controller inputs):
+#: the four it always reads, and ``deflection`` (each joint's spring deflection, rad), which it
+#: reads only with the spring-sag compensation (``ControllerParams.sag``).
+SIGNALS = {"wrench_left": 6, "wrench_right": 6, "imu_orientation": 4, "q": m.NUM_JOINTS,
+           "deflection": m.NUM_JOINTS}
+
+#: The signals every controller reads (an injector's default ports).
+ALWAYS_READ = ("wrench_left", "wrench_right", "imu_orientation", "q")
 
 #: ``dropout``: the selected components read zero; ``spike``: ``magnitude`` is added to them;
 #: ``nan`` / ``inf``: they read NaN / +inf; ``noise``: white Gaussian noise of standard
@@ -32,8 +39,8 @@ class FaultInjection:
     """One fault on one sensor signal, active for ``start <= t < start + duration``.
 
     Attributes:
-        signal: ``wrench_left``, ``wrench_right``, ``imu_orientation`` or ``q`` (see
-            :data:`SIGNALS`).
+        signal: ``wrench_left``, ``wrench_right``, ``imu_orientation``, ``q`` or
+            ``deflection`` (see :data:`SIGNALS`).
         kind: one of :data:`FAULT_KINDS`.
         start: window start [s].
         duration: window length [s] (the default, 1 ms, is one controller sample).
@@ -114,11 +121,13 @@ class SensorFaultInjector(LeafSystem):
         - wrench_right
         - imu_orientation
         - q
+        - deflection (with "deflection" in signals)
         output_ports:
         - wrench_left
         - wrench_right
         - imu_orientation
         - q
+        - deflection (with "deflection" in signals)
         - active
 
     Each output has its input's name and size (:data:`SIGNALS`) and equals it, with the faults
@@ -127,15 +136,26 @@ class SensorFaultInjector(LeafSystem):
 
     Args:
         faults: the :class:`FaultInjection` list (empty: a pure pass-through).
+        signals: the signals passed through, in port order (names of :data:`SIGNALS`;
+            default :data:`ALWAYS_READ`).  A fault on a signal not passed through is refused.
     """
 
-    def __init__(self, faults=()):
+    def __init__(self, faults=(), signals=ALWAYS_READ):
         super().__init__()
         self.faults = tuple(faults)
+        self.signals = tuple(signals)
+        for name in self.signals:
+            if name not in SIGNALS:
+                raise ValueError(f"SensorFaultInjector.signals must be names from "
+                                 f"{', '.join(SIGNALS)} (got {name!r})")
         for f in self.faults:
             if not isinstance(f, FaultInjection):
                 raise TypeError("faults must be FaultInjection instances")
-        for name, size in SIGNALS.items():
+            if f.signal not in self.signals:
+                raise ValueError(f"FaultInjection.signal {f.signal!r} is not read by this "
+                                 f"controller (it reads {', '.join(self.signals)})")
+        for name in self.signals:
+            size = SIGNALS[name]
             port = self.DeclareVectorInputPort(name, size)
             self.DeclareVectorOutputPort(
                 name, BasicVector(size),
