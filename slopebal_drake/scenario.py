@@ -20,6 +20,7 @@ import math
 import re
 import types
 import typing
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -51,6 +52,10 @@ FAULT_KINDS = ("dropout", "spike", "nan", "inf", "noise")
 
 class ScenarioError(ValueError):
     """A scenario field is missing, of the wrong type, or out of range."""
+
+
+class IgnoredSettingWarning(UserWarning):
+    """A scenario file sets a field of a section that is off (its ``enabled`` is false)."""
 
 
 @dataclass
@@ -284,7 +289,43 @@ def scenario_from_yaml_text(text: str) -> Scenario:
     except (RuntimeError, ValueError, TypeError, AssertionError) as e:
         raise ScenarioError(one_line(e)) from None
     validate(scenario)
+    for field_path, value, section in ignored_settings(scenario):
+        warnings.warn(IgnoredSettingWarning(
+            f"{field_path} = {value!r} is set but {section}.enabled is false, so the run "
+            f"ignores it (set {section}.enabled: true to use it)"), stacklevel=2)
     return scenario
+
+
+def ignored_settings(s: Scenario) -> list[tuple[str, object, str]]:
+    """The fields a run would ignore: ``(field path, value, section path)`` for every field
+    (at any depth) that differs from its default inside a section whose ``enabled`` is false.
+
+    ``slopebal scenario`` prints disabled sections with their defaults, so its output loads
+    without one; a value changed there (``impact.mass_kg: 3.0`` with the impact off) is one.
+    """
+    found = []
+
+    def changed(obj, default, path):
+        for f in dataclasses.fields(obj):
+            value, value0 = getattr(obj, f.name), getattr(default, f.name)
+            if dataclasses.is_dataclass(value) and dataclasses.is_dataclass(value0):
+                yield from changed(value, value0, f"{path}.{f.name}")
+            elif value != value0:
+                yield f"{path}.{f.name}", value
+
+    def walk(obj, path):
+        for f in dataclasses.fields(obj):
+            value, sub = getattr(obj, f.name), f"{path}{f.name}"
+            if not dataclasses.is_dataclass(value):
+                continue
+            if getattr(value, "enabled", True) is False:
+                found.extend((p, v, sub) for p, v in changed(value, type(value)(), sub)
+                             if p != f"{sub}.enabled")
+            else:
+                walk(value, f"{sub}.")
+
+    walk(s, "")
+    return found
 
 
 def _check_duplicate_keys(text: str) -> None:

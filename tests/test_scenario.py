@@ -203,3 +203,39 @@ def test_a_board_that_starts_level_may_have_no_start_delay_or_ramp_in():
     s = scenario_from_yaml_text("board: {start_s: 0.0, ramp_in_s: 0.0, pitch: {sinusoids: "
                                 "[{amplitude_deg: 3.0}], ramp_to_deg: -5.0}}")
     np.testing.assert_allclose(evaluate_profile(board_profile_from_scenario(s), 0.0)[:2], 0.0)
+
+
+def test_a_field_of_a_section_that_is_off_is_warned_about_once_by_name():
+    """A value the run ignores (an impact's mass with the impact off; a nested option's field
+    with the option off) gives one IgnoredSettingWarning naming the field, its value and the
+    flag; the same values with the sections on give none."""
+    import warnings
+
+    from slopebal_drake.scenario import IgnoredSettingWarning
+
+    text = ("impact: {enabled: false, mass_kg: 3.0}\n"
+            "controller: {sag_compensation: {time_constant_s: 2.0}}\n")
+    with pytest.warns(IgnoredSettingWarning) as record:
+        s = scenario_from_yaml_text(text)
+    messages = sorted(str(w.message) for w in record)
+    assert len(messages) == 2
+    assert messages[0].startswith("controller.sag_compensation.time_constant_s = 2.0 is set but "
+                                  "controller.sag_compensation.enabled is false")
+    assert messages[1].startswith("impact.mass_kg = 3.0 is set but impact.enabled is false")
+    assert s.impact.mass_kg == 3.0  # a warning: the scenario still loads as written
+    on = text.replace("enabled: false", "enabled: true").replace("{time_constant_s",
+                                                                 "{enabled: true, time_constant_s")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", IgnoredSettingWarning)
+        scenario_from_yaml_text(on)
+
+
+@pytest.mark.parametrize("name", builtin_scenarios())
+def test_shipped_scenarios_set_nothing_they_ignore(name):
+    import warnings
+
+    from slopebal_drake.scenario import IgnoredSettingWarning
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", IgnoredSettingWarning)
+        load_scenario(name)
