@@ -59,6 +59,22 @@ def positive_float(text: str) -> float:
     return value
 
 
+def float_in_range(low: float, high: float) -> Callable[[str], float]:
+    """argparse type: a number in ``[low, high]``, checked while parsing."""
+
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"expected a number in [{low:g}, {high:g}], got {text!r}") from None
+        if not low <= value <= high:  # also refuses nan
+            raise argparse.ArgumentTypeError(f"must be in [{low:g}, {high:g}] (got {text})")
+        return value
+
+    return parse
+
+
 def int_in_range(low: int, high: int | None = None) -> Callable[[str], int]:
     """argparse type: an integer in ``[low, high]`` (``>= low`` without ``high``), checked
     while parsing, so that a bad value is refused before anything (e.g. ``--out``) is made."""
@@ -492,6 +508,12 @@ def _configure_margins(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--skip-full", action="store_true",
                         help="reduced model only (the full robot's linearisation and its "
                              "simulated checks take several minutes)")
+    # The range is full_robot's MIN_FD_STEP, MAX_FD_STEP (not imported here: drake is slow to
+    # load for --help; tests/test_cli_errors.py checks they agree).
+    parser.add_argument("--fd-step", type=float_in_range(1e-6, 1e-5), default=None,
+                        metavar="H",
+                        help="the full robot's finite-difference step, 1e-6 to 1e-5 (1e-6; "
+                             "a larger one when the slowest modes' check warns)")
     _add_set_option(parser, "set a field of the full robot's scenario (flat_balance, the "
                             "experiments' controller; repeatable, as for run): "
                             "controller.K_d[1]=300, controller.sag_compensation.enabled=1. "
@@ -551,6 +573,11 @@ def _main_margins(args: argparse.Namespace, rest: list[str]) -> int:
     from slopebal_drake.experiments import remove_previous_outputs
 
     setup = FullRobotSetup(settings=getattr(args, "settings", []))
+    if args.fd_step is not None:
+        if getattr(args, "skip_full", False):
+            raise UsageError("argument --fd-step: it is the full robot's, which --skip-full "
+                             "skips; drop one of them")
+        setup = setup.replace(h=args.fd_step)
     if setup.settings:
         if getattr(args, "skip_full", False):
             raise UsageError("argument --set: it sets the full robot's scenario, which "
@@ -584,6 +611,14 @@ def _main_margins(args: argparse.Namespace, rest: list[str]) -> int:
                       f"delay margin = {_num(m['delay_margin_ms'])} ms, "
                       f"disk margins = {_num(m.get('disk_gain_margin_db'))} dB "
                       f"with +-{_num(m.get('disk_phase_margin_deg'))} deg")
+    slow = sections[-1][1].get("closed_loop", {}).get("slow_modes") if len(sections) > 1 else None
+    if slow:
+        rates = ", ".join(f"{r['linear_rate_per_s']:+.4f} / {r['simulated_rate_per_s']:+.4f}"
+                          for r in slow)
+        verdict = ("agree" if full["closed_loop"]["slow_modes_agree"] else
+                   "DISAGREE (see the warning)")
+        print(f"full closed loop: the {len(slow)} slowest modes' rates [1/s], linear model / "
+              f"nonlinear map: {rates}: they {verdict}")
     print(f"wrote {path}")
     return 0
 

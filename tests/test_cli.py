@@ -252,6 +252,28 @@ def test_margins_set_reaches_the_full_robots_setup(tmp_path, monkeypatch, capsys
     assert s.controller.sag_compensation.time_constant_s == 0.5
 
 
+def test_margins_fd_step_reaches_the_setup_and_the_slow_mode_check_is_printed(
+        tmp_path, monkeypatch, capsys):
+    """``--fd-step`` is the full robot's finite-difference step, and the printout says whether
+    the slowest modes agree with the nonlinear map (recorders stand in for the computations)."""
+    from slopebal_drake.analysis import full_robot, margins
+
+    seen = {}
+
+    def full(out, **kw):
+        seen["setup"] = kw["setup"]
+        mode = {"linear_rate_per_s": 0.11, "simulated_rate_per_s": -0.83, "agrees": False}
+        return {"closed_loop": {"slow_modes": [mode], "slow_modes_agree": False}}
+
+    monkeypatch.setattr(margins, "run_reduced_margins", lambda out, **kw: {})
+    monkeypatch.setattr(full_robot, "run_full_margins", full)
+    assert cli.main(["margins", "--out", str(tmp_path / "m"), "--fd-step", "1e-5"]) == 0
+    assert seen["setup"].h == 1e-5 and seen["setup"].settings == ()
+    out = capsys.readouterr().out
+    assert ("the 1 slowest modes' rates [1/s], linear model / nonlinear map: +0.1100 / -0.8300: "
+            "they DISAGREE") in out
+
+
 @pytest.mark.parametrize("name", builtin_scenarios())
 def test_scenario_prints_yaml_that_loads_back_to_the_same_scenario(name, capsys):
     from slopebal_drake.scenario import load_scenario, scenario_from_yaml_text

@@ -232,6 +232,13 @@ BAD_ARGUMENTS = [
     ("margins_set_with_skip_full",
      lambda d: ["margins", "--out", d / "o", "--skip-full", "--set", "controller.K_d[1]=300"],
      ["argument --set", "--skip-full skips"]),
+    ("margins_fd_step_too_small", lambda d: ["margins", "--out", d / "o", "--fd-step", "1e-7"],
+     ["argument --fd-step", "must be in [1e-06, 1e-05] (got 1e-7)"]),
+    ("margins_fd_step_text", lambda d: ["margins", "--out", d / "o", "--fd-step", "small"],
+     ["argument --fd-step", "expected a number in [1e-06, 1e-05], got 'small'"]),
+    ("margins_fd_step_with_skip_full",
+     lambda d: ["margins", "--out", d / "o", "--skip-full", "--fd-step", "1e-5"],
+     ["argument --fd-step", "--skip-full skips"]),
     ("bench_repeats_not_an_integer", lambda d: ["bench", "--out", d / "o", "--repeats", "x"],
      ["argument --repeats", "expected an integer >= 1, got 'x'"]),
     ("override_moves_fault_past_the_end", lambda d: ["run", _fault_file(d), "--out", d / "o",
@@ -361,3 +368,18 @@ def test_sweep_into_a_folder_with_runs_of_other_code_is_one_line(tmp_path, capsy
     assert "argument --out:" in line and "1 run(s) of study 'impact_threshold_ci'" in line
     assert "--rerun-stale" in line
     assert sorted(p.name for p in out.rglob("*")) == ["old.json", "runs"]
+
+
+def test_the_fd_step_range_is_the_analysis_range(tmp_path, capsys):
+    """--fd-step's bounds (written out in cli.py, which does not import drake for --help) are
+    the analysis' MIN_FD_STEP and MAX_FD_STEP: both ends are accepted, just past them refused."""
+    from slopebal_drake.analysis.full_robot import MAX_FD_STEP, MIN_FD_STEP
+
+    parser = cli.build_parser()
+    for h in (MIN_FD_STEP, MAX_FD_STEP):
+        args = parser.parse_args(["margins", "--out", str(tmp_path / "o"), "--fd-step", repr(h)])
+        assert args.fd_step == h
+    for h in (MIN_FD_STEP * 0.99, MAX_FD_STEP * 1.01):
+        assert cli.main(["margins", "--out", str(tmp_path / "o"), "--fd-step", repr(h)]) == 2
+        assert "argument --fd-step: must be in" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()

@@ -6,6 +6,7 @@ One settled equilibrium of ``flat_balance`` (the experiments' controller: eq. 13
 torque input.  Known failures are strict xfails with the measured numbers in their reasons.
 """
 
+import dataclasses
 import math
 
 import numpy as np
@@ -40,6 +41,54 @@ def test_linear_model_predicts_the_nonlinear_map(lin):
     check = fr.prediction_check(lin.closed, steps=20, scale=1e-6)
     assert check["one_step"] < 1e-4, check
     assert check["max"] < 1e-3, check
+
+
+@pytest.fixture(scope="module")
+def slow_modes(lin):
+    return fr.slow_mode_check(lin.closed)
+
+
+def _slowest_rates(A, neutral, count):
+    """ln|z| / T of the ``count`` largest-|z| eigenvalues of ``A`` that are not neutral, one
+    per complex pair, largest first."""
+    w = np.linalg.eigvals(A)
+    w = [z for z in w[np.argsort(-np.abs(w))]
+         if z.imag >= 0 and np.abs(neutral - z).min() > 1e-12]
+    return np.log(np.abs(w[:count])) / 1e-3
+
+
+def test_slowest_modes_decay_in_the_nonlinear_map_as_the_linear_model_says(lin, slow_modes):
+    """The five slowest modes' decay rates (the largest |z| decides stability), the linear
+    model's ln|z|/T against the nonlinear map's, iterated for 1 s from a 1e-4 perturbation
+    along each mode: within 1e-3 1/s (measured within 1e-4: -0.0035, -0.0204, -0.157,
+    -0.791, -0.933 1/s)."""
+    expected = _slowest_rates(lin.closed.A, lin.closed.neutral_eigenvalues(), 5)
+    simulated = np.array([r["simulated_rate_per_s"] for r in slow_modes])
+    np.testing.assert_allclose(simulated, expected, atol=1e-3)
+    assert all(r["agrees"] for r in slow_modes)
+    assert expected[0] == pytest.approx(np.log(lin.closed.max_abs_eig()) / 1e-3)
+
+
+def test_a_linear_model_with_a_spurious_unstable_mode_is_caught(lin):
+    """The same map with a falsified model: the slowest mode's eigenvalue moved to 1.0001
+    (growing at +0.1 1/s; eigenvectors unchanged, by a rank-one update v u^T).  The map
+    still decays along it, so the check flags that mode alone, and the warning names it."""
+    import scipy.linalg
+
+    A = lin.closed.A
+    w, vl, vr = scipy.linalg.eig(A, left=True, right=True)
+    neutral = lin.closed.neutral_eigenvalues()
+    k = next(i for i in np.argsort(-np.abs(w)) if np.abs(neutral - w[i]).min() > 1e-12)
+    assert abs(w[k].imag) < 1e-12  # the slowest mode is real (-0.0035 1/s)
+    v, u = vr[:, k].real, vl[:, k].real
+    A_false = A + (1.0001 - w[k].real) * np.outer(v, u) / (u @ v)
+    false_model = dataclasses.replace(lin.closed, A=A_false)
+    check = fr.slow_mode_check(false_model, modes=2)
+    assert check[0]["linear_rate_per_s"] == pytest.approx(np.log(1.0001) / 1e-3, rel=1e-6)
+    assert check[0]["simulated_rate_per_s"] < 0.0 and not check[0]["agrees"]
+    assert check[1]["agrees"]
+    with pytest.warns(fr.LinearizationWarning, match=r"1 of the 2 slowest modes .*disagree"):
+        fr.warn_if_slow_modes_disagree(check, 1e-6)
 
 
 def test_open_and_closed_diagrams_agree_and_samples_are_not_state(lin):

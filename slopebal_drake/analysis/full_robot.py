@@ -1041,6 +1041,98 @@ def prediction_check(model: FullLinearModel, *, steps: int = 20, scale: float = 
             "errors": errors}
 
 
+#: :func:`slow_mode_check`'s agreement: the nonlinear map's decay rate within this many 1/s
+#: plus this fraction of the linear model's own rate (measured at ``flat_balance``: the eight
+#: slowest modes agree within 1e-4 1/s; a spurious mode of a too-small step is off by 0.7-3.8).
+SLOW_MODE_RATE_TOLERANCE = (0.01, 0.05)
+
+
+class LinearizationWarning(UserWarning):
+    """The linear model's slowest modes disagree with the nonlinear map
+    (:func:`slow_mode_check`)."""
+
+
+def slow_mode_check(model: FullLinearModel, *, modes: int = 5, duration_s: float = 1.0,
+                    scale: float = 1e-4) -> list[dict]:
+    """The slowest modes' decay rates, linear model against the nonlinear one-period map.
+
+    A second, independent look at ``max |z|``: for each of the ``modes`` eigenvalues of largest
+    ``|z|`` (the neutral ones aside, one per complex pair), the equilibrium is perturbed along
+    the real part of its eigenvector (largest entry ``scale`` in the finite differences' units,
+    :func:`_fd_scale`: 100 times the default step), the nonlinear map is iterated for
+    ``duration_s``, and the deviation from the unperturbed trajectory is projected on the
+    mode's left eigenvector.  The fitted slope of ``log |projection|`` over the last 90 % of
+    the window is the simulated decay rate.
+
+    Why: at a very still equilibrium (long settles, e.g. with a slow spring-sag compensation)
+    the contact solve, warm-started there, can return its starting iterate for a 1e-6
+    perturbation; the Jacobian then holds nearly undamped modes that the map does not have
+    (measured: ``controller.sag_compensation.time_constant_s`` 4 s, h = 1e-6: five arm modes
+    with ``|z| > 1``, growing at up to +0.11 1/s, decay at -0.70 to -3.8 1/s in the map; at
+    h = 1e-5 the linear model agrees).
+
+    Returns:
+        One dict per mode: ``eigenvalue`` (complex), ``abs``, ``frequency_rad_s``,
+        ``linear_rate_per_s`` (``ln |z| / T``), ``simulated_rate_per_s``, ``leading_states``
+        (the three largest entries of the eigenvector), ``agrees`` (within
+        :data:`SLOW_MODE_RATE_TOLERANCE`).
+    """
+    import scipy.linalg
+
+    pmap, keep, dt = model.map, model.keep, model.dt
+    _ev, neutral = split_neutral(model.A, model.state_names)
+    w, vl, vr = scipy.linalg.eig(model.A, left=True, right=True)
+    candidates = [k for k in np.argsort(-np.abs(w))
+                  if w[k].imag >= 0.0 and (neutral.size == 0
+                                           or np.abs(neutral - w[k]).min() > 1e-12)][:modes]
+    fd = np.array([_fd_scale(name) for name in model.state_names])
+    n_steps = max(10, int(round(duration_s / dt)))
+    z, reference = pmap.z0.copy(), []
+    for _ in range(n_steps):  # the equilibrium's own drift, subtracted below
+        z, _y = pmap.step(z)
+        reference.append(z[keep])
+    t = dt * np.arange(1, n_steps + 1)
+    fit = t > 0.1 * t[-1]
+    abs_tol, rel_tol = SLOW_MODE_RATE_TOLERANCE
+    out = []
+    for k in candidates:
+        left = vl[:, k].conj() / (vl[:, k].conj() @ vr[:, k])
+        x = vr[:, k].real
+        z = pmap.z0.copy()
+        z[keep] += scale * x / np.abs(x / fd).max()
+        c = np.empty(n_steps, dtype=complex)
+        for n in range(n_steps):
+            z, _y = pmap.step(z)
+            c[n] = left @ (z[keep] - reference[n])
+        simulated = float(np.polyfit(t[fit], np.log(np.abs(c[fit])), 1)[0])
+        linear = float(np.log(abs(w[k])) / dt)
+        v = np.abs(vr[:, k] / fd)
+        out.append({
+            "eigenvalue": complex(w[k]), "abs": float(abs(w[k])),
+            "frequency_rad_s": float(abs(np.angle(w[k])) / dt),
+            "linear_rate_per_s": linear, "simulated_rate_per_s": simulated,
+            "leading_states": [model.state_names[i] for i in np.argsort(-v)[:3]],
+            "agrees": bool(abs(simulated - linear) <= abs_tol + rel_tol * abs(linear)),
+        })
+    return out
+
+
+def warn_if_slow_modes_disagree(check: list[dict], h: float) -> None:
+    """One :class:`LinearizationWarning` line for the first mode of ``check`` that disagrees."""
+    bad = [r for r in check if not r["agrees"]]
+    if not bad:
+        return
+    r = bad[0]
+    warnings.warn(LinearizationWarning(
+        f"full robot: {len(bad)} of the {len(check)} slowest modes of the linear model disagree "
+        f"with the nonlinear map, e.g. |z| {r['abs']:.7f} at {r['frequency_rad_s']:.1f} rad/s "
+        f"({r['leading_states'][0]}): {r['linear_rate_per_s']:+.3f} 1/s linear, "
+        f"{r['simulated_rate_per_s']:+.3f} 1/s simulated, so max|z| and the margins are not to "
+        f"be trusted; the finite-difference step h = {h:g} may be below the contact solve's "
+        f"resolution at this very still equilibrium: try a larger one (slopebal margins "
+        f"--fd-step 1e-5, FullRobotSetup(h=1e-5))"), stacklevel=2)
+
+
 # ---- other admittance gains from one linearisation -------------------------------------------
 
 ADMITTANCE_STATES = tuple(f"controller/admittance[{i}]" for i in range(4))
@@ -2126,6 +2218,9 @@ def run_full_margins(out_dir: str | Path, *, setup: FullRobotSetup = FullRobotSe
     ev = closed.eigenvalues()
     order = np.argsort(-np.abs(ev))
     pred = prediction_check(closed)
+    say("the slowest modes against the nonlinear map")
+    slow = slow_mode_check(closed)
+    warn_if_slow_modes_disagree(slow, setup.h)
     result: dict = {}
     ro = opened.reduced()
     swap = GainSwap(closed)
@@ -2152,6 +2247,7 @@ def run_full_margins(out_dir: str | Path, *, setup: FullRobotSetup = FullRobotSe
         "largest_eigenvalues": [complex(e) for e in ev[order[:8]]],
         "neutral_eigenvalues": [complex(e) for e in closed.neutral_eigenvalues()],
         "closure_mismatch": lin.closure_mismatch, "prediction": pred,
+        "slow_modes": slow, "slow_modes_agree": all(r["agrees"] for r in slow),
         "sampled_state_independence": sampled_state_independence(closed),
         "ik_residual": max(closed.ik_residual, opened.ik_residual), "fd_step": setup.h,
         "ik_tol": setup.ik_tol, "removed_coordinates": closed.removed,
