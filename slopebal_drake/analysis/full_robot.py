@@ -189,7 +189,9 @@ def paper_controller(scenario: str = "flat_balance") -> ControllerScenario:
 
 
 #: With spring-sag compensation the second settling phase lasts at least this many of its
-#: low-pass time constants (its state within e^-6 = 0.25 % of the converged one).
+#: low-pass time constants.  Not e^-6 of everything: the linear model has a slower mode of the
+#: hip pitch's filtered deflection (0.03-0.08 / tau_c), but the start excites it little
+#: (measured at tau_c 1 s: hip and ankle filters within 3 % of their 40 s values at 6 s).
 SAG_SETTLE_TIME_CONSTANTS = 6.0
 
 
@@ -1043,7 +1045,7 @@ def prediction_check(model: FullLinearModel, *, steps: int = 20, scale: float = 
 
 #: :func:`slow_mode_check`'s agreement: the nonlinear map's decay rate within this many 1/s
 #: plus this fraction of the linear model's own rate (measured at ``flat_balance``: the eight
-#: slowest modes agree within 1e-4 1/s; a spurious mode of a too-small step is off by 0.7-3.8).
+#: slowest modes agree within 1e-4 1/s; a spurious mode of a too-small step is off by 0.8-5.3).
 SLOW_MODE_RATE_TOLERANCE = (0.01, 0.05)
 
 
@@ -1068,7 +1070,7 @@ def slow_mode_check(model: FullLinearModel, *, modes: int = 5, duration_s: float
     the contact solve, warm-started there, can return its starting iterate for a 1e-6
     perturbation; the Jacobian then holds nearly undamped modes that the map does not have
     (measured: ``controller.sag_compensation.time_constant_s`` 4 s, h = 1e-6: five arm modes
-    with ``|z| > 1``, growing at up to +0.11 1/s, decay at -0.70 to -3.8 1/s in the map; at
+    with ``|z| > 1``, growing at up to +0.11 1/s, decay at -0.70 to -5.3 1/s in the map; at
     h = 1e-5 the linear model agrees).
 
     Returns:
