@@ -59,38 +59,34 @@ def positive_float(text: str) -> float:
     return value
 
 
-def float_in_range(low: float, high: float) -> Callable[[str], float]:
-    """argparse type: a number in ``[low, high]``, checked while parsing."""
+def _in_range(convert, noun: str, low, high) -> Callable[[str], float]:
+    """argparse type: ``convert(text)`` in ``[low, high]`` (``>= low`` without ``high``),
+    checked while parsing, so that a bad value is refused before anything (e.g. ``--out``) is
+    made; NaN is refused too."""
+    fmt = (lambda v: f"{v:g}") if convert is float else str
+    allowed = f"in [{fmt(low)}, {fmt(high)}]" if high is not None else f">= {fmt(low)}"
 
-    def parse(text: str) -> float:
+    def parse(text: str):
         try:
-            value = float(text)
+            value = convert(text)
         except ValueError:
             raise argparse.ArgumentTypeError(
-                f"expected a number in [{low:g}, {high:g}], got {text!r}") from None
-        if not low <= value <= high:  # also refuses nan
-            raise argparse.ArgumentTypeError(f"must be in [{low:g}, {high:g}] (got {text})")
+                f"expected {noun} {allowed}, got {text!r}") from None
+        if not (value >= low and (high is None or value <= high)):
+            raise argparse.ArgumentTypeError(f"must be {allowed} (got {text})")
         return value
 
     return parse
+
+
+def float_in_range(low: float, high: float) -> Callable[[str], float]:
+    """argparse type: a number in ``[low, high]``."""
+    return _in_range(float, "a number", low, high)
 
 
 def int_in_range(low: int, high: int | None = None) -> Callable[[str], int]:
-    """argparse type: an integer in ``[low, high]`` (``>= low`` without ``high``), checked
-    while parsing, so that a bad value is refused before anything (e.g. ``--out``) is made."""
-    allowed = f"in [{low}, {high}]" if high is not None else f">= {low}"
-
-    def parse(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(
-                f"expected an integer {allowed}, got {text!r}") from None
-        if value < low or (high is not None and value > high):
-            raise argparse.ArgumentTypeError(f"must be {allowed} (got {value})")
-        return value
-
-    return parse
+    """argparse type: an integer in ``[low, high]`` (``>= low`` without ``high``)."""
+    return _in_range(int, "an integer", low, high)
 
 
 def out_dir(text: str) -> str:
