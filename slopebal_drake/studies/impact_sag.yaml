@@ -7,8 +7,9 @@
 # should rest where the controller commands it (0.4 cm behind the ankles: 5.6 cm, about
 # 0.85 m/s at the same rate).  impact_threshold's bisection (0.2-2.5 m/s, to 0.02 m/s) at three
 # low-pass time constants and at half the gain, point contact, and at 1 s on the hydroelastic
-# pads (limits without it: 0.523 logic, 0.453 always_update).
-# Size: 5 bisections x 2 modes x (2 bracket runs + at most 7 midpoints), 6 simulated s each.
+# pads (limits without it: 0.523 logic, 0.453 always_update); and at 4 and 8 s, the slower
+# filters that give back the sway damping the 1 s one takes (docs/stability.md).
+# Size: 7 bisections x 2 modes x (2 bracket runs + at most 7 midpoints), 6 simulated s each.
 name: impact_sag
 description: "Largest impact speed survived with spring-sag compensation"
 base: experiment_I
@@ -37,6 +38,20 @@ bisection:
     tolerance: 0.02
     max_iterations: 7
     set: {controller.sag_compensation.time_constant_s: 2.0}
+  - name: tau_4
+    parameter: impact_speed_m_s
+    low: 0.2
+    high: 2.5
+    tolerance: 0.02
+    max_iterations: 7
+    set: {controller.sag_compensation.time_constant_s: 4.0}
+  - name: tau_8
+    parameter: impact_speed_m_s
+    low: 0.2
+    high: 2.5
+    tolerance: 0.02
+    max_iterations: 7
+    set: {controller.sag_compensation.time_constant_s: 8.0}
   - name: tau_1_gain_0_5
     parameter: impact_speed_m_s
     low: 0.2
