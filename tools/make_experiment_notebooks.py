@@ -95,8 +95,9 @@ on the shell's front face the logic variant's limit is 0.811, 0.703 and 0.613 m/
 1.15 m/s with their feet flat (limits 2.662 and 2.159 m/s at 0.80 m). Taking the sag out
 in the controller instead (`controller.sag_compensation`, a what-if beyond the paper: each
 spring's measured deflection, low-passed, taken off its motor's target; `impact_sag`) puts
-the resting COM 0.1-0.7 cm behind the ankles and raises the logic's limit to 0.81-0.88 m/s at
-the same 15 s^-1 per cm: the sag sets where the robot rests, the springs' stiffness the rate,
+the resting COM 0.1-1.1 cm behind the ankles and raises the logic's limit to 0.76-0.88 m/s
+(the best with a 1 s filter; slower ones have not taken the sag out by the strike) at the same
+15 s^-1 per cm: the sag sets where the robot rests, the springs' stiffness the rate,
 and only the rate reaches 1.15 m/s (`docs/figures/impact_limit_vs_heel_margin.png`). The
 tables are read from the studies' results when they are present
 (`results/studies/<study>`, else the copies committed in `docs/studies/`)."""
