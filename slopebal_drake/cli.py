@@ -570,14 +570,14 @@ def _main_margins(args: argparse.Namespace, rest: list[str]) -> int:
 
     setup = FullRobotSetup(settings=getattr(args, "settings", []))
     if args.fd_step is not None:
-        if getattr(args, "skip_full", False):
-            raise UsageError("argument --fd-step: it is the full robot's, which --skip-full "
-                             "skips; drop one of them")
         setup = setup.replace(h=args.fd_step)
+    if getattr(args, "skip_full", False):  # both options are the full robot's
+        for option, what, given in (("--fd-step", "is the full robot's", args.fd_step),
+                                    ("--set", "sets the full robot's scenario", setup.settings)):
+            if given:
+                raise UsageError(f"argument {option}: it {what}, which --skip-full skips; "
+                                 "drop one of them")
     if setup.settings:
-        if getattr(args, "skip_full", False):
-            raise UsageError("argument --set: it sets the full robot's scenario, which "
-                             "--skip-full skips; drop one of them")
         from slopebal_drake.scenario import ScenarioError
 
         try:  # checked before the reduced model's minutes
@@ -607,12 +607,12 @@ def _main_margins(args: argparse.Namespace, rest: list[str]) -> int:
                       f"delay margin = {_num(m['delay_margin_ms'])} ms, "
                       f"disk margins = {_num(m.get('disk_gain_margin_db'))} dB "
                       f"with +-{_num(m.get('disk_phase_margin_deg'))} deg")
-    slow = sections[-1][1].get("closed_loop", {}).get("slow_modes") if len(sections) > 1 else None
+    closed_loop = dict(sections).get("full", {}).get("closed_loop", {})
+    slow = closed_loop.get("slow_modes")
     if slow:
         rates = ", ".join(f"{r['linear_rate_per_s']:+.4f} / {r['simulated_rate_per_s']:+.4f}"
                           for r in slow)
-        verdict = ("agree" if full["closed_loop"]["slow_modes_agree"] else
-                   "DISAGREE (see the warning)")
+        verdict = "agree" if closed_loop["slow_modes_agree"] else "DISAGREE (see the warning)"
         print(f"full closed loop: the {len(slow)} slowest modes' rates [1/s], linear model / "
               f"nonlinear map: {rates}: they {verdict}")
     print(f"wrote {path}")
