@@ -8,6 +8,7 @@ torque input.  Known failures are strict xfails with the measured numbers in the
 
 import dataclasses
 import math
+import warnings
 
 import numpy as np
 import pytest
@@ -94,8 +95,31 @@ def test_a_linear_model_with_a_spurious_unstable_mode_is_caught(lin):
 def test_open_and_closed_diagrams_agree_and_samples_are_not_state(lin):
     # closing the opened diagram's tau loop gives the closed diagram's Jacobian
     assert lin.closure_mismatch < 1e-5
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        fr.warn_if_loops_disagree(lin.closure_mismatch)
     # the plant's sampled ports do not enter the next state (overwritten before read)
     assert fr.sampled_state_independence(lin.closed) == 0.0
+
+
+def test_an_opened_loop_that_is_not_the_closed_one_is_caught(lin):
+    """An opened model whose admittance does not read the cut tau (its B columns zero, as if a
+    swapped block took the torque from elsewhere) closes to A_open alone: it misses the F/T
+    feedback B_tau C_tau, and the closure check warns."""
+    opened, closed = lin.open, lin.closed
+    it = [opened.input_index("tau_x"), opened.input_index("tau_y")]
+    yt = [opened.output_index("tau_x"), opened.output_index("tau_y")]
+    B = opened.B.copy()
+    B[:, it] = 0.0
+    cut = dataclasses.replace(opened, B=B)
+    feedback = opened.B[:, it] @ opened.C[yt]
+    expected = np.abs(closed.A - opened.A).max() / np.abs(closed.A).max()
+    mismatch = fr.closure_mismatch(closed, cut)
+    assert mismatch == pytest.approx(expected, rel=1e-12)
+    assert mismatch == pytest.approx(np.abs(feedback).max() / np.abs(closed.A).max(), rel=0.01)
+    assert mismatch > 100 * fr.CLOSURE_TOLERANCE
+    with pytest.warns(fr.LinearizationWarning, match=r"opened at the admittance's tau"):
+        fr.warn_if_loops_disagree(mismatch)
 
 
 def test_ik_converged_far_below_the_perturbation(lin):

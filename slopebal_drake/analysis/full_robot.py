@@ -974,10 +974,38 @@ def linearize_setting(setup: FullRobotSetup = FullRobotSetup(), *, open_loop: bo
     if open_loop:
         oloop = build_analysis_loop(setup, open_loop=True)
         opened = linearize_full(oloop, eq, h=setup.h, inputs=("tau_x", "tau_y"))
-        A_cl = opened.closed_loop().A
-        mismatch = float(np.abs(A_cl - closed.A).max() / np.abs(closed.A).max())
+        mismatch = closure_mismatch(closed, opened)
+        warn_if_loops_disagree(mismatch)
     return FullRobotLinearization(setup=setup, equilibrium=eq, closed=closed, open=opened,
                                   closure_mismatch=mismatch)
+
+
+#: :func:`warn_if_loops_disagree`'s bound on :func:`closure_mismatch` (measured: 9.2e-7 at
+#: ``flat_balance``; 3.1e-7 at the very still equilibrium of a 4 s sag filter, where both
+#: diagrams hold the same spurious arm modes, which :func:`slow_mode_check` catches instead).
+CLOSURE_TOLERANCE = 1e-4
+
+
+def closure_mismatch(closed: FullLinearModel, opened: FullLinearModel) -> float:
+    """``max |A_closed - (A_open + B_tau C_tau)| / max |A_closed|``: how far the loop opened at
+    the admittance's ``tau``, closed again by hand, is from the closed diagram's own
+    linearisation (0 up to finite-difference noise when the opened diagram is the closed one
+    cut at that input and nowhere else)."""
+    return float(np.abs(opened.closed_loop().A - closed.A).max() / np.abs(closed.A).max())
+
+
+def warn_if_loops_disagree(mismatch: float) -> None:
+    """One :class:`LinearizationWarning` line if ``mismatch`` (:func:`closure_mismatch`)
+    exceeds :data:`CLOSURE_TOLERANCE`: the loop transfers and margins come from the opened
+    loop, so they would then describe another loop than the one simulated."""
+    if not mismatch > CLOSURE_TOLERANCE:  # nan (no opened loop) passes
+        return
+    warnings.warn(LinearizationWarning(
+        f"full robot: the loop opened at the admittance's tau and closed again differs from "
+        f"the closed loop's own linearisation by {mismatch:.2g} (largest entry of A, relative; "
+        f"allowed {CLOSURE_TOLERANCE:g}), so the loop transfers and margins, which come from "
+        f"the opened loop, are not to be trusted: the opened diagram must be the closed one "
+        f"with the admittance's tau input cut and nothing else changed"), stacklevel=3)
 
 
 def _check_one_step(closed: FullLinearModel, setup: FullRobotSetup, contact: str) -> None:
@@ -1050,8 +1078,9 @@ SLOW_MODE_RATE_TOLERANCE = (0.01, 0.05)
 
 
 class LinearizationWarning(UserWarning):
-    """The linear model's slowest modes disagree with the nonlinear map
-    (:func:`slow_mode_check`)."""
+    """The full robot's linear model fails a consistency check: its slowest modes disagree
+    with the nonlinear map (:func:`slow_mode_check`), or the opened loop, closed again, is not
+    the closed loop (:func:`closure_mismatch`)."""
 
 
 def slow_mode_check(model: FullLinearModel, *, modes: int = 5, duration_s: float = 1.0,
@@ -2248,7 +2277,8 @@ def run_full_margins(out_dir: str | Path, *, setup: FullRobotSetup = FullRobotSe
         "max_abs_eig": rho, "n_states": int(closed.A.shape[0]),
         "largest_eigenvalues": [complex(e) for e in ev[order[:8]]],
         "neutral_eigenvalues": [complex(e) for e in closed.neutral_eigenvalues()],
-        "closure_mismatch": lin.closure_mismatch, "prediction": pred,
+        "closure_mismatch": lin.closure_mismatch, "closure_tolerance": CLOSURE_TOLERANCE,
+        "prediction": pred,
         "slow_modes": slow, "slow_modes_agree": all(r["agrees"] for r in slow),
         "sampled_state_independence": sampled_state_independence(closed),
         "ik_residual": max(closed.ik_residual, opened.ik_residual), "fd_step": setup.h,
