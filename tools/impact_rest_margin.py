@@ -28,6 +28,9 @@ import json
 import sys
 from pathlib import Path
 
+import matplotlib
+import matplotlib.text
+import matplotlib.transforms
 import numpy as np
 
 from slopebal_drake.diagram import build_diagram
@@ -76,18 +79,62 @@ def rest_margins(path: str | Path) -> list[dict]:
     return out
 
 
+# Candidate label offsets [points] from the marker, tried in order (right, then left, then
+# further out).  matplotlib has no label placement of its own and the few points here do not
+# warrant a dependency (adjustText) for it.
+_LABEL_OFFSETS = [(4, -9), (4, 3), (-4, -9), (-4, 3), (4, -17), (4, 11), (-4, -17), (-4, 11),
+                  (14, -3), (-14, -3), (4, -25), (4, 19), (-4, -25), (-4, 19)]
+
+
+def place_labels(ax, labels, obstacles=()) -> list:
+    """Annotate ``(text, x, y)`` points of ``ax`` so no label overlaps another, a marker (the
+    labelled points' and ``obstacles``, ``(x, y)`` in data units) or the legend: each label
+    takes the first offset of :data:`_LABEL_OFFSETS` whose box is free (the last one if none
+    is), with a thin leader line once it is moved off the first two.  Returns the
+    annotations."""
+    fig = ax.figure
+    renderer = fig.canvas.get_renderer()
+    r = 4.5  # a marker's half width [px] (s=40 at the figure's dpi)
+    centres = [ax.transData.transform((x, y))
+               for x, y in [(x, y) for _t, x, y in labels] + list(obstacles)]
+    legend = ax.get_legend()
+    placed = [legend.get_window_extent(renderer)] if legend else []
+    out = []
+    for text, x, y in sorted(labels, key=lambda row: (-row[2], row[1])):
+        own = ax.transData.transform((x, y))
+        others = [matplotlib.transforms.Bbox.from_extents(px - r, py - r, px + r, py + r)
+                  for px, py in centres if abs(px - own[0]) + abs(py - own[1]) > 0.5]
+        others += placed
+        for k, (dx, dy) in enumerate(_LABEL_OFFSETS):
+            ann = ax.annotate(text, (x, y), xytext=(dx, dy), textcoords="offset points",
+                              fontsize=6, ha="left" if dx > 0 else "right",
+                              arrowprops=None if k < 2 else
+                              {"arrowstyle": "-", "lw": 0.4, "color": "0.5"})
+            # the text's own box (an Annotation's includes its leader line), 3 px of padding
+            ann.update_positions(renderer)
+            box = matplotlib.text.Text.get_window_extent(ann, renderer).padded(3.0)
+            if k == len(_LABEL_OFFSETS) - 1 or not any(box.overlaps(b) for b in others):
+                break
+            ann.remove()
+        placed.append(box)
+        out.append(ann)
+    return out
+
+
 def plot(rows: list[dict], path: str | Path) -> None:
     """Threshold against margin, one marker per study (filled: logic; open: the other modes),
     point contact and the hydroelastic pads apart, and the lines of constant rate."""
-    import matplotlib
-
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.6), sharey=True)
     markers = ["o", "s", "^", "D", "v", "P"]
     studies = list(dict.fromkeys(r["study"] for r in rows))
+    labels_of, points_of = {}, {}
     for ax, contact in zip(axes, ("point", "hydroelastic"), strict=True):
+        labels = labels_of[ax] = []
+        points_of[ax] = [(100 * r["margin"], r["threshold"]) for r in rows
+                         if r["contact"] == contact]
         for k, study in enumerate(studies):
             for logic in (True, False):
                 sel = [r for r in rows if r["study"] == study and r["contact"] == contact
@@ -98,10 +145,8 @@ def plot(rows: list[dict], path: str | Path) -> None:
                            marker=markers[k % len(markers)], s=40, color=f"C{k}",
                            facecolors=f"C{k}" if logic else "none",
                            label=f"{study}, {'logic' if logic else 'other modes'}")
-                for r in sel:
-                    if logic:
-                        ax.annotate(r["bisection"], (100 * r["margin"], r["threshold"]),
-                                    fontsize=6, xytext=(3, -8), textcoords="offset points")
+                if logic:
+                    labels += [(r["bisection"], 100 * r["margin"], r["threshold"]) for r in sel]
         margins = np.linspace(0.0, 7.0, 2)
         for rate, style in ((10.0, ":"), (15.0, "--"), (20.0, "-.")):
             ax.plot(margins, rate * margins / 100.0, style, color="0.5", lw=0.8)
@@ -121,6 +166,8 @@ def plot(rows: list[dict], path: str | Path) -> None:
     fig.suptitle("Experiment I's limit against the heel margin (series-elastic robot; "
                  "bisections of the committed studies)", fontsize=9)
     fig.tight_layout()
+    for ax, labels in labels_of.items():  # after the layout, which moves the axes
+        place_labels(ax, labels, points_of[ax])
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
