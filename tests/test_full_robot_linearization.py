@@ -104,8 +104,8 @@ def test_open_and_closed_diagrams_agree_and_samples_are_not_state(lin):
 
 def test_an_opened_loop_that_is_not_the_closed_one_is_caught(lin):
     """An opened model whose admittance does not read the cut tau (its B columns zero, as if a
-    swapped block took the torque from elsewhere) closes to A_open alone: it misses the F/T
-    feedback B_tau C_tau, and the closure check warns."""
+    swapped block took the F/T feedback through another port, left connected) closes to
+    A_open alone: it misses the F/T feedback B_tau C_tau, and the closure check warns."""
     opened, closed = lin.open, lin.closed
     it = [opened.input_index("tau_x"), opened.input_index("tau_y")]
     yt = [opened.output_index("tau_x"), opened.output_index("tau_y")]
