@@ -554,6 +554,9 @@ def _strip_optional(hint):
 
 
 def _coerce(path: str, value: float | str, hint):
+    error = _container_error(path, value, hint)
+    if error is not None:
+        raise error
     if hint is str:
         if not isinstance(value, str):
             raise ScenarioError(f"setting {path!r}: a text field takes a string (got {value})")
@@ -576,6 +579,40 @@ def _coerce(path: str, value: float | str, hint):
         return float(value)
     raise ScenarioError(f"setting {path!r}: the field is neither a number nor a string "
                         f"(it is {hint})")
+
+
+def _container_error(path: str, value: float | str, hint) -> ScenarioError | None:
+    """The error for a ``--set`` that names a list or a section instead of one value in it,
+    with a path that would work (None if ``hint`` is neither)."""
+    text = f"{value:g}" if isinstance(value, float | int) else value
+    if typing.get_origin(hint) is list and typing.get_args(hint):
+        item = typing.get_args(hint)[0]
+        example = f"{path}[0]"
+        if dataclasses.is_dataclass(item):
+            example += "." + _first_value_field(item)
+        return ScenarioError(f"setting {path!r}: the field is a list: set one item at a time, "
+                             f"e.g. {example}={text}")
+    if dataclasses.is_dataclass(hint) and isinstance(hint, type):
+        names = list(typing.get_type_hints(hint))
+        return ScenarioError(f"setting {path!r}: the field is a section ({hint.__name__}): "
+                             f"set one of its fields, e.g. {path}.{_first_value_field(hint)}"
+                             f"={text} (fields: {', '.join(names)})")
+    return None
+
+
+def _first_value_field(cls) -> str:
+    """Dotted path to the first number, text or flag field of dataclass ``cls``, depth first."""
+    for name, hint in typing.get_type_hints(cls).items():
+        hint = _strip_optional(hint)
+        if hint in (float, int, bool, str):
+            return name
+        if dataclasses.is_dataclass(hint) and isinstance(hint, type):
+            return f"{name}.{_first_value_field(hint)}"
+        if typing.get_origin(hint) is list and typing.get_args(hint):
+            item = typing.get_args(hint)[0]
+            return f"{name}[0]" + (f".{_first_value_field(item)}"
+                                   if dataclasses.is_dataclass(item) else "")
+    return next(iter(typing.get_type_hints(cls)))
 
 
 def impact_speed(s: Scenario) -> float:

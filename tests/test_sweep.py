@@ -405,6 +405,28 @@ def test_set_scenario_value_takes_strings_for_text_fields_only():
         sweep.set_scenario_value(s, "impact_speed_m_s", "fast")
 
 
+@pytest.mark.parametrize(("path", "value", "kind", "suggested"), [
+    ("controller.K_d", 300.0, "a list", "controller.K_d[0]"),
+    ("board.pitch.sinusoids", 3.0, "a list", "board.pitch.sinusoids[0].amplitude_deg"),
+    ("board.pitch", 2.0, "a section (AxisProfile)", "board.pitch.offset_deg"),
+    ("controller", "none", "a section (ControllerScenario)", "controller.estimator_mode"),
+])
+def test_setting_a_list_or_a_section_names_a_path_that_works(path, value, kind, suggested):
+    # `--set controller.K_d=300` names the whole list: the error says so and gives a path
+    # to one value in it, which is then accepted with the same value.
+    s = load_scenario("experiment_II")
+    shown = f"{value:g}" if isinstance(value, float) else value
+    with pytest.raises(ScenarioError, match=re.escape(
+            f"setting {path!r}: the field is {kind}") + ".*" + re.escape(
+            f"e.g. {suggested}={shown}")):
+        sweep.set_scenario_value(s, path, value)
+    sweep.set_scenario_value(s, suggested, value)
+    obj = s
+    for part in re.findall(r"\w+|\[\d+\]", suggested):
+        obj = obj[int(part[1:-1])] if part.startswith("[") else getattr(obj, part)
+    assert obj == value
+
+
 def test_study_set_with_strings_reaches_the_runs_and_bad_values_are_named():
     spec_text = """
 name: pads
