@@ -132,11 +132,13 @@ def sensor_config_from_scenario(s: Scenario) -> SensorConfig:
 
     Args:
         s: the scenario; ``sensors`` holds F/T force [N] and torque [N m] standard deviations,
-            F/T force biases [N], IMU angle noise and bias [rad], encoder noise [rad].
+            F/T force biases [N], IMU angle noise and bias [rad], encoder noise [rad], spring
+            deflection noise [rad].
 
     Returns:
         a :class:`~slopebal_drake.sensors.SensorConfig` (None entries: ideal), seeds
-        ``s.seed`` (F/T), ``s.seed + 1`` (IMU), ``s.seed + 2`` (encoders).
+        ``s.seed`` (F/T), ``s.seed + 1`` (IMU), ``s.seed + 2`` (encoders: the angles, and the
+        deflections on a stream of their own).
     """
     n = s.sensors
     ft = None
@@ -149,7 +151,10 @@ def sensor_config_from_scenario(s: Scenario) -> SensorConfig:
     enc = None
     if n.encoder_std_rad:
         enc = SensorNoise(std=n.encoder_std_rad, seed=s.seed + 2)
-    return SensorConfig(ft=ft, imu_orientation=imu, encoder_position=enc)
+    deflection = None
+    if n.deflection_std_rad:  # its own stream of the encoders' seed
+        deflection = SensorNoise(std=n.deflection_std_rad, seed=s.seed + 2)
+    return SensorConfig(ft=ft, imu_orientation=imu, encoder_position=enc, deflection=deflection)
 
 
 class AdmittanceStabilityWarning(UserWarning):

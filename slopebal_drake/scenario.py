@@ -138,6 +138,9 @@ class SensorNoise:
     imu_angle_std_rad: float = 0.0  # [rad]
     imu_bias_rad: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])  # [rad] r/p/y
     encoder_std_rad: float = 0.0  # [rad]
+    # The springs' deflection sensors [rad] (series-elastic joints only; read only by
+    # controller.sag_compensation, so it needs that enabled).
+    deflection_std_rad: float = 0.0
     # Sensing latency: every signal the controller reads arrives this late [s], a whole number
     # of controller periods (0 = none).
     latency_s: float = 0.0
@@ -606,8 +609,15 @@ def validate(s: Scenario) -> None:
                             f"{bo.radius_m})")
 
     n = s.sensors
-    for name in ("ft_force_std_n", "ft_torque_std_nm", "imu_angle_std_rad", "encoder_std_rad"):
+    for name in ("ft_force_std_n", "ft_torque_std_nm", "imu_angle_std_rad", "encoder_std_rad",
+                 "deflection_std_rad"):
         _non_negative(f"sensors.{name}", getattr(n, name))
+    if n.deflection_std_rad and not s.controller.sag_compensation.enabled:
+        raise ScenarioError(
+            "sensors.deflection_std_rad needs controller.sag_compensation.enabled = true: only "
+            f"the spring-sag compensation reads the deflections (got {n.deflection_std_rad} with "
+            "it disabled)"
+        )
     if len(n.ft_force_bias_n) != 3:
         raise ScenarioError("sensors.ft_force_bias_n must be a list of 3 numbers [N]")
     if len(n.imu_bias_rad) != 3:

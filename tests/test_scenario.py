@@ -96,6 +96,9 @@ BAD_CASES = [
     ("impact: {release_angle_deg: 4}", "impact.release_angle_deg"),
     ("impact: {enabled: 3}", "impact.enabled"),
     ("bottle: {height_m: -0.2}", "bottle.height_m"),
+    ("sensors: {deflection_std_rad: -0.001}", "sensors.deflection_std_rad"),
+    ("sensors: {deflection_std_rad: 0.001}",
+     "sensors.deflection_std_rad needs controller.sag_compensation.enabled = true"),
     ("compare_estimator_modes: [logic, magic]", "compare_estimator_modes[1]"),
     ("compare_estimator_modes: [logic, none, logic]", "compare_estimator_modes[2]: 'logic' is "
      "listed twice"),

@@ -14,7 +14,13 @@ from slopebal_drake.paths import models_dir
 from slopebal_drake.robot import model
 from slopebal_drake.robot.board import BoardProfile
 from slopebal_drake.robot.plant import PlantConfig, add_posture_hold, build_robot_on_board
-from slopebal_drake.sensors import ForceTorqueSensor, NoiseStream, SensorNoise, add_sensors
+from slopebal_drake.sensors import (
+    Encoders,
+    ForceTorqueSensor,
+    NoiseStream,
+    SensorNoise,
+    add_sensors,
+)
 
 G = 9.81
 TILT = math.radians(10.0)
@@ -257,3 +263,33 @@ def test_a_noise_vector_of_the_wrong_length_for_its_sensor_is_refused():
     with pytest.raises(ValueError, match=r"SensorNoise\.std must be one number or 6 .* got 3"):
         NoiseStream(noise, 6)
     assert NoiseStream(SensorNoise(std=0.1), 6).sample(0.0).shape == (6,)  # a scalar broadcasts
+
+
+def test_deflection_noise_is_seeded_on_the_springs_only_and_leaves_q_alone(bare_plant):
+    plant, robot = bare_plant
+    ctx = plant.CreateDefaultContext()
+    sea = np.array([plant.HasJointNamed(n + "_motor", robot) for n in model.JOINT_NAMES])
+    q = np.linspace(-0.2, 0.2, model.NUM_JOINTS)
+    deflection = np.where(sea, np.linspace(0.01, 0.03, model.NUM_JOINTS), 0.0)
+    model.set_joint_posture(plant, ctx, robot, q, deflection)
+    x = plant.GetPositionsAndVelocities(ctx, robot)
+    std, times = 2e-3, np.arange(5000) * 1e-3
+
+    def samples(noise, port):
+        enc = Encoders(plant, robot, deflection_noise=noise)
+        ectx = enc.CreateDefaultContext()
+        enc.get_robot_state_input_port().FixValue(ectx, x)
+        out = []
+        for t in times:
+            ectx.SetTime(t)
+            out.append(enc.GetOutputPort(port).Eval(ectx).copy())
+        return np.array(out)
+
+    d = samples(SensorNoise(std=std, seed=3), "deflection")
+    assert sea.sum() > 0 and np.all(d[:, ~sea] == 0.0)  # a rigid joint has no spring to read
+    tol = 4.0 * std / math.sqrt(len(times))  # 4 sigma of the sample mean
+    assert np.all(np.abs(d[:, sea].mean(axis=0) - deflection[sea]) < tol)
+    np.testing.assert_allclose(d[:, sea].std(axis=0), std, rtol=0.05)
+    np.testing.assert_array_equal(d, samples(SensorNoise(std=std, seed=3), "deflection"))
+    assert not np.allclose(d[:100], samples(SensorNoise(std=std, seed=4), "deflection")[:100])
+    np.testing.assert_array_equal(samples(SensorNoise(std=std, seed=3), "q")[0], q)  # noise-free

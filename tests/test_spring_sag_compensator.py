@@ -249,6 +249,41 @@ def test_with_sensing_latency_the_deflection_is_late_too():
     simulator.AdvanceTo(0.05)  # it runs
 
 
+def test_deflection_noise_reaches_the_compensation_seeded_on_the_springs_only():
+    """sensors.deflection_std_rad: the deflection the controller reads is the springs' own
+    plus seeded noise of that std at the series-elastic joints, none at the rigid ones."""
+    from slopebal_drake.controller import DEFLECTION_INPUT
+    from slopebal_drake.diagram import build_diagram
+    from slopebal_drake.scenario import load_scenario
+
+    std, times = 1e-3, np.arange(2000) * 1e-3
+
+    def read(noise_std):
+        s = load_scenario("flat_balance")
+        s.controller.sag_compensation.enabled = True
+        s.sensors.deflection_std_rad = noise_std
+        loop = build_diagram(s)
+        root = loop.diagram.CreateDefaultContext()
+        ctrl = loop.controller.diagram
+        port, ctx = ctrl.GetInputPort(DEFLECTION_INPUT), ctrl.GetMyContextFromRoot(root)
+        out = []
+        for t in times:
+            root.SetTime(t)
+            out.append(port.Eval(ctx).copy())
+        plant = loop.robot_on_board.plant
+        robot = loop.robot_on_board.robot
+        sea = np.array([plant.HasJointNamed(n + m.MOTOR_SUFFIX, robot) for n in m.JOINT_NAMES])
+        return np.array(out), sea
+
+    clean, sea = read(0.0)
+    noisy, _ = read(std)
+    noise = noisy - clean
+    assert np.all(clean == clean[0]) and sea.sum() >= 10
+    assert np.all(noise[:, ~sea] == 0.0)
+    np.testing.assert_allclose(noise[:, sea].std(axis=0), std, rtol=0.1)
+    np.testing.assert_array_equal(noisy, read(std)[0])  # seeded: the same scenario, the same
+
+
 def test_a_run_with_the_compensation_says_so_in_its_table(tmp_path, capsys):
     """A what-if controller's numbers must not pass for the paper's: the printed table names
     the compensation and its settings before the numbers."""

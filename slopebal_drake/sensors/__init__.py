@@ -45,6 +45,7 @@ class SensorConfig:
         imu_angular_velocity: IMU rate noise [rad/s].
         encoder_position: encoder angle noise [rad].
         encoder_velocity: encoder rate noise [rad/s].
+        deflection: spring-deflection sensor noise [rad] (series-elastic joints only).
     """
 
     ft: SensorNoise | None = None
@@ -52,6 +53,7 @@ class SensorConfig:
     imu_angular_velocity: SensorNoise | None = None
     encoder_position: SensorNoise | None = None
     encoder_velocity: SensorNoise | None = None
+    deflection: SensorNoise | None = None
 
 
 @dataclass
@@ -81,7 +83,8 @@ def add_sensors(builder, handles, config: SensorConfig = SensorConfig()) -> Sens
         "imu", Imu(plant, robot, config.imu_orientation, config.imu_angular_velocity)
     )
     enc = builder.AddNamedSystem(
-        "encoders", Encoders(plant, robot, config.encoder_position, config.encoder_velocity)
+        "encoders", Encoders(plant, robot, config.encoder_position, config.encoder_velocity,
+                             config.deflection)
     )
     gt = builder.AddNamedSystem(
         "ground_truth", GroundTruth(plant, handles.scene_graph, robot, handles.board)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
 from slopebal_drake.robot import model as m
@@ -28,15 +29,16 @@ class Encoders(LeafSystem):
 
     Outputs ``q`` (23) [rad] and ``v`` (23) [rad/s], link-side, ``JOINT_NAMES`` order, and
     ``deflection`` (23) [rad]: each spring's deflection ``q_link - q_motor`` (COMAN's motor- and
-    link-side position sensors, ``coman_datasheet.md``), 0 at a rigid joint.  The noise options
-    apply to ``q`` and ``v``; ``deflection`` is noise-free (only the opt-in
-    :class:`~slopebal_drake.systems.spring_sag_compensator.SpringSagCompensator` reads it).
+    link-side position sensors, ``coman_datasheet.md``), 0 at a rigid joint (which has no
+    spring to measure, so no noise either).  Only the opt-in
+    :class:`~slopebal_drake.systems.spring_sag_compensator.SpringSagCompensator` reads it.
 
     Args:
         plant: finalized MultibodyPlant.
         robot: robot model instance.
-        position_noise: optional noise/bias [rad].
-        velocity_noise: optional noise/bias [rad/s].
+        position_noise: optional noise/bias on ``q`` [rad].
+        velocity_noise: optional noise/bias on ``v`` [rad/s].
+        deflection_noise: optional noise/bias on ``deflection`` [rad], series-elastic joints.
     """
 
     def __init__(
@@ -45,6 +47,7 @@ class Encoders(LeafSystem):
         robot,
         position_noise: SensorNoise | None = None,
         velocity_noise: SensorNoise | None = None,
+        deflection_noise: SensorNoise | None = None,
     ):
         super().__init__()
         self._map = m.LinkSideMap(plant, robot)
@@ -52,6 +55,8 @@ class Encoders(LeafSystem):
         n = self._nq + plant.num_velocities(robot)
         self._n_q = NoiseStream(position_noise, m.NUM_JOINTS, stream=0)
         self._n_v = NoiseStream(velocity_noise, m.NUM_JOINTS, stream=1)
+        self._n_d = NoiseStream(deflection_noise, m.NUM_JOINTS, stream=2)
+        self._sea = self._map.motor_q >= 0  # the joints with a spring (and its sensor)
         self._x = self.DeclareVectorInputPort("robot_state", n)
         # The outputs depend on the state input, and on time only through the noise.
         pos, vel = {self._x.ticket()}, {self._x.ticket()}
@@ -59,12 +64,15 @@ class Encoders(LeafSystem):
             pos.add(self.time_ticket())
         if not self._n_v.off:
             vel.add(self.time_ticket())
+        deflection = {self._x.ticket()}
+        if not self._n_d.off:
+            deflection.add(self.time_ticket())
         self.DeclareVectorOutputPort("q", BasicVector(m.NUM_JOINTS), self._q,
                                      prerequisites_of_calc=pos)
         self.DeclareVectorOutputPort("v", BasicVector(m.NUM_JOINTS), self._v,
                                      prerequisites_of_calc=vel)
         self.DeclareVectorOutputPort("deflection", BasicVector(m.NUM_JOINTS), self._deflection,
-                                     prerequisites_of_calc={self._x.ticket()})
+                                     prerequisites_of_calc=deflection)
 
     def get_robot_state_input_port(self):
         """Connect to ``plant.get_state_output_port(robot)``."""
@@ -78,7 +86,10 @@ class Encoders(LeafSystem):
         output.SetFromVector(q)
 
     def _deflection(self, context, output):
-        output.SetFromVector(self._map.spring_deflections(self._x.Eval(context)[: self._nq]))
+        d = self._map.spring_deflections(self._x.Eval(context)[: self._nq])
+        if not self._n_d.off:
+            d = d + np.where(self._sea, self._n_d.sample(context.get_time()), 0.0)
+        output.SetFromVector(d)
 
     def _v(self, context, output):
         x = self._x.Eval(context)
