@@ -619,6 +619,34 @@ def _main_margins(args: argparse.Namespace, rest: list[str]) -> int:
     return 0
 
 
+def _configure_compare(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("a", metavar="A", help="a metrics.json or margins.json, or a folder "
+                        "written by run, reproduce or margins")
+    parser.add_argument("b", metavar="B", help="the same for the other run")
+    parser.add_argument("--rtol", type=float_in_range(0.0, 1.0), default=1e-6,
+                        help="relative tolerance for numbers, 0 to 1 (1e-6)")
+    parser.add_argument("--atol", type=float_in_range(0.0, 1e6), default=1e-12,
+                        help="absolute tolerance for numbers, 0 to 1e6 (1e-12)")
+    parser.add_argument("--ignore", action="append", default=[], metavar="PATTERN",
+                        help="leave out the values whose dotted path matches this fnmatch "
+                             "pattern, e.g. 'variants.*.fell' (repeatable); the real-time "
+                             "factor, wall times and metadata are never compared")
+
+
+@command("compare", "compare two runs' numbers (metrics.json, margins.json or their folders) "
+         "value by value; exit status 0 if they agree, 1 if not", _configure_compare)
+def _main_compare(args: argparse.Namespace, rest: list[str]) -> int:
+    from slopebal_drake.compare import CompareError, compare_paths, format_comparison
+
+    try:
+        c = compare_paths(args.a, args.b, rtol=args.rtol, atol=args.atol,
+                          ignore=tuple(args.ignore))
+    except CompareError as e:
+        raise UsageError(str(e)) from None
+    print(format_comparison(c, args.a, args.b))
+    return 0 if c.agree else 1
+
+
 def _configure_bench(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", type=out_dir, required=True, metavar="DIR",
                         help="output folder")

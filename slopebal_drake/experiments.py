@@ -95,13 +95,21 @@ def _jsonable(x):
 
 
 def run_metadata(s: Scenario) -> dict:
-    """Versions, seed and git commit (when available), for reproducibility."""
+    """Versions, seed, git commit and whether the checkout had uncommitted changes to tracked
+    files (``git_dirty``; both None outside a git checkout), for reproducibility."""
     from importlib.metadata import version
 
-    commit = None
+    commit = dirty = None
+
+    def git(*args) -> subprocess.CompletedProcess:
+        return subprocess.run(["git", *args], capture_output=True, text=True,
+                              cwd=Path(__file__).parent, timeout=5)
+
     try:
-        commit = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
-                                cwd=Path(__file__).parent, timeout=5).stdout.strip() or None
+        commit = git("rev-parse", "HEAD").stdout.strip() or None
+        if commit is not None:
+            status = git("status", "--porcelain", "--untracked-files=no")
+            dirty = bool(status.stdout.strip()) if status.returncode == 0 else None
     except (OSError, subprocess.SubprocessError):
         pass
     return {
@@ -110,6 +118,7 @@ def run_metadata(s: Scenario) -> dict:
         "numpy": np.__version__,
         "python": platform.python_version(),
         "git_commit": commit,
+        "git_dirty": dirty,
         "seed": s.seed,
     }
 

@@ -676,9 +676,12 @@ def test_metrics_carry_the_metadata(repeated_runs):
     dirs, _ = repeated_runs
     data = json.loads((dirs[0] / "metrics.json").read_text())
     meta = data["metadata"]
-    for key in ("slopebal_drake", "drake", "numpy", "python", "git_commit", "seed"):
+    for key in ("slopebal_drake", "drake", "numpy", "python", "git_commit", "git_dirty", "seed"):
         assert key in meta, key
     assert meta["drake"].startswith("1.") and meta["seed"] == 7
     assert meta["git_commit"] is None or len(meta["git_commit"]) == 40
+    # outside a checkout both are unknown; inside one, the tree is either clean or not
+    assert (meta["git_dirty"] is None) == (meta["git_commit"] is None)
+    assert meta["git_dirty"] in (None, True, False)
     assert data["scenario"] == json.loads(json.dumps(dataclasses.asdict(_noisy_scenario())))
     assert data["scenario"]["faults"][0]["kind"] == "noise"
