@@ -67,7 +67,7 @@ class Comparison:
         differences: the values that differ beyond the tolerance.
         only_a, only_b: paths present on one side only (files and sub-folders included, as
             ``<sub-folder>/<file>``).
-        skipped: machine paths left out.
+        skipped: machine paths left out; ignored: paths left out by ``ignore``.
         provenance: ``{"a": {...}, "b": {...}}`` from each side's ``metadata`` (first file).
         rtol, atol: the tolerance used.
     """
@@ -77,6 +77,7 @@ class Comparison:
     only_a: list[str] = field(default_factory=list)
     only_b: list[str] = field(default_factory=list)
     skipped: int = 0
+    ignored: int = 0
     provenance: dict = field(default_factory=lambda: {"a": {}, "b": {}})
     rtol: float = 1e-6
     atol: float = 1e-12
@@ -120,8 +121,8 @@ def values_agree(a, b, rtol: float, atol: float) -> bool:
     return a == b
 
 
-def _machine_path(path: str, ignore) -> bool:
-    return any(fnmatch.fnmatchcase(path, pattern) for pattern in (*MACHINE_PATHS, *ignore))
+def _matches(path: str, patterns) -> bool:
+    return any(fnmatch.fnmatchcase(path, pattern) for pattern in patterns)
 
 
 def _load(path: Path) -> dict:
@@ -192,8 +193,11 @@ def compare_paths(a: str | Path, b: str | Path, *, rtol: float = 1e-6, atol: flo
         flat_a, flat_b = flatten(data_a), flatten(data_b)
         label = f"{name}: " if len(common) > 1 or "/" in name else ""
         for path in flat_a.keys() | flat_b.keys():
-            if _machine_path(path, ignore):
+            if _matches(path, MACHINE_PATHS):
                 out.skipped += 1
+                continue
+            if _matches(path, ignore):
+                out.ignored += 1
                 continue
             if path not in flat_b:
                 out.only_a.append(f"{label}{path}")
@@ -243,12 +247,13 @@ def format_comparison(c: Comparison, a: str, b: str, *, most: int = 50) -> str:
                                              if len(paths) > 10 else "")
             lines.append(f"only in {side}: {shown}")
     tol = f"rtol {c.rtol:g}, atol {c.atol:g}"
+    left_out = f"{c.skipped} machine-dependent values" + (
+        f" and {c.ignored} matching --ignore" if c.ignored else "") + " not compared"
     if c.agree:
-        lines.append(f"all {c.compared} values agree within {tol} "
-                     f"({c.skipped} machine-dependent values not compared)")
+        lines.append(f"all {c.compared} values agree within {tol} ({left_out})")
     else:
         lines.append(f"{len(c.differences)} of {c.compared} values differ beyond {tol}"
                      + (f", {len(c.only_a) + len(c.only_b)} on one side only"
                         if c.only_a or c.only_b else "")
-                     + f" ({c.skipped} machine-dependent values not compared)")
+                     + f" ({left_out})")
     return "\n".join(lines)

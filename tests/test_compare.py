@@ -80,7 +80,8 @@ def test_a_value_beyond_the_tolerance_is_listed_with_both_sides(tmp_path):
     d = c.differences[1]
     assert (d.a, d.b) == (2.48, 2.4801)
     assert d.relative == pytest.approx(1e-4 / 2.4801)
-    assert compare_paths(a, b, rtol=1e-3, ignore=("fell",)).agree
+    relaxed = compare_paths(a, b, rtol=1e-3, ignore=("fell",))
+    assert relaxed.agree and relaxed.ignored == 1 and relaxed.skipped == 4
 
 
 def test_paths_on_one_side_only_are_named(tmp_path):
