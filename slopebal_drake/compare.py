@@ -232,7 +232,7 @@ def format_comparison(c: Comparison, a: str, b: str, *, most: int = 50) -> str:
         else:
             lines.append(f"{side.upper()} = {label}")
     if c.differences:
-        width = min(60, max(len(d.path) for d in c.differences))
+        width = min(100, max(len(d.path) for d in c.differences))
         lines.append("")
         lines.append(f"{'value':{width}s}  {'A':>16s}  {'B':>16s}  {'relative':>9s}")
         for d in c.differences[:most]:
