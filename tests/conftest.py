@@ -49,10 +49,11 @@ def destabilising_gain():
 # test time against 497 s). These four files took at least 591 s of the 754 s on one process
 # on 2026-12-21 (notebooks 192 s, experiments 173 s, linearisation 153 s, sweep 73 s): handed
 # out first, they are shared between the workers while the many short files even out the end
-# (measured: 647 s and 672 s of test time per worker). On one process the order changes
-# nothing but the output's.
+# (measured: 647 s and 672 s of test time per worker). test_full_robot_slope.py (2026-12-24,
+# 100 s on one process on a host that ran the suite in 3.7 min) joins them. On one process
+# the order changes nothing but the output's.
 _HEAVY_FIRST = ("test_notebooks.py", "test_experiments.py", "test_sweep.py",
-                "test_full_robot_linearization.py")
+                "test_full_robot_linearization.py", "test_full_robot_slope.py")
 
 
 def pytest_collection_modifyitems(config, items):

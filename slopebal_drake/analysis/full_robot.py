@@ -294,8 +294,20 @@ class Equilibrium:
     p_cop: np.ndarray
 
 
-def settle(loop: ClosedLoop, setup: FullRobotSetup) -> Equilibrium:
-    """Simulate the closed loop until it rests (see :class:`FullRobotSetup`)."""
+def settle(loop: ClosedLoop, setup: FullRobotSetup, *, free_s: float | None = None
+           ) -> Equilibrium:
+    """Simulate the closed loop until it rests (see :class:`FullRobotSetup`).
+
+    Args:
+        loop: the diagram (:func:`build_analysis_loop`).
+        setup: the settling phases' lengths and damping.
+        free_s: the second phase's length [s], with the model's damping; None:
+            ``setup.settle_s``, at least :data:`SAG_SETTLE_TIME_CONSTANTS` sag time constants.
+            Given, it is used as is: at an equilibrium whose sway is unstable (a steep slope
+            with the sag compensation, ``tools/slope_sway.py``) a long first phase settles
+            everything, the sag's low-pass included, and a short second one keeps the sway
+            from growing before the linearisation.
+    """
     start = time.perf_counter()
     plant, robot = loop.plant, loop.robot_on_board.robot
     simulator = Simulator(loop.diagram)
@@ -311,7 +323,11 @@ def settle(loop: ClosedLoop, setup: FullRobotSetup) -> Equilibrium:
         j.SetDamping(pc, d)
     settle_s = setup.settle_s
     sag = loop.scenario.controller.sag_compensation
-    if sag.enabled:
+    if free_s is not None:
+        if not free_s >= 0.0:
+            raise ValueError(f"settle: free_s must be >= 0 s (got {free_s!r})")
+        settle_s = free_s
+    elif sag.enabled:
         settle_s = max(settle_s, SAG_SETTLE_TIME_CONSTANTS * sag.time_constant_s)
     t_end = setup.settle_damped_s + settle_s
     simulator.AdvanceTo(t_end)
@@ -1969,6 +1985,48 @@ def nyquist_figure(L: control.StateSpace, *, title: str = "", radius: float = 3.
     omega = np.concatenate([[1e-3], np.geomspace(0.1, 0.999 * math.pi / L.dt, n)])
     H = frequency_response(L, omega)[:, 0, 0]
     return mg.nyquist_figure_from_response(H, title=title, radius=radius)
+
+
+# ---- a constant slope ------------------------------------------------------------------------
+
+
+def ramped_slope_setup(slope_deg: float, settings=(), *, rate_deg_s: float = 4.0,
+                       h: float = 1e-5, margin_s: float = 1.0) -> FullRobotSetup:
+    """A setup that linearises the robot standing on a constant board pitch of ``slope_deg``.
+
+    The board ramps there at ``rate_deg_s`` from ``board.start_s`` (``board.pitch.ramp_to_deg``,
+    ``ramp_rate_deg_s``); the first, damped settling phase lasts through the ramp, plus
+    :data:`SAG_SETTLE_TIME_CONSTANTS` sag time constants when ``settings`` turn the compensation
+    on, plus ``margin_s``.  Call :func:`settle` with a short ``free_s`` (the sway may be
+    unstable there: ``tools/slope_sway.py``), then :func:`linearize_setting` with that
+    equilibrium.  ``settings``: more ``(path, value)`` pairs, as for :class:`FullRobotSetup`.
+    """
+    base = FullRobotSetup(settings=(("board.pitch.ramp_to_deg", slope_deg),
+                                    ("board.pitch.ramp_rate_deg_s", rate_deg_s), *settings), h=h)
+    s = analysis_scenario(base)
+    sag = s.controller.sag_compensation
+    damped = (s.board.start_s + abs(slope_deg) / rate_deg_s + margin_s
+              + (SAG_SETTLE_TIME_CONSTANTS * sag.time_constant_s if sag.enabled else 0.0))
+    return base.replace(settle_damped_s=damped)
+
+
+def oscillatory_modes(model: FullLinearModel, *, min_hz: float = 0.2, count: int = 3
+                      ) -> list[dict]:
+    """The ``count`` oscillatory modes of ``model`` of largest ``|z|`` above ``min_hz``, one per
+    complex pair: ``eigenvalue``, ``abs``, ``rate_per_s`` (``ln |z| / T``, > 0: growing),
+    ``frequency_hz`` and ``damping_ratio`` (``-rate / |s|`` of ``s = ln z / T``)."""
+    out = []
+    for z in sorted(model.eigenvalues(), key=lambda z: -abs(z)):
+        freq = abs(np.angle(z)) / model.dt / (2.0 * math.pi)
+        if z.imag <= 0.0 or freq < min_hz:
+            continue
+        rate = math.log(abs(z)) / model.dt
+        out.append({"eigenvalue": complex(z), "abs": float(abs(z)), "rate_per_s": rate,
+                    "frequency_hz": freq,
+                    "damping_ratio": -rate / math.hypot(rate, 2.0 * math.pi * freq)})
+        if len(out) == count:
+            break
+    return out
 
 
 # ---- checks ----------------------------------------------------------------------------------

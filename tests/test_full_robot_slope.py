@@ -1,0 +1,89 @@
+"""The full robot linearised on a constant 24 deg slope, against the simulation.
+
+The ``envelope_sag`` study found the spring-sag compensation costing the robot the 24 and
+28 deg constant slopes it holds without it.  Linearised there (``tools/slope_sway.py``), the
+sagittal sway (about 0.94 Hz) is barely damped without the compensation and grows with it;
+the simulations agree on both.  Measured: -0.068 1/s linear against -0.067 1/s simulated
+without, +0.550 1/s with (tau_c 1 s), the simulation falling at 13.3 s.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from slopebal_drake.analysis import full_robot as fr
+from slopebal_drake.diagram import build_diagram
+from slopebal_drake.run import simulate
+
+SLOPE_DEG = 24.0
+SAG_ON = (("controller.sag_compensation.enabled", 1),
+          ("controller.sag_compensation.time_constant_s", 1.0))
+
+
+def _sway(settings):
+    setup = fr.ramped_slope_setup(SLOPE_DEG, settings)
+    loop = fr.build_analysis_loop(setup)
+    eq = fr.settle(loop, setup, free_s=0.05)
+    lin = fr.linearize_setting(setup, equilibrium=eq)
+    sway = fr.oscillatory_modes(lin.closed, count=1)[0]
+    return setup, lin, sway
+
+
+def _simulate(setup, duration):
+    s = fr.analysis_scenario(setup)
+    s.duration_s = duration
+    return s, simulate(build_diagram(s), duration, progress=False)
+
+
+@pytest.mark.slow
+def test_on_a_steep_slope_the_sway_decays_at_the_linear_models_rate():
+    setup, lin, sway = _sway(())
+    assert lin.equilibrium.time > 1.0 + SLOPE_DEG / 4.0  # settled after the ramp
+    assert 0.8 < sway["frequency_hz"] < 1.1
+    assert -0.2 < sway["rate_per_s"] < 0.0  # stable, barely damped
+    s, r = _simulate(setup, 20.0)
+    assert not r.fell
+    t, pitch = r.logs["t"], r.logs["pelvis_rpy"][1]
+    starts = np.arange(8.0, 20.0, 4.0)  # the ramp ends at 7 s
+    std = [np.std(pitch[(t >= a) & (t < a + 4.0)]) for a in starts]
+    simulated = np.polyfit(starts, np.log(std), 1)[0]
+    assert simulated == pytest.approx(sway["rate_per_s"], rel=0.2)
+
+
+@pytest.mark.slow
+def test_on_a_steep_slope_the_sag_compensation_makes_the_sway_grow_and_the_robot_fall():
+    setup, lin, sway = _sway(SAG_ON)
+    assert 0.8 < sway["frequency_hz"] < 1.1
+    assert sway["abs"] > 1.0 and sway["rate_per_s"] > 0.1
+    assert lin.closed.max_abs_eig() == pytest.approx(sway["abs"])  # the sway is the worst
+    s, r = _simulate(setup, 14.0)
+    assert r.fell and r.fall_time_s > 1.0 + SLOPE_DEG / 4.0  # after the ramp, not during
+
+
+def test_oscillatory_modes_of_a_known_model():
+    """Two damped pairs and a real pole: the pairs come out slowest first, with the rates and
+    damping ratios of their continuous poles."""
+    dt = 1e-3
+    poles = [complex(-0.5, 2 * math.pi * 1.0), complex(-3.0, 2 * math.pi * 5.0), -0.01]
+    blocks = []
+    for p in poles:
+        z = np.exp(p * dt)
+        blocks.append(np.array([[z.real, -z.imag], [z.imag, z.real]]) if p.imag else
+                      np.array([[z.real]]))
+    n = sum(b.shape[0] for b in blocks)
+    A = np.zeros((n, n))
+    i = 0
+    for b in blocks:
+        A[i:i + b.shape[0], i:i + b.shape[0]] = b
+        i += b.shape[0]
+    model = fr.FullLinearModel(A=A, B=np.zeros((n, 0)), C=np.zeros((0, n)), D=np.zeros((0, 0)),
+                               dt=dt, state_names=[f"x{k}" for k in range(n)], input_names=[],
+                               output_names=[], removed=[], removed_coupling=0.0,
+                               removed_coupling_by_name={}, open_loop=False, ik_residual=0.0,
+                               h=1e-6, evaluations=0, wall_time_s=0.0)
+    modes = fr.oscillatory_modes(model, min_hz=0.2, count=3)
+    assert [round(m["frequency_hz"], 6) for m in modes] == [1.0, 5.0]
+    assert modes[0]["rate_per_s"] == pytest.approx(-0.5, rel=1e-9)
+    assert modes[1]["rate_per_s"] == pytest.approx(-3.0, rel=1e-9)
+    assert modes[0]["damping_ratio"] == pytest.approx(0.5 / abs(poles[0]), rel=1e-9)
