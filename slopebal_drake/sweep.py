@@ -925,8 +925,10 @@ def study_metrics(s: Scenario, kind: str, data: dict, logs: dict) -> dict:
     ``max_foot_slip_m`` (how far a foot slid on the board, the whole run); the
     impact's ``impact_speed_m_s``, ``recovery_time_s``, ``settling_time_s``,
     ``sway_iae_deg_s``, ``final_waist_pitch_offset_deg``,
-    ``strike_impulse_n_s``, ``bob_lean_force_n`` and ``max_alpha_est_error_deg``; and
-    ``realtime_factor``, ``simulated_s``.
+    ``strike_impulse_n_s``, ``bob_lean_force_n`` and ``max_alpha_est_error_deg``;
+    ``ik_failures``, the controller ticks on which the COM IK failed and held its last
+    solution (a run can stand with it failing on every tick: a passive stand, not balance
+    control; docs/studies.md, the envelope); and ``realtime_factor``, ``simulated_s``.
     """
     from slopebal_drake.metrics import max_foot_slip, value_range
 
@@ -941,6 +943,8 @@ def study_metrics(s: Scenario, kind: str, data: dict, logs: dict) -> dict:
         # The simulator's end time (to the end, or the fall), not the last log sample's.
         "simulated_s": _simulated_s(data, t),
         "realtime_factor": data.get("realtime_factor"),
+        "ik_failures": (data.get("variants", {}).get(s.controller.estimator_mode, {})
+                        if kind == "impact" else data).get("ik_failures"),
     }
     if t.size:
         w = t >= _window_start(s, kind)

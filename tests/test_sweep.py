@@ -894,6 +894,20 @@ def _rows(out: Path) -> list[dict]:
     return list(csv.DictReader(open(out / "runs.csv")))
 
 
+@pytest.mark.parametrize("kind", ["slope", "impact"])
+def test_study_metrics_count_the_ik_failures(kind):
+    # A run that stands with its COM IK failing is a passive stand: the tables say how often
+    # the IK held its last solution (metrics.json's ik_failures, per variant for an impact).
+    s = load_scenario("experiment_I" if kind == "impact" else "experiment_II")
+    counts = {"ik_failures": 8008}
+    data = {"fell": False, "errors": {},
+            **({"variants": {s.controller.estimator_mode: counts}} if kind == "impact"
+               else counts)}
+    logs = {"t": np.zeros(0)}
+    out = sweep.study_metrics(s, kind, data, logs)
+    assert out["ik_failures"] == 8008 and out["success"] is True
+
+
 def test_envelope_ci_end_to_end(tmp_path, capsys):
     out = tmp_path / "envelope"
     assert cli_main(["sweep", "envelope_ci", "--out", str(out), "--workers", "2",
@@ -922,7 +936,7 @@ def test_envelope_ci_end_to_end(tmp_path, capsys):
     assert cop_x.size > 0 and lo - 1e-5 <= cop_x.min() <= cop_x.max() <= hi + 1e-5
     assert hi - lo > 1e-3  # the board moved the COP
     # A run that stood simulated the spec's whole duration (1 s), not to its last log sample.
-    assert not rec["metrics"]["fell"]
+    assert not rec["metrics"]["fell"] and rec["metrics"]["ik_failures"] == 0
     assert rec["metrics"]["simulated_s"] == pytest.approx(sweep.load_study("envelope_ci")
                                                           .duration_s, abs=1e-9)
     # Running the same command again runs nothing.
