@@ -43,7 +43,7 @@ class CompareError(ValueError):
 
 @dataclass
 class Difference:
-    """One path whose values differ: ``a`` and ``b`` (None where a side lacks it)."""
+    """One path present on both sides whose values differ: ``a`` and ``b``."""
 
     path: str
     a: object

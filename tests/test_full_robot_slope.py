@@ -23,9 +23,7 @@ SAG_ON = (("controller.sag_compensation.enabled", 1),
 
 def _sway(settings):
     setup = fr.ramped_slope_setup(SLOPE_DEG, settings)
-    loop = fr.build_analysis_loop(setup)
-    eq = fr.settle(loop, setup, free_s=0.05)
-    lin = fr.linearize_setting(setup, equilibrium=eq)
+    lin = fr.linearize_ramped_slope(setup)
     sway = fr.oscillatory_modes(lin.closed, count=1)[0]
     return setup, lin, sway
 

@@ -39,9 +39,7 @@ def setup_for(slope_deg: float, tau_c: float) -> fr.FullRobotSetup:
 
 
 def linear_sway(setup: fr.FullRobotSetup) -> tuple[fr.FullRobotLinearization, list[dict]]:
-    loop = fr.build_analysis_loop(setup)
-    eq = fr.settle(loop, setup, free_s=0.05)
-    lin = fr.linearize_setting(setup, equilibrium=eq)
+    lin = fr.linearize_ramped_slope(setup)
     return lin, fr.oscillatory_modes(lin.closed)
 
 

@@ -1997,9 +1997,8 @@ def ramped_slope_setup(slope_deg: float, settings=(), *, rate_deg_s: float = 4.0
     The board ramps there at ``rate_deg_s`` from ``board.start_s`` (``board.pitch.ramp_to_deg``,
     ``ramp_rate_deg_s``); the first, damped settling phase lasts through the ramp, plus
     :data:`SAG_SETTLE_TIME_CONSTANTS` sag time constants when ``settings`` turn the compensation
-    on, plus ``margin_s``.  Call :func:`settle` with a short ``free_s`` (the sway may be
-    unstable there: ``tools/slope_sway.py``), then :func:`linearize_setting` with that
-    equilibrium.  ``settings``: more ``(path, value)`` pairs, as for :class:`FullRobotSetup`.
+    on, plus ``margin_s``; :func:`linearize_ramped_slope` linearises it.  ``settings``: more
+    ``(path, value)`` pairs, as for :class:`FullRobotSetup`.
     """
     base = FullRobotSetup(settings=(("board.pitch.ramp_to_deg", slope_deg),
                                     ("board.pitch.ramp_rate_deg_s", rate_deg_s), *settings), h=h)
@@ -2008,6 +2007,17 @@ def ramped_slope_setup(slope_deg: float, settings=(), *, rate_deg_s: float = 4.0
     damped = (s.board.start_s + abs(slope_deg) / rate_deg_s + margin_s
               + (SAG_SETTLE_TIME_CONSTANTS * sag.time_constant_s if sag.enabled else 0.0))
     return base.replace(settle_damped_s=damped)
+
+
+def linearize_ramped_slope(setup: FullRobotSetup, *, free_s: float = 0.05,
+                           open_loop: bool = True) -> FullRobotLinearization:
+    """Settle a :func:`ramped_slope_setup` and linearise it there: the first phase under the
+    raised damping, then only ``free_s`` with the model's own (:func:`settle`), because the
+    sway may be unstable on a steep slope and must not grow before the finite differences
+    (``tools/slope_sway.py``)."""
+    loop = build_analysis_loop(setup)
+    equilibrium = settle(loop, setup, free_s=free_s)
+    return linearize_setting(setup, open_loop=open_loop, equilibrium=equilibrium)
 
 
 def oscillatory_modes(model: FullLinearModel, *, min_hz: float = 0.2, count: int = 3
