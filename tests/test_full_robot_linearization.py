@@ -44,6 +44,25 @@ def test_linear_model_predicts_the_nonlinear_map(lin):
     assert check["max"] < 1e-3, check
 
 
+def test_a_perturbation_that_opens_a_contact_is_named_in_the_refusal(lin):
+    """The sole corners rest a few tens of um deep (point contact): a perturbation at the
+    largest allowed step keeps all eight in contact, while one three times larger lifts some
+    off the board, the map jumps, and the refusal's message says so and what to change."""
+    at_max = fr.prediction_check(lin.closed, steps=1, scale=fr.MAX_FD_STEP)
+    assert at_max["contacts"]["perturbed"] == at_max["contacts"]["equilibrium"] == 8
+    assert at_max["one_step"] < lin.setup.max_one_step_error
+    beyond = fr.prediction_check(lin.closed, steps=1, scale=3 * fr.MAX_FD_STEP)
+    c = beyond["contacts"]
+    assert c["perturbed"] < c["equilibrium"] == 8
+    assert 0.0 < c["min_depth_m"] < 1e-4
+    assert beyond["one_step"] > lin.setup.max_one_step_error
+    message = fr.one_step_refusal(beyond, lin.setup, "point")
+    assert "\n" not in message
+    assert f"{c['perturbed']} contact points, the equilibrium's 8" in message
+    assert f"allowed {fr.MIN_FD_STEP:g} to {fr.MAX_FD_STEP:g}" in message
+    assert beyond["worst"]["state"] in message
+
+
 @pytest.fixture(scope="module")
 def slow_modes(lin):
     return fr.slow_mode_check(lin.closed)

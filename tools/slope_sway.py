@@ -9,6 +9,8 @@ time constant ``--tau-c`` (0: off), and measures the robot's sway there two ways
   0.05 s with the model's damping (:func:`~slopebal_drake.analysis.full_robot.settle` with a
   short ``free_s``: an unstable sway must not grow before the finite differences); the
   slowest oscillatory modes are printed with their growth rates;
+- with ``--slopes 14,16,...``: linearised only, one line per slope, the sagittal sway (the
+  least damped mode between 0.3 and 1.5 Hz) with and without the compensation;
 - simulated from the start for ``--duration`` s: the pelvis pitch's standard deviation and the
   F/T COP's range in 4 s windows from the ramp's end, and the rate at which the sway's
   amplitude grows or decays while the COP stays off the sole's edges (the linear regime).
@@ -67,6 +69,23 @@ def simulated_sway(setup: fr.FullRobotSetup, slope_deg: float, duration: float) 
             "linear_windows": len(linear), "rate_per_s": rate}
 
 
+def sway_table(slopes, tau_c: float) -> None:
+    """Print the linear sway mode per slope, without and with the compensation."""
+    print("slope [deg] | without: Hz, damping ratio, 1/s | "
+          f"tau_c {tau_c:g} s: Hz, damping ratio, 1/s")
+    for slope in slopes:
+        cells = []
+        for tc in (0.0, tau_c):
+            try:
+                lin = fr.linearize_ramped_slope(setup_for(slope, tc), open_loop=False)
+                sway = fr.oscillatory_modes(lin.closed, min_hz=0.3, max_hz=1.5, count=1)[0]
+                cells.append(f"{sway['frequency_hz']:.3f}, {sway['damping_ratio']:+.3f}, "
+                             f"{sway['rate_per_s']:+.3f}")
+            except (fr.LinearizationError, RuntimeError) as e:
+                cells.append(f"not linearised ({type(e).__name__})")
+        print(f"{slope:g} | " + " | ".join(cells))
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--slope", type=float, default=24.0, help="board pitch [deg] (24)")
@@ -74,7 +93,16 @@ def main(argv=None) -> int:
                         help="sag compensation's time constant [s], 0: off (1)")
     parser.add_argument("--duration", type=float, default=30.0,
                         help="simulated seconds (30)")
+    parser.add_argument("--slopes", default=None,
+                        help="comma-separated board pitches [deg]: the linear sway only")
     args = parser.parse_args(argv)
+    if args.slopes is not None:
+        try:
+            slopes = [float(v) for v in args.slopes.split(",")]
+        except ValueError:
+            parser.error(f"--slopes must be numbers separated by commas (got {args.slopes!r})")
+        sway_table(slopes, args.tau_c if args.tau_c > 0 else 1.0)
+        return 0
     setup = setup_for(args.slope, args.tau_c)
     lin, modes = linear_sway(setup)
     eq = lin.equilibrium

@@ -575,6 +575,16 @@ class OnePeriodMap:
                                          last.foot_angle_error))
         return self.to_z(_pack(self.ctx)), self.post_step_outputs()
 
+    def contact_points(self) -> tuple[int, float]:
+        """``(count, smallest penetration depth [m])`` of the contacts the plant's last step
+        used (work context after a step); on hydroelastic contact the count is of contact
+        surfaces and the depth NaN."""
+        results = self.plant.get_contact_results_output_port().Eval(self.plant_ctx)
+        depths = [results.point_pair_contact_info(i).point_pair().depth
+                  for i in range(results.num_point_pair_contacts())]
+        return (len(depths) + results.num_hydroelastic_contacts(),
+                min(depths, default=math.nan))
+
     def post_step_outputs(self) -> np.ndarray:
         """The F/T quantities the controller read at the last tick (work context after a step)."""
         c = self.loop.controller.diagram.GetMyContextFromRoot(self.ctx)
@@ -1028,14 +1038,36 @@ def _check_one_step(closed: FullLinearModel, setup: FullRobotSetup, contact: str
     """Refuse a linearisation that does not predict one period of its own map (measured: point
     contact 5.5e-6; hydroelastic 0.10-0.14 at steps of 1e-6 and 1e-5, its contact surfaces
     changing shape between the perturbed evaluations)."""
-    error = prediction_check(closed, steps=1, scale=setup.h)["one_step"]
-    if not error <= setup.max_one_step_error:
-        hint = ("; hydroelastic contact is not smooth at this scale, linearise on point contact"
-                if contact == "hydroelastic" else "")
-        raise LinearizationError(
-            f"the linear model of {setup.scenario!r} does not predict its one-period map: "
-            f"relative one-step error {error:.2g} for a {setup.h:g} perturbation, "
-            f"FullRobotSetup.max_one_step_error = {setup.max_one_step_error:g}{hint}")
+    check = prediction_check(closed, steps=1, scale=setup.h)
+    if not check["one_step"] <= setup.max_one_step_error:
+        raise LinearizationError(one_step_refusal(check, setup, contact))
+
+
+def one_step_refusal(check: dict, setup: FullRobotSetup, contact: str) -> str:
+    """The one-line message of :func:`linearize_setting`'s refusal, from a
+    :func:`prediction_check`: the error, the coordinate where it is largest, and why the map is
+    not smooth when that can be told: a contact that opens or closes within the perturbation
+    (on an 18 deg slope a 1e-5 step lifts two toe corners resting 22 um deep, see
+    docs/stability.md)."""
+    worst = check["worst"]
+    where = (f"; largest at {worst['state']} (nonlinear {worst['nonlinear']:.3g}, "
+             f"linear {worst['linear']:.3g})")
+    c = check["contacts"]
+    if contact == "hydroelastic":
+        why = "; hydroelastic contact is not smooth at this scale, linearise on point contact"
+    elif c["perturbed"] != c["equilibrium"]:
+        smaller = (f"take a smaller FullRobotSetup.h (allowed {MIN_FD_STEP:g} to "
+                   f"{MAX_FD_STEP:g})" if check["scale"] > MIN_FD_STEP else
+                   "the equilibrium is at a contact switch")
+        why = (f"; the perturbed period had {c['perturbed']} contact points, the equilibrium's "
+               f"{c['equilibrium']} (the shallowest {c['min_depth_m']:.2g} m deep): a contact "
+               f"opens or closes within the perturbation, {smaller}")
+    else:
+        why = ""
+    return (f"the linear model of {setup.scenario!r} does not predict its one-period map: "
+            f"relative one-step error {check['one_step']:.2g} for a {check['scale']:g} "
+            f"perturbation, "
+            f"FullRobotSetup.max_one_step_error = {setup.max_one_step_error:g}{where}{why}")
 
 
 def axis_loop_transfer(opened: FullLinearModel | ReducedModel, axis: str) -> control.StateSpace:
@@ -1066,7 +1098,11 @@ def prediction_check(model: FullLinearModel, *, steps: int = 20, scale: float = 
 
     Returns:
         ``{"one_step": rel. error at k=1, "max": largest rel. error over k, "steps": steps,
-        "scale": scale}``; rel. error = ``|nonlinear - linear| / |linear|`` (inf-norms).
+        "scale": scale, "errors": per k, "worst": {"state", "nonlinear", "linear"}: the
+        coordinate of the largest error at k=1, "contacts": {"equilibrium", "perturbed",
+        "min_depth_m"}: the contacts of the first period from z0 and from z0 + dz (see
+        :meth:`OnePeriodMap.contact_points`)}``; rel. error = ``|nonlinear - linear| /
+        |linear|`` (inf-norms).
     """
     pmap = model.map
     rng = np.random.default_rng(seed)
@@ -1077,14 +1113,22 @@ def prediction_check(model: FullLinearModel, *, steps: int = 20, scale: float = 
     za, zb = pmap.z0 + dz_all, pmap.z0.copy()
     lin = dz_all[model.keep]
     errors = []
-    for _ in range(steps):
+    for k in range(steps):
         za, _ya = pmap.step(za)
+        if k == 0:
+            perturbed = pmap.contact_points()
         zb, _yb = pmap.step(zb)
         lin = model.A @ lin
         dev = (za - zb)[model.keep]
         errors.append(float(np.abs(dev - lin).max() / np.abs(lin).max()))
+        if k == 0:
+            count, depth = pmap.contact_points()
+            i = int(np.argmax(np.abs(dev - lin)))
+            worst = {"state": model.state_names[i], "nonlinear": float(dev[i]),
+                     "linear": float(lin[i])}
+            contacts = {"equilibrium": count, "perturbed": perturbed[0], "min_depth_m": depth}
     return {"one_step": errors[0], "max": max(errors), "steps": steps, "scale": scale,
-            "errors": errors}
+            "errors": errors, "worst": worst, "contacts": contacts}
 
 
 #: :func:`slow_mode_check`'s agreement: the nonlinear map's decay rate within this many 1/s
@@ -1991,14 +2035,17 @@ def nyquist_figure(L: control.StateSpace, *, title: str = "", radius: float = 3.
 
 
 def ramped_slope_setup(slope_deg: float, settings=(), *, rate_deg_s: float = 4.0,
-                       h: float = 1e-5, margin_s: float = 1.0) -> FullRobotSetup:
+                       h: float = 1e-6, margin_s: float = 1.0) -> FullRobotSetup:
     """A setup that linearises the robot standing on a constant board pitch of ``slope_deg``.
 
     The board ramps there at ``rate_deg_s`` from ``board.start_s`` (``board.pitch.ramp_to_deg``,
     ``ramp_rate_deg_s``); the first, damped settling phase lasts through the ramp, plus
     :data:`SAG_SETTLE_TIME_CONSTANTS` sag time constants when ``settings`` turn the compensation
     on, plus ``margin_s``; :func:`linearize_ramped_slope` linearises it.  ``settings``: more
-    ``(path, value)`` pairs, as for :class:`FullRobotSetup`.
+    ``(path, value)`` pairs, as for :class:`FullRobotSetup`.  ``h``: the finite-difference
+    step; at 1e-5 the toe corners, resting 22 um deep on an 18 or 21 deg slope, lift off the
+    board under a random perturbation and the model is refused (at 24 deg both steps give the
+    same sway to three digits).
     """
     base = FullRobotSetup(settings=(("board.pitch.ramp_to_deg", slope_deg),
                                     ("board.pitch.ramp_rate_deg_s", rate_deg_s), *settings), h=h)
@@ -2020,15 +2067,17 @@ def linearize_ramped_slope(setup: FullRobotSetup, *, free_s: float = 0.05,
     return linearize_setting(setup, open_loop=open_loop, equilibrium=equilibrium)
 
 
-def oscillatory_modes(model: FullLinearModel, *, min_hz: float = 0.2, count: int = 3
-                      ) -> list[dict]:
-    """The ``count`` oscillatory modes of ``model`` of largest ``|z|`` above ``min_hz``, one per
-    complex pair: ``eigenvalue``, ``abs``, ``rate_per_s`` (``ln |z| / T``, > 0: growing),
-    ``frequency_hz`` and ``damping_ratio`` (``-rate / |s|`` of ``s = ln z / T``)."""
+def oscillatory_modes(model: FullLinearModel, *, min_hz: float = 0.2,
+                      max_hz: float = math.inf, count: int = 3) -> list[dict]:
+    """The ``count`` oscillatory modes of ``model`` of largest ``|z|`` between ``min_hz`` and
+    ``max_hz``, one per complex pair: ``eigenvalue``, ``abs``, ``rate_per_s`` (``ln |z| / T``,
+    > 0: growing), ``frequency_hz`` and ``damping_ratio`` (``-rate / |s|`` of
+    ``s = ln z / T``).  The sagittal sway is the first between 0.3 and 1.5 Hz (0.64-0.95 Hz
+    measured; the arms ring at 2.8-3.6 Hz)."""
     out = []
     for z in sorted(model.eigenvalues(), key=lambda z: -abs(z)):
         freq = abs(np.angle(z)) / model.dt / (2.0 * math.pi)
-        if z.imag <= 0.0 or freq < min_hz:
+        if z.imag <= 0.0 or not min_hz <= freq <= max_hz:
             continue
         rate = math.log(abs(z)) / model.dt
         out.append({"eigenvalue": complex(z), "abs": float(abs(z)), "rate_per_s": rate,
