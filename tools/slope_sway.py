@@ -69,15 +69,17 @@ def simulated_sway(setup: fr.FullRobotSetup, slope_deg: float, duration: float) 
             "linear_windows": len(linear), "rate_per_s": rate}
 
 
-def sway_table(slopes, tau_c: float) -> None:
-    """Print the linear sway mode per slope, without and with the compensation."""
+def sway_table(slopes, tau_c: float, free_s: float) -> None:
+    """Print the linear sway mode per slope, without and with the compensation, linearised
+    after ``free_s`` of settling with the model's own damping."""
     print("slope [deg] | without: Hz, damping ratio, 1/s | "
           f"tau_c {tau_c:g} s: Hz, damping ratio, 1/s")
     for slope in slopes:
         cells = []
         for tc in (0.0, tau_c):
             try:
-                lin = fr.linearize_ramped_slope(setup_for(slope, tc), open_loop=False)
+                lin = fr.linearize_ramped_slope(setup_for(slope, tc), free_s=free_s,
+                                                open_loop=False)
                 sway = fr.oscillatory_modes(lin.closed, min_hz=0.3, max_hz=1.5, count=1)[0]
                 cells.append(f"{sway['frequency_hz']:.3f}, {sway['damping_ratio']:+.3f}, "
                              f"{sway['rate_per_s']:+.3f}")
@@ -95,13 +97,18 @@ def main(argv=None) -> int:
                         help="simulated seconds (30)")
     parser.add_argument("--slopes", default=None,
                         help="comma-separated board pitches [deg]: the linear sway only")
+    parser.add_argument("--free-s", type=float, default=0.05,
+                        help="with --slopes: settling with the model's own damping before "
+                             "the linearisation [s] (0.05)")
     args = parser.parse_args(argv)
+    if not args.free_s >= 0.0:
+        parser.error(f"--free-s must be >= 0 s (got {args.free_s:g})")
     if args.slopes is not None:
         try:
             slopes = [float(v) for v in args.slopes.split(",")]
         except ValueError:
             parser.error(f"--slopes must be numbers separated by commas (got {args.slopes!r})")
-        sway_table(slopes, args.tau_c if args.tau_c > 0 else 1.0)
+        sway_table(slopes, args.tau_c if args.tau_c > 0 else 1.0, args.free_s)
         return 0
     setup = setup_for(args.slope, args.tau_c)
     lin, modes = linear_sway(setup)
