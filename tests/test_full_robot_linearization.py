@@ -16,7 +16,7 @@ import pytest
 from slopebal_drake.analysis import full_robot as fr
 from slopebal_drake.analysis import margins as mg
 from slopebal_drake.robot import model as robot_model
-from slopebal_drake.scenario import load_scenario
+from slopebal_drake.scenario import ScenarioError, load_scenario
 
 
 @pytest.fixture(scope="module")
@@ -771,3 +771,24 @@ def test_sag_compensation_lengthens_the_settling_to_six_time_constants():
     assert eq.time == pytest.approx(0.1 + 6 * 0.1)
     plain = setup.replace(settings=())
     assert fr.settle(fr.build_analysis_loop(plain), plain).time == pytest.approx(0.2)
+
+
+def test_a_ramping_board_lengthens_the_damped_settling_past_its_end():
+    """A ramp to 2 deg at 4 deg/s from 1 s (board.ramp_in_s 1.4: one smoothed corner of 0.5
+    s) stops at 2.0 s; the damped phase lasts one margin past it, so the equilibrium stands on
+    the still, pitched board."""
+    setup = fr.FullRobotSetup(settle_damped_s=0.1, settle_s=0.1, settings=(
+        ("board.pitch.ramp_to_deg", 2.0), ("board.pitch.ramp_rate_deg_s", 4.0)))
+    eq = fr.settle(fr.build_analysis_loop(setup), setup)
+    still = 1.0 + 2.0 / 4.0 + min(1.4, 2.0 / 4.0)
+    assert eq.time == pytest.approx(still + fr.BOARD_REST_MARGIN_S + 0.1)
+    plant = eq.diagram.GetSubsystemByName("plant")
+    board_pitch = plant.GetJointByName("board_pitch")
+    pc = plant.GetMyContextFromRoot(eq.context)
+    assert math.degrees(board_pitch.get_angle(pc)) == pytest.approx(2.0, abs=0.05)
+    assert abs(board_pitch.get_angular_rate(pc)) < 1e-3
+
+
+def test_a_board_that_never_stops_is_refused_naming_its_sinusoids():
+    with pytest.raises(ScenarioError, match=r"^board\.pitch\.sinusoids: .* never stops"):
+        fr.analysis_scenario(fr.FullRobotSetup(scenario="experiment_II"))

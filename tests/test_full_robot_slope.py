@@ -37,13 +37,14 @@ def _simulate(setup, duration):
 @pytest.mark.slow
 def test_on_a_steep_slope_the_sway_decays_at_the_linear_models_rate():
     setup, lin, sway = _sway(())
-    assert lin.equilibrium.time > 1.0 + SLOPE_DEG / 4.0  # settled after the ramp
+    still = fr.board_still_from(fr.analysis_scenario(setup))  # the ramp's end, 8.4 s
+    assert lin.equilibrium.time > still  # settled after the ramp
     assert 0.8 < sway["frequency_hz"] < 1.1
     assert -0.2 < sway["rate_per_s"] < 0.0  # stable, barely damped
-    s, r = _simulate(setup, 20.0)
+    s, r = _simulate(setup, still + 13.0)
     assert not r.fell
     t, pitch = r.logs["t"], r.logs["pelvis_rpy"][1]
-    starts = np.arange(8.0, 20.0, 4.0)  # the ramp ends at 7 s
+    starts = still + np.array([1.0, 5.0, 9.0])
     std = [np.std(pitch[(t >= a) & (t < a + 4.0)]) for a in starts]
     simulated = np.polyfit(starts, np.log(std), 1)[0]
     assert simulated == pytest.approx(sway["rate_per_s"], rel=0.2)
@@ -56,7 +57,7 @@ def test_on_a_steep_slope_the_sag_compensation_makes_the_sway_grow_and_the_robot
     assert sway["abs"] > 1.0 and sway["rate_per_s"] > 0.1
     assert lin.closed.max_abs_eig() == pytest.approx(sway["abs"])  # the sway is the worst
     s, r = _simulate(setup, 14.0)
-    assert r.fell and r.fall_time_s > 1.0 + SLOPE_DEG / 4.0  # after the ramp, not during
+    assert r.fell and r.fall_time_s > fr.board_still_from(s)  # after the ramp, not during
 
 
 def test_oscillatory_modes_of_a_known_model():

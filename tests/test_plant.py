@@ -78,6 +78,30 @@ def test_ramp_reaches_angle_at_rate_and_holds():
     np.testing.assert_array_equal(x[:, 1], 0.0)
 
 
+@pytest.mark.parametrize("profile", [
+    BoardProfile(pitch=AxisProfile(ramp_to=math.radians(18.0), ramp_rate=math.radians(4.0)),
+                 start=1.0, ramp_in=1.4),  # a long ramp: one corner of 1.4 s after 4.5 s
+    BoardProfile(roll=AxisProfile(ramp_to=-0.01, ramp_rate=0.1), start=0.3, ramp_in=1.0),
+    BoardProfile(roll=AxisProfile(offset=0.05), pitch=AxisProfile(ramp_to=0.1, ramp_rate=0.5),
+                 start=0.5, ramp_in=2.0),  # the offset's ramp-in ends last
+])
+def test_the_board_stands_still_from_where_its_profile_says(profile):
+    """Sampled every 1 ms: the commanded angles change until ``still_from`` and not after."""
+    t_still = profile.still_from()
+    t = np.arange(0.0, t_still + 2.0, 1e-3)
+    x = np.array([evaluate_profile(profile, ti) for ti in t])
+    after = t >= t_still + 1e-9
+    np.testing.assert_array_equal(x[after], np.broadcast_to(x[-1], x[after].shape))
+    assert np.abs(x[-1, 2:]).max() == 0.0
+    moving = np.flatnonzero(np.abs(x[:, 2:]).max(axis=1) > 0.0)
+    assert t[moving[-1]] == pytest.approx(t_still, abs=1.5e-3)
+
+
+def test_a_board_that_never_moves_or_never_stops_says_so():
+    assert BoardProfile.flat().still_from() == -math.inf
+    assert BoardProfile.paper_experiment_ii().still_from() == math.inf
+
+
 def test_ramp_in_is_smooth_from_rest():
     p = BoardProfile.sinusoid("pitch", math.radians(5.0), 1.0, ramp_in=1.0)
     x = np.array([evaluate_profile(p, t) for t in np.linspace(0.0, 2.0, 20001)])

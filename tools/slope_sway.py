@@ -50,7 +50,7 @@ def simulated_sway(setup: fr.FullRobotSetup, slope_deg: float, duration: float) 
     s.duration_s = duration
     r = simulate(build_diagram(s), duration, progress=False)
     t, pitch, cop = r.logs["t"], r.logs["pelvis_rpy"][1], r.logs["p_cop"][0]
-    ramp_end = s.board.start_s + abs(slope_deg) / s.board.pitch.ramp_rate_deg_s
+    ramp_end = fr.board_still_from(s)
     windows = []
     for a in np.arange(ramp_end + 1.0, t[-1] - 3.999, 4.0):
         w = (t >= a) & (t < a + 4.0)

@@ -83,7 +83,12 @@ from pydrake.systems.analysis import InitializeParams, Simulator
 
 from slopebal_drake.analysis import margins as mg
 from slopebal_drake.analysis.linearization import state_offsets
-from slopebal_drake.diagram import AdmittanceStabilityWarning, ClosedLoop, build_diagram
+from slopebal_drake.diagram import (
+    AdmittanceStabilityWarning,
+    ClosedLoop,
+    board_profile_from_scenario,
+    build_diagram,
+)
 from slopebal_drake.robot import model as m
 from slopebal_drake.robot.board import AxisProfile, BoardProfile, Sinusoid, evaluate_profile
 from slopebal_drake.scenario import ControllerScenario, Scenario, load_scenario, validate
@@ -135,7 +140,8 @@ class FullRobotSetup:
             ``(("controller.sag_compensation.enabled", 1),)``; empty: none.
         settle_damped_s: first settling phase [s], with the joints' damping raised to
             ``settle_damping`` (the arms' springs ring for seconds otherwise; damping does not
-            move the equilibrium).
+            move the equilibrium); it lasts at least until :data:`BOARD_REST_MARGIN_S` after
+            the board stops (:func:`board_still_from`: a ramp to a constant slope).
         settle_s: second phase with the model's damping [s]; with the scenario's
             ``controller.sag_compensation`` on, at least :data:`SAG_SETTLE_TIME_CONSTANTS`
             times its time constant, so that its low-pass has converged.
@@ -197,7 +203,8 @@ SAG_SETTLE_TIME_CONSTANTS = 6.0
 
 def analysis_scenario(setup: FullRobotSetup) -> Scenario:
     """The setup's scenario, with its controller override and settings applied, validated
-    (:class:`~slopebal_drake.scenario.ScenarioError` naming a bad setting)."""
+    (:class:`~slopebal_drake.scenario.ScenarioError` naming a bad setting, or a board that never
+    stands still: :func:`board_still_from`)."""
     s = load_scenario(setup.scenario)
     if setup.controller is not None:
         s = dataclasses.replace(s, controller=dataclasses.replace(setup.controller))
@@ -207,7 +214,30 @@ def analysis_scenario(setup: FullRobotSetup) -> Scenario:
         s = copy.deepcopy(s)  # the override above shares its lists with the setup's
         apply_settings(s, setup.settings)
     validate(s)
+    board_still_from(s)
     return s
+
+
+#: How long the settling's damped phase lasts at least past the board's last motion [s].
+BOARD_REST_MARGIN_S = 1.0
+
+
+def board_still_from(s: Scenario) -> float:
+    """The time [s] from which the scenario's board stands still (``-inf``: it never moves;
+    :meth:`~slopebal_drake.robot.board.BoardProfile.still_from`).  The full robot is
+    linearised standing on a still board, so a board that never stops (a sinusoid) is a
+    :class:`~slopebal_drake.scenario.ScenarioError` naming the axis."""
+    from slopebal_drake.scenario import ScenarioError
+
+    t = board_profile_from_scenario(s).still_from()
+    if t == math.inf:
+        axis = next(a for a in ("roll", "pitch")
+                    if any(x.amplitude_deg != 0.0 for x in getattr(s.board, a).sinusoids))
+        raise ScenarioError(
+            f"board.{axis}.sinusoids: the full robot is linearised standing on a still board, "
+            f"and this one never stops (allowed: no sinusoid, or amplitudes of 0; a constant "
+            f"slope is board.{axis}.ramp_to_deg)")
+    return t
 
 
 def check_period_is_whole_plant_steps(s: Scenario) -> None:
@@ -318,7 +348,9 @@ def settle(loop: ClosedLoop, setup: FullRobotSetup, *, free_s: float | None = No
     damping = [j.GetDamping(pc) for j in joints]
     for j in joints:
         j.SetDamping(pc, setup.settle_damping)
-    simulator.AdvanceTo(setup.settle_damped_s)
+    damped_s = max(setup.settle_damped_s,
+                   board_still_from(loop.scenario) + BOARD_REST_MARGIN_S)
+    simulator.AdvanceTo(damped_s)
     for j, d in zip(joints, damping, strict=True):
         j.SetDamping(pc, d)
     settle_s = setup.settle_s
@@ -329,7 +361,7 @@ def settle(loop: ClosedLoop, setup: FullRobotSetup, *, free_s: float | None = No
         settle_s = free_s
     elif sag.enabled:
         settle_s = max(settle_s, SAG_SETTLE_TIME_CONSTANTS * sag.time_constant_s)
-    t_end = setup.settle_damped_s + settle_s
+    t_end = damped_s + settle_s
     simulator.AdvanceTo(t_end)
     eq_ctx = ctx.Clone()
     x0 = _pack(ctx)
@@ -2039,7 +2071,8 @@ def ramped_slope_setup(slope_deg: float, settings=(), *, rate_deg_s: float = 4.0
     """A setup that linearises the robot standing on a constant board pitch of ``slope_deg``.
 
     The board ramps there at ``rate_deg_s`` from ``board.start_s`` (``board.pitch.ramp_to_deg``,
-    ``ramp_rate_deg_s``); the first, damped settling phase lasts through the ramp, plus
+    ``ramp_rate_deg_s``); the first, damped settling phase lasts until the board stands still
+    (:func:`board_still_from`: the ramp's smoothed corners add ``board.ramp_in_s``), plus
     :data:`SAG_SETTLE_TIME_CONSTANTS` sag time constants when ``settings`` turn the compensation
     on, plus ``margin_s``; :func:`linearize_ramped_slope` linearises it.  ``settings``: more
     ``(path, value)`` pairs, as for :class:`FullRobotSetup`.  ``h``: the finite-difference
@@ -2051,7 +2084,7 @@ def ramped_slope_setup(slope_deg: float, settings=(), *, rate_deg_s: float = 4.0
                                     ("board.pitch.ramp_rate_deg_s", rate_deg_s), *settings), h=h)
     s = analysis_scenario(base)
     sag = s.controller.sag_compensation
-    damped = (s.board.start_s + abs(slope_deg) / rate_deg_s + margin_s
+    damped = (board_still_from(s) + margin_s
               + (SAG_SETTLE_TIME_CONSTANTS * sag.time_constant_s if sag.enabled else 0.0))
     return base.replace(settle_damped_s=damped)
 

@@ -128,6 +128,25 @@ class BoardProfile:
     start: float = 0.0
     ramp_in: float = 1.0
 
+    def still_from(self) -> float:
+        """The time [s] from which the commanded board stands still (its angles constant):
+        the end of the ramp-in for a constant offset, of the last ramp (which takes
+        ``|ramp_to| / ramp_rate`` plus one smoothed corner, ``min(ramp_in, |ramp_to| /
+        ramp_rate)``) or ``-inf`` for a board that never moves; ``inf`` with any sinusoid of
+        non-zero amplitude."""
+        t = -math.inf
+        for ax in (self.roll, self.pitch):
+            if any(sn.amplitude != 0.0 for sn in ax.sinusoids):
+                return math.inf
+            if ax.offset != 0.0:
+                t = max(t, self.start + self.ramp_in)
+            if ax.ramp_to != 0.0:
+                if ax.ramp_rate <= 0.0:
+                    raise ValueError("ramp_rate must be > 0 for a ramp")
+                duration = abs(ax.ramp_to) / ax.ramp_rate
+                t = max(t, self.start + duration + min(self.ramp_in, duration))
+        return t
+
     @staticmethod
     def flat() -> BoardProfile:
         """The board held level."""
