@@ -792,3 +792,34 @@ def test_a_ramping_board_lengthens_the_damped_settling_past_its_end():
 def test_a_board_that_never_stops_is_refused_naming_its_sinusoids():
     with pytest.raises(ScenarioError, match=r"^board\.pitch\.sinusoids: .* never stops"):
         fr.analysis_scenario(fr.FullRobotSetup(scenario="experiment_II"))
+
+
+@pytest.mark.parametrize("t", [8.450000000000001, 0.021, 2.5, 33.45])
+def test_the_one_period_map_runs_exactly_one_tick_from_any_settling_time(t):
+    """A 1 kHz counter stepped as OnePeriodMap steps, from the tick nearest ``t``: one update.
+    (Stepped by ``+ 1e-3`` instead, 8.450000000000001 runs none and the tick 0.021 two.)"""
+    from pydrake.systems.analysis import InitializeParams, Simulator
+    from pydrake.systems.framework import LeafSystem
+
+    class Counter(LeafSystem):
+        def __init__(self):
+            super().__init__()
+            self.DeclareDiscreteState(1)
+            self.DeclarePeriodicDiscreteUpdateEvent(1e-3, 0.0, self._tick)
+
+        def _tick(self, context, state):
+            state.get_mutable_vector(0).SetAtIndex(0, context.get_discrete_state(0)[0] + 1)
+
+    def ticks(t0, t1):
+        counter = Counter()
+        context = counter.CreateDefaultContext()
+        context.SetTime(t0)
+        simulator = Simulator(counter, context)
+        simulator.Initialize(InitializeParams(suppress_initialization_events=True))
+        simulator.AdvanceTo(t1)
+        return context.get_discrete_state(0)[0]
+
+    t0 = fr.on_tick(t, 1e-3)
+    assert abs(t0 - t) < 5e-4
+    assert fr.on_tick(t0, 1e-3) == t0
+    assert ticks(t0, fr.next_tick(t0, 1e-3)) == 1

@@ -348,8 +348,9 @@ def settle(loop: ClosedLoop, setup: FullRobotSetup, *, free_s: float | None = No
     damping = [j.GetDamping(pc) for j in joints]
     for j in joints:
         j.SetDamping(pc, setup.settle_damping)
-    damped_s = max(setup.settle_damped_s,
-                   board_still_from(loop.scenario) + BOARD_REST_MARGIN_S)
+    period = loop.scenario.controller.period_s
+    damped_s = on_tick(max(setup.settle_damped_s,
+                           board_still_from(loop.scenario) + BOARD_REST_MARGIN_S), period)
     simulator.AdvanceTo(damped_s)
     for j, d in zip(joints, damping, strict=True):
         j.SetDamping(pc, d)
@@ -361,11 +362,11 @@ def settle(loop: ClosedLoop, setup: FullRobotSetup, *, free_s: float | None = No
         settle_s = free_s
     elif sag.enabled:
         settle_s = max(settle_s, SAG_SETTLE_TIME_CONSTANTS * sag.time_constant_s)
-    t_end = damped_s + settle_s
+    t_end = on_tick(damped_s + settle_s, period)
     simulator.AdvanceTo(t_end)
     eq_ctx = ctx.Clone()
     x0 = _pack(ctx)
-    simulator.AdvanceTo(t_end + loop.scenario.controller.period_s)
+    simulator.AdvanceTo(next_tick(t_end, period))
     dx = np.abs(_pack(ctx) - x0)
     nq = plant.num_positions()
     nx = plant.num_multibody_states()
@@ -381,6 +382,25 @@ def settle(loop: ClosedLoop, setup: FullRobotSetup, *, free_s: float | None = No
         step_residual=float(dx.max()), tau=tau, wall_time_s=time.perf_counter() - start,
         p_cop=p_cop,
     )
+
+
+def next_tick(t: float, period: float) -> float:
+    """The first tick ``k * period`` after ``t`` [s], computed as Drake computes the next time
+    of a periodic event (``LeafSystem``'s ``GetNextSampleTime``, offset 0)."""
+    k = math.ceil(t / period)
+    tick = k * period
+    return tick if tick > t else (k + 1) * period
+
+
+def on_tick(t: float, period: float) -> float:
+    """The tick nearest ``t`` [s], as Drake computes it (:func:`next_tick`).
+
+    The one-period map must start on a tick and end on the next one as Drake computes them:
+    from one rounding error past a tick (``1.0 + 5.0 + 1.4 + 1.0 + 0.05`` is
+    8.450000000000001, not the tick 8.45), a step of ``period`` runs no tick and the map is
+    the identity; from some ticks ``t0 + period`` passes the next tick by a rounding error
+    and the step runs two (measured on a 1 kHz LeafSystem: 1005 of 5715 ticks ``k * 1e-3``)."""
+    return next_tick(t - 0.5 * period, period)
 
 
 def _copy_state(dst_diagram, dst_ctx, src_diagram, src_ctx) -> None:
@@ -508,6 +528,14 @@ class OnePeriodMap:
         self.ctx = diagram.CreateDefaultContext()
         _copy_state(diagram, self.ctx, equilibrium.diagram, equilibrium.context)
         self.t0 = equilibrium.time
+        if on_tick(self.t0, self.period) != self.t0 or on_tick(
+                self.t0, plant.time_step()) != self.t0:
+            raise ValueError(
+                f"OnePeriodMap: the equilibrium's time {self.t0!r} s is not on the tick grid "
+                f"(k * {self.period:g} s and k * {plant.time_step():g} s, as Drake computes "
+                f"event times: {on_tick(self.t0, self.period)!r}), so one period would run "
+                f"no tick; settle() ends on a tick")
+        self._t1 = next_tick(self.t0, self.period)  # the step's end, the next tick
         self.sizes = _group_sizes(self.ctx)
         self.x0 = _pack(self.ctx)
         self.simulator = Simulator(diagram, self.ctx)
@@ -599,7 +627,7 @@ class OnePeriodMap:
                             u.get("board_pitch_rate", 0.0)):
             self.ctx.SetTime(self.t0)
             self.simulator.Initialize(InitializeParams(suppress_initialization_events=True))
-            self.simulator.AdvanceTo(self.t0 + self.period)
+            self.simulator.AdvanceTo(self._t1)
         self.evaluations += 1
         last = self.loop.controller.ik.last_result
         if last is not None:
