@@ -3,7 +3,7 @@
 The ``envelope_sag`` study found the spring-sag compensation costing the robot the 24 and
 28 deg constant slopes it holds without it.  Linearised there (``tools/slope_sway.py``), the
 sagittal sway (about 0.94 Hz) is barely damped without the compensation and grows with it;
-the simulations agree on both.  Measured: -0.068 1/s linear against -0.067 1/s simulated
+the simulations agree on both.  Measured: -0.067 1/s linear against -0.067 1/s simulated
 without, +0.550 1/s with (tau_c 1 s), the simulation falling at 13.3 s.
 """
 
