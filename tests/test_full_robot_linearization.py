@@ -823,3 +823,17 @@ def test_the_one_period_map_runs_exactly_one_tick_from_any_settling_time(t):
     assert abs(t0 - t) < 5e-4
     assert fr.on_tick(t0, 1e-3) == t0
     assert ticks(t0, fr.next_tick(t0, 1e-3)) == 1
+
+
+def test_board_tilts_on_a_slope_are_about_the_slope():
+    """Standing at the end of a ramp to 2 deg, a 0.5 deg tilt at 0.5 Hz is simulated about the
+    2 deg rest (not from level), and matches the linear model of that equilibrium."""
+    setup = fr.FullRobotSetup(settings=(("board.pitch.ramp_to_deg", 2.0),
+                                        ("board.pitch.ramp_rate_deg_s", 4.0)))
+    lin = fr.linearize_setting(setup, open_loop=False)
+    row = fr.board_tilt_response(lin, [0.5], amplitude_deg=0.5)[0]
+    assert not row["diverged"]
+    assert row["board_pitch_mean_deg"] == pytest.approx(2.0, abs=0.05)
+    for name in fr.TILT_OUTPUTS:
+        assert row[name]["gain_error"] < 0.2, (name, row[name])
+        assert abs(row[name]["phase_error_deg"]) < 20.0, (name, row[name])

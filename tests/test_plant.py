@@ -1,5 +1,6 @@
 """The robot on the actuated board: profiles, standing stability, board tracking."""
 
+import dataclasses
 import math
 import xml.etree.ElementTree as ET
 
@@ -100,6 +101,17 @@ def test_the_board_stands_still_from_where_its_profile_says(profile):
 def test_a_board_that_never_moves_or_never_stops_says_so():
     assert BoardProfile.flat().still_from() == -math.inf
     assert BoardProfile.paper_experiment_ii().still_from() == math.inf
+
+
+def test_a_held_tilt_is_added_at_every_time_and_not_ramped_in():
+    motion = BoardProfile.sinusoid("pitch", 0.03, 1.3, start=2.0, ramp_in=1.0)
+    held = dataclasses.replace(motion, hold=(-0.02, 0.3))
+    for t in (0.0, 1.9, 2.4, 3.7):
+        np.testing.assert_allclose(evaluate_profile(held, t),
+                                   evaluate_profile(motion, t) + [-0.02, 0.3, 0.0, 0.0],
+                                   rtol=0, atol=1e-15)
+    assert held.still_from() == math.inf
+    assert BoardProfile(hold=(0.0, 0.3)).still_from() == -math.inf
 
 
 def test_ramp_in_is_smooth_from_rest():

@@ -1739,8 +1739,9 @@ def board_tilt_response(result: FullRobotLinearization, freqs_hz, *, amplitude_d
                         min_window_s: float = 2.0, loop: ClosedLoop | None = None) -> list[dict]:
     """Board pitch to waist pitch and to ``x_cop``: linear model vs simulated sinusoidal tilts.
 
-    Each frequency is one run from the equilibrium: the board's commanded pitch is
-    ``amplitude sin(w (t - t0))`` ramped in over ``ramp_s``; after ``settle_s`` more, a whole
+    Each frequency is one run from the equilibrium: the board's commanded pitch is its rest
+    (level, or the slope it stands on) plus ``amplitude sin(w (t - t0))`` ramped in over
+    ``ramp_s``; after ``settle_s`` more, a whole
     number of periods (at least ``periods`` and ``min_window_s``) is fitted (sine, cosine, offset,
     trend) for the command, the waist (pelvis) pitch in W and the F/T ``x_cop``, and compared
     with the linear model's :func:`board_tilt_linear`.
@@ -1754,6 +1755,7 @@ def board_tilt_response(result: FullRobotLinearization, freqs_hz, *, amplitude_d
         ``gain_sim``, ``gain_lin`` [output unit per rad], ``phase_sim_deg``, ``phase_lin_deg``,
         ``gain_error`` (``|g_sim / g_lin - 1|``), ``phase_error_deg`` (wrapped difference); and
         ``gate_closed_fraction`` (of the window), ``x_cop_range`` (simulated, [m]),
+        ``board_pitch_mean_deg`` (the simulated board's, over the window),
         ``amplitude_limit_deg`` (:func:`firm_region_amplitude_limit`: above it the linear
         model itself puts the COP outside the firm region, where the gate closes).
     """
@@ -1763,6 +1765,9 @@ def board_tilt_response(result: FullRobotLinearization, freqs_hz, *, amplitude_d
     a = math.radians(amplitude_deg)
     H_all = board_tilt_linear(result, [2 * math.pi * f for f in freqs_hz])
     limits = _amplitude_limits(result, freqs_hz, H_all)
+    # the tilts are about the board's rest (a slope: board.pitch.ramp_to_deg), not level
+    roll0, pitch0 = evaluate_profile(loop.robot_on_board.board_source.profile, eq.time)[:2]
+    hold = (float(roll0), float(pitch0))
     rows = []
     for f, Hf, limit in zip(freqs_hz, H_all, limits, strict=True):
         w = 2 * math.pi * f
@@ -1770,7 +1775,9 @@ def board_tilt_response(result: FullRobotLinearization, freqs_hz, *, amplitude_d
         n_per = max(periods, math.ceil(min_window_s / period - 1e-9))
         t_a = eq.time + ramp_s + settle_s
         t_b = t_a + n_per * period
-        profile = BoardProfile.sinusoid("pitch", a, period, start=eq.time, ramp_in=ramp_s)
+        profile = dataclasses.replace(
+            BoardProfile.sinusoid("pitch", a, period, start=eq.time, ramp_in=ramp_s),
+            hold=hold)
         run = simulate_from_equilibrium(loop, eq, t_b - eq.time + 1e-3, board_profile=profile)
         logs = run["logs"]
         t = logs["t"]
@@ -1787,6 +1794,7 @@ def board_tilt_response(result: FullRobotLinearization, freqs_hz, *, amplitude_d
                "gate_closed_fraction": float(np.mean(gate < 0.5)),
                "x_cop_range": [float(logs["p_cop"][0][sel].min()),
                                float(logs["p_cop"][0][sel].max())],
+               "board_pitch_mean_deg": float(np.degrees(logs["board_angles"][1][sel].mean())),
                "amplitude_limit_deg": limit["amplitude_limit_deg"]}
         for name in outputs:
             gs, gl = abs(sim[name]), abs(lin[name])

@@ -121,12 +121,16 @@ class BoardProfile:
         pitch: y-axis profile.
         start: time the motion starts [s].
         ramp_in: ramp-in duration [s], >= 0.
+        hold: constant ``[roll, pitch]`` [rad] added at every time, not ramped in: a board
+            already standing tilted when the motion starts (the full robot's analysis on a
+            slope).
     """
 
     roll: AxisProfile = field(default_factory=AxisProfile)
     pitch: AxisProfile = field(default_factory=AxisProfile)
     start: float = 0.0
     ramp_in: float = 1.0
+    hold: tuple[float, float] = (0.0, 0.0)
 
     def still_from(self) -> float:
         """The time [s] from which the commanded board stands still (its angles constant):
@@ -254,7 +258,7 @@ def evaluate_profile(profile: BoardProfile, t: float) -> np.ndarray:
             base += sn.amplitude * math.sin(w * max(tau, 0.0) + sn.phase)
             dbase += sn.amplitude * w * math.cos(w * max(tau, 0.0) + sn.phase)
         p, dp = _ramp(ax, tau, profile.ramp_in)
-        out[i] = s * base + p
+        out[i] = s * base + p + profile.hold[i]
         out[2 + i] = ds * base + s * dbase + dp
     return out
 
