@@ -592,10 +592,17 @@ def _main_margins(args: argparse.Namespace, rest: list[str]) -> int:
     path = write_margins_json(out, reduced=reduced)
     sections = [("reduced", reduced)]
     if not getattr(args, "skip_full", False):
+        from slopebal_drake.analysis.full_robot import LinearizationError, NeutralModeError
+
         # The full robot's maps come from one linearisation but each point is an eigenvalue
         # problem of ~150 states: at most 15 x 15.
-        full = run_full_margins(out, grid=min(args.grid, 15), setup=setup,
-                                progress=lambda msg: print(f"full robot: {msg}", flush=True))
+        try:
+            full = run_full_margins(out, grid=min(args.grid, 15), setup=setup,
+                                    progress=lambda msg: print(f"full robot: {msg}", flush=True))
+        except (LinearizationError, NeutralModeError) as e:
+            print(f"slopebal margins: the full robot's analysis failed: {e} (the reduced "
+                  f"model's section is in {path})", file=sys.stderr)
+            return 1
         path = write_margins_json(out, full=full)
         sections.append(("full", full))
     for name, section in sections:

@@ -274,6 +274,25 @@ def test_margins_fd_step_reaches_the_setup_and_the_slow_mode_check_is_printed(
             "they DISAGREE") in out
 
 
+def test_a_failed_full_robot_analysis_is_one_line_and_exit_status_1(tmp_path, monkeypatch,
+                                                                    capsys):
+    """The full robot's analysis refusing (here a recorder raising the neutral-mode error) ends
+    ``margins`` with one line naming it, the reduced model's section kept."""
+    from slopebal_drake.analysis import full_robot, margins
+
+    def full(out, **kw):
+        raise full_robot.NeutralModeError("split_neutral: expected 3 neutral eigenvalues")
+
+    monkeypatch.setattr(margins, "run_reduced_margins", lambda out, **kw: {"sagittal": {}})
+    monkeypatch.setattr(full_robot, "run_full_margins", full)
+    assert cli.main(["margins", "--out", str(tmp_path / "m")]) == 1
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "Traceback" not in err
+    assert err.startswith("slopebal margins: the full robot's analysis failed: split_neutral")
+    assert json.loads((tmp_path / "m" / "margins.json").read_text()) == {
+        "reduced": {"sagittal": {}}}
+
+
 @pytest.mark.parametrize("name", builtin_scenarios())
 def test_scenario_prints_yaml_that_loads_back_to_the_same_scenario(name, capsys):
     from slopebal_drake.scenario import load_scenario, scenario_from_yaml_text

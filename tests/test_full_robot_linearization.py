@@ -837,3 +837,22 @@ def test_board_tilts_on_a_slope_are_about_the_slope():
     for name in fr.TILT_OUTPUTS:
         assert row[name]["gain_error"] < 0.2, (name, row[name])
         assert abs(row[name]["phase_error_deg"]) < 20.0, (name, row[name])
+
+
+def test_on_a_slope_the_neutral_modes_are_told_apart_with_an_added_delay():
+    """On a 10 deg slope a slow real mode (about -0.013 1/s) lies 1.3e-5 from the neutral
+    ones.  An added F/T delay's states are torques, weighed as the admittance's torque memory
+    is (100 h), so the neutral eigenvectors still lean on the robot's position and yaw, and
+    the lateral loop's delay sweep goes on past its first unstable delay."""
+    setup = fr.FullRobotSetup(settings=(("board.pitch.ramp_to_deg", 10.0),
+                                        ("board.pitch.ramp_rate_deg_s", 4.0)))
+    swap = fr.GainSwap(fr.linearize_setting(setup, open_loop=False).closed)
+    assert swap.max_abs_eig(delay=4, delay_axes=("lateral",)) < 1.0
+    assert swap.max_abs_eig(delay=32, delay_axes=("lateral",)) > 1.0
+
+
+def test_neutral_eigenvalues_that_are_not_there_are_an_error_naming_them():
+    names = ["pelvis_x", "pelvis_y", "pelvis_rz_W", "knee"]
+    A = np.diag([0.5, 0.6, 1.0, 0.9])
+    with pytest.raises(fr.NeutralModeError, match="expected 3 neutral eigenvalues at 1 .* found 1"):
+        fr.split_neutral(A, names)

@@ -83,7 +83,7 @@ def sway_table(slopes, tau_c: float, free_s: float) -> None:
                 sway = fr.oscillatory_modes(lin.closed, min_hz=0.3, max_hz=1.5, count=1)[0]
                 cells.append(f"{sway['frequency_hz']:.3f}, {sway['damping_ratio']:+.3f}, "
                              f"{sway['rate_per_s']:+.3f}")
-            except (fr.LinearizationError, RuntimeError) as e:
+            except (fr.LinearizationError, fr.NeutralModeError) as e:
                 cells.append(f"not linearised ({type(e).__name__})")
         print(f"{slope:g} | " + " | ".join(cells))
 

@@ -786,6 +786,11 @@ def _neutral_indices(names) -> list[int]:
     return [names.index(n) for n in NEUTRAL_COORDINATES if n in names]
 
 
+class NeutralModeError(RuntimeError):
+    """The linear model's neutral eigenvalues (:data:`NEUTRAL_COORDINATES`) cannot be told
+    apart from its other modes (:func:`split_neutral`)."""
+
+
 def split_neutral(A: np.ndarray, names, tol: float = 1e-5):
     """``(eigenvalues, neutral eigenvalues)`` of ``A``: the neutral ones are the
     ``len(NEUTRAL_COORDINATES)`` eigenvalues closest to 1 (within ``tol``) among those whose
@@ -805,7 +810,7 @@ def split_neutral(A: np.ndarray, names, tol: float = 1e-5):
     mostly torque, and its raw weight was 0.04.
 
     Raises:
-        RuntimeError: if fewer such eigenvalues are found.
+        NeutralModeError: if fewer such eigenvalues are found.
     """
     ev, V = np.linalg.eig(A)
     idx = _neutral_indices(names)
@@ -816,9 +821,11 @@ def split_neutral(A: np.ndarray, names, tol: float = 1e-5):
     near = np.flatnonzero((np.abs(ev - 1.0) < tol) & (weight > 0.2))
     chosen = near[np.argsort(np.abs(ev[near] - 1.0))][: len(idx)]
     if len(chosen) < len(idx):
-        raise RuntimeError(
-            f"split_neutral: expected {len(idx)} neutral eigenvalues at 1 (found "
-            f"{len(chosen)}, weights {weight[chosen]})"
+        raise NeutralModeError(
+            f"split_neutral: expected {len(idx)} neutral eigenvalues at 1 (the robot's "
+            f"horizontal position and yaw), found {len(chosen)} within {tol:g} (weights "
+            f"{np.round(weight[chosen], 3).tolist()}): another slow mode is mixed with them, "
+            f"e.g. an equilibrium not yet at rest (settle longer: FullRobotSetup.settle_s)"
         )
     rest = np.setdiff1d(np.arange(ev.size), chosen)
     return ev[rest], ev[chosen]
@@ -890,8 +897,11 @@ def reduce_neutral(model: FullLinearModel, tol: float = 1e-5) -> ReducedModel:
 
 
 def _fd_scale(name: str) -> float:
-    """Finite-difference scale of a coordinate: 100 for torques (the admittance's tau(i-1))."""
+    """Finite-difference scale of a coordinate: 100 for torques (the admittance's tau(i-1), and
+    an added F/T delay's states in :class:`GainSwap`)."""
     if name.startswith("controller/admittance[") and name[-2] in "23" and name[-3] == "[":
+        return 100.0
+    if name.startswith("delay_"):
         return 100.0
     return 1.0
 
