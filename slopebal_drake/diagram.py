@@ -586,21 +586,30 @@ class _DelayedPorts:
 
 def _with_latency(builder, sensors: Sensors, scenario: Scenario):
     """``sensors``, or (with ``sensors.latency_s``) a stand-in whose controller-facing output
-    ports come out of a :class:`~slopebal_drake.systems.sensor_delay.SensorDelay`."""
+    ports of the sensors in ``sensors.latency_signals`` come out of a
+    :class:`~slopebal_drake.systems.sensor_delay.SensorDelay`."""
     steps = round(scenario.sensors.latency_s / scenario.controller.period_s)
     if steps < 1:
         return sensors
     from types import SimpleNamespace
 
+    from slopebal_drake.scenario import latency_signals
     from slopebal_drake.systems.sensor_delay import SensorDelay
 
-    sources = {"wrench_left": (sensors.ft, "wrench_left"),
-               "wrench_right": (sensors.ft, "wrench_right"),
-               "imu_orientation": (sensors.imu, "orientation"), "q": (sensors.encoders, "q")}
-    encoder_ports = {"q": "q"}
-    if scenario.controller.sag_compensation.enabled:  # the springs' deflection is late too
-        sources["deflection"] = (sensors.encoders, "deflection")
-        encoder_ports["deflection"] = "deflection"
+    late = latency_signals(scenario.sensors)
+    sources = {}
+    if "ft" in late:
+        sources["wrench_left"] = (sensors.ft, "wrench_left")
+        sources["wrench_right"] = (sensors.ft, "wrench_right")
+    if "imu" in late:
+        sources["imu_orientation"] = (sensors.imu, "orientation")
+    encoder_ports = {}
+    if "encoders" in late:
+        sources["q"] = (sensors.encoders, "q")
+        encoder_ports["q"] = "q"
+        if scenario.controller.sag_compensation.enabled:  # the springs' deflection is late too
+            sources["deflection"] = (sensors.encoders, "deflection")
+            encoder_ports["deflection"] = "deflection"
     sizes = {name: system.GetOutputPort(port).size()
              for name, (system, port) in sources.items()}
     delay = builder.AddNamedSystem(
@@ -608,9 +617,12 @@ def _with_latency(builder, sensors: Sensors, scenario: Scenario):
     for name, (system, port) in sources.items():
         builder.Connect(system.GetOutputPort(port), delay.GetInputPort(name))
     return SimpleNamespace(
-        ft=_DelayedPorts(delay, {"wrench_left": "wrench_left", "wrench_right": "wrench_right"}),
-        imu=_DelayedPorts(delay, {"orientation": "imu_orientation"}),
-        encoders=_DelayedPorts(delay, encoder_ports),
+        ft=(_DelayedPorts(delay, {"wrench_left": "wrench_left", "wrench_right": "wrench_right"})
+            if "ft" in late else sensors.ft),
+        imu=_DelayedPorts(delay, {"orientation": "imu_orientation"}) if "imu" in late
+        else sensors.imu,
+        encoders=(_DelayedPorts(delay, encoder_ports) if "encoders" in late
+                  else sensors.encoders),
         ground_truth=sensors.ground_truth,
     )
 

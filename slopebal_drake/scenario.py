@@ -32,6 +32,7 @@ SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
 # imu_pi and cop_integral are baselines (slopebal_drake.systems.imu_pi_estimator, ...).
 ESTIMATOR_MODES = ("logic", "always_update", "none", "imu_pi", "cop_integral")
 MAX_LATENCY_S = 0.05  # sensors.latency_s bound [s]
+LATENCY_SIGNALS = ("ft", "imu", "encoders")  # what sensors.latency_signals may list
 ROBOT_VARIANTS = ("series_elastic", "rigid")
 CONTACT_MODELS = ("point", "hydroelastic")
 # The board's commanded angles are kept within +-30 deg (validate); its joints have no
@@ -48,6 +49,19 @@ POLYGON_Y = (-0.123, 0.123)
 FAULT_SIGNALS = {"wrench_left": 6, "wrench_right": 6, "imu_orientation": 4, "q": 23,
                  "deflection": 23}  # deflection: read only with controller.sag_compensation
 FAULT_KINDS = ("dropout", "spike", "nan", "inf", "noise")
+
+
+def latency_signals(sensors) -> tuple[str, ...]:
+    """The sensors ``sensors.latency_s`` delays, from ``sensors.latency_signals``
+    (:class:`ScenarioError` unless a non-empty, repeat-free, comma-separated subset of
+    :data:`LATENCY_SIGNALS`)."""
+    names = tuple(v.strip() for v in str(sensors.latency_signals).split(","))
+    if (not names or any(v not in LATENCY_SIGNALS for v in names)
+            or len(set(names)) != len(names)):
+        raise ScenarioError(
+            f"sensors.latency_signals must be a comma-separated list of "
+            f"{', '.join(LATENCY_SIGNALS)}, each at most once (got {sensors.latency_signals!r})")
+    return names
 
 
 class ScenarioError(ValueError):
@@ -144,6 +158,9 @@ class SensorNoise:
     # Sensing latency: every signal the controller reads arrives this late [s], a whole number
     # of controller periods (0 = none).
     latency_s: float = 0.0
+    # Which sensors latency_s delays: a comma-separated subset of LATENCY_SIGNALS ("ft" alone
+    # is the F/T delay of the full robot's delay margin; "encoders" includes the deflections).
+    latency_signals: str = "ft,imu,encoders"
 
 
 @dataclass
@@ -628,6 +645,7 @@ def validate(s: Scenario) -> None:
             f"sensors.latency_s must be in [0, {MAX_LATENCY_S:g}] s and a whole number of "
             f"controller periods ({s.controller.period_s:g} s) (got {n.latency_s})"
         )
+    latency_signals(n)
 
     c = s.controller
     _choice("controller.estimator_mode", c.estimator_mode, ESTIMATOR_MODES)

@@ -856,3 +856,43 @@ def test_neutral_eigenvalues_that_are_not_there_are_an_error_naming_them():
     A = np.diag([0.5, 0.6, 1.0, 0.9])
     with pytest.raises(fr.NeutralModeError, match="expected 3 neutral eigenvalues at 1 .* found 1"):
         fr.split_neutral(A, names)
+
+
+def _lateral_swing_rate(lin, periods: int) -> float:
+    """Growth rate [1/s] of the lateral F/T COP's swing after a 0.1 N s lateral push, simulated
+    from the equilibrium with only the F/T ``periods`` late: the slope of log(peak |y_cop|) in
+    0.1 s windows while it is between 1e-5 and 2e-2 m (before the soles' edges)."""
+    setup = fr.FullRobotSetup(settings=(("sensors.latency_s", round(periods * 1e-3, 6)),
+                                        ("sensors.latency_signals", "ft")))
+    eq = lin.equilibrium
+    run = fr.simulate_from_equilibrium(fr.build_analysis_loop(setup), eq, 2.0,
+                                       push=(eq.time + 0.1, eq.time + 0.12, np.array([0.0, 5.0])))
+    assert not run["diverged"]
+    t, y = run["logs"]["t"] - eq.time, run["logs"]["p_cop"][1]
+    y = y - np.median(y[t < 0.1])
+    mid, peak = [], []
+    for a in np.arange(0.2, t[-1] - 0.1, 0.1):
+        w = (t >= a) & (t < a + 0.1)
+        mid.append(a + 0.05)
+        peak.append(np.abs(y[w]).max())
+    mid, peak = np.array(mid), np.array(peak)
+    sel = (peak > 1e-5) & (peak < 2e-2)
+    assert sel.sum() >= 5, peak
+    return float(np.polyfit(mid[sel], np.log(peak[sel]), 1)[0])
+
+
+@pytest.mark.slow
+def test_an_ft_latency_either_side_of_the_lateral_delay_margin(lin):
+    """With only the F/T late (``sensors.latency_signals: ft``), 3 periods short of the lateral
+    loop's first unstable added delay (from the linear model) the swing after a push decays,
+    and 3 past it the swing grows at the rate of the linear model with that delay, within 15 %
+    (measured: -3.1 1/s; +3.16 against +3.35).  The sagittal margin (48 periods) cannot be
+    checked this way: a latency of both axes' F/T past 23 periods sets the lateral loop off
+    first."""
+    swap = fr.GainSwap(lin.closed)
+    first = fr.first_unstable_delay(swap, "lateral")
+    assert first is not None and 10 < first < 40
+    assert _lateral_swing_rate(lin, first - 3) < -1.0
+    predicted = math.log(swap.max_abs_eig(delay=first + 3, delay_axes=("lateral",))) / 1e-3
+    assert predicted > 1.0
+    assert _lateral_swing_rate(lin, first + 3) == pytest.approx(predicted, rel=0.15)

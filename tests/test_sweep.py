@@ -991,6 +991,9 @@ def test_robustness_ci_end_to_end_and_same_seed_same_results(tmp_path):
     ("sensors: {latency_s: 0.0015}", "sensors.latency_s"),
     ("sensors: {latency_s: 0.06}", "sensors.latency_s"),
     ("sensors: {latency_s: -0.001}", "sensors.latency_s"),
+    ("sensors: {latency_signals: 'ft,gps'}", "sensors.latency_signals"),
+    ("sensors: {latency_signals: 'ft,ft'}", "sensors.latency_signals"),
+    ("sensors: {latency_signals: ''}", "sensors.latency_signals"),
     ("controller: {mass_error: 0.6}", "controller.mass_error"),
     ("controller: {estimator_mode: imu_pid}", "controller.estimator_mode"),
 ])
@@ -1013,3 +1016,32 @@ def test_mass_error_and_latency_reach_the_diagram():
     assert loop.controller.params.admittance.m == pytest.approx(1.2 * nominal)
     delay = loop.diagram.GetSubsystemByName("sensor_latency")
     assert delay.steps == 4
+
+
+@pytest.mark.parametrize("signals, delayed", [
+    ("ft", ["wrench_left", "wrench_right"]),
+    ("imu, encoders", ["imu_orientation", "q"]),
+    ("ft,imu,encoders", ["imu_orientation", "q", "wrench_left", "wrench_right"]),
+])
+def test_the_latency_delays_only_the_sensors_it_lists(signals, delayed):
+    """The SensorDelay carries the listed sensors' signals, and the controller reads the others
+    straight from their sensors."""
+    from slopebal_drake.diagram import build_diagram
+
+    s = load_scenario("flat_balance")
+    s.sensors.latency_s = 0.003
+    s.sensors.latency_signals = signals
+    loop = build_diagram(s)
+    delay = loop.diagram.GetSubsystemByName("sensor_latency")
+    names = sorted(delay.get_input_port(i).get_name() for i in range(delay.num_input_ports()))
+    assert names == delayed
+    ctrl = loop.controller.diagram
+    feeding = {}
+    for dst, src in loop.diagram.connection_map().items():  # input <- output
+        system, port = dst
+        if system is ctrl:
+            feeding[ctrl.get_input_port(port).get_name()] = src[0].get_name()
+    sensed = ("wrench_left", "wrench_right", "imu_orientation", "q")
+    assert set(sensed) <= set(feeding)
+    for name in sensed:
+        assert (feeding[name] == "sensor_latency") == (name in delayed), (name, feeding[name])
