@@ -45,7 +45,7 @@ def linear_sway(setup: fr.FullRobotSetup) -> tuple[fr.FullRobotLinearization, li
     return lin, fr.oscillatory_modes(lin.closed)
 
 
-def simulated_sway(setup: fr.FullRobotSetup, slope_deg: float, duration: float) -> dict:
+def simulated_sway(setup: fr.FullRobotSetup, duration: float) -> dict:
     s = fr.analysis_scenario(setup)
     s.duration_s = duration
     r = simulate(build_diagram(s), duration, progress=False)
@@ -120,7 +120,7 @@ def main(argv=None) -> int:
     for mode in modes:
         print(f"  linear: {mode['frequency_hz']:.3f} Hz, |z| {mode['abs']:.7f}, "
               f"{mode['rate_per_s']:+.3f} 1/s (damping ratio {mode['damping_ratio']:+.4f})")
-    sim = simulated_sway(setup, args.slope, args.duration)
+    sim = simulated_sway(setup, args.duration)
     print(f"  simulated {args.duration:g} s: "
           + (f"fell at {sim['fall_time_s']:.2f} s" if sim["fell"] else "stood"))
     for w in sim["windows"]:
