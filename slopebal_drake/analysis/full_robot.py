@@ -2483,7 +2483,10 @@ def run_full_margins(out_dir: str | Path, *, setup: FullRobotSetup = FullRobotSe
         "equilibrium": {"time_s": lin.equilibrium.time,
                         "max_velocity": lin.equilibrium.max_velocity,
                         "step_residual": lin.equilibrium.step_residual,
-                        "tau": lin.equilibrium.tau},
+                        "tau": lin.equilibrium.tau, "p_cop_m": lin.equilibrium.p_cop,
+                        # the board's commanded [roll, pitch] there (a slope: board.*.ramp_to_deg)
+                        "board_deg": np.degrees(evaluate_profile(board_profile_from_scenario(
+                            closed.map.loop.scenario), lin.equilibrium.time)[:2])},
         "evaluations": closed.evaluations + opened.evaluations,
         "gain_swap_reconstruction_error": swap.reconstruction_error(),
     }
