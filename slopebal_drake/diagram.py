@@ -597,32 +597,27 @@ def _with_latency(builder, sensors: Sensors, scenario: Scenario):
     from slopebal_drake.systems.sensor_delay import SensorDelay
 
     late = latency_signals(scenario.sensors)
-    sources = {}
-    if "ft" in late:
-        sources["wrench_left"] = (sensors.ft, "wrench_left")
-        sources["wrench_right"] = (sensors.ft, "wrench_right")
-    if "imu" in late:
-        sources["imu_orientation"] = (sensors.imu, "orientation")
-    encoder_ports = {}
-    if "encoders" in late:
-        sources["q"] = (sensors.encoders, "q")
-        encoder_ports["q"] = "q"
-        if scenario.controller.sag_compensation.enabled:  # the springs' deflection is late too
-            sources["deflection"] = (sensors.encoders, "deflection")
-            encoder_ports["deflection"] = "deflection"
+    # per sensor: the system and {SensorDelay port: that system's port}
+    groups = {"ft": (sensors.ft, {"wrench_left": "wrench_left", "wrench_right": "wrench_right"}),
+              "imu": (sensors.imu, {"imu_orientation": "orientation"}),
+              "encoders": (sensors.encoders, {"q": "q"})}
+    if scenario.controller.sag_compensation.enabled:  # the springs' deflection is late too
+        groups["encoders"][1]["deflection"] = "deflection"
+    sources = {}  # the SensorDelay's ports, in the order sensors.latency_signals lists them
+    for group in late:
+        system, ports = groups[group]
+        sources.update({name: (system, port) for name, port in ports.items()})
     sizes = {name: system.GetOutputPort(port).size()
              for name, (system, port) in sources.items()}
     delay = builder.AddNamedSystem(
         "sensor_latency", SensorDelay(sizes, steps, scenario.controller.period_s))
     for name, (system, port) in sources.items():
         builder.Connect(system.GetOutputPort(port), delay.GetInputPort(name))
+    delayed = {group: (_DelayedPorts(delay, {port: name for name, port in ports.items()})
+                       if group in late else system)
+               for group, (system, ports) in groups.items()}
     return SimpleNamespace(
-        ft=(_DelayedPorts(delay, {"wrench_left": "wrench_left", "wrench_right": "wrench_right"})
-            if "ft" in late else sensors.ft),
-        imu=_DelayedPorts(delay, {"orientation": "imu_orientation"}) if "imu" in late
-        else sensors.imu,
-        encoders=(_DelayedPorts(delay, encoder_ports) if "encoders" in late
-                  else sensors.encoders),
+        ft=delayed["ft"], imu=delayed["imu"], encoders=delayed["encoders"],
         ground_truth=sensors.ground_truth,
     )
 

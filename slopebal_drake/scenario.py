@@ -56,8 +56,7 @@ def latency_signals(sensors) -> tuple[str, ...]:
     (:class:`ScenarioError` unless a non-empty, repeat-free, comma-separated subset of
     :data:`LATENCY_SIGNALS`)."""
     names = tuple(v.strip() for v in str(sensors.latency_signals).split(","))
-    if (not names or any(v not in LATENCY_SIGNALS for v in names)
-            or len(set(names)) != len(names)):
+    if any(v not in LATENCY_SIGNALS for v in names) or len(set(names)) != len(names):
         raise ScenarioError(
             f"sensors.latency_signals must be a comma-separated list of "
             f"{', '.join(LATENCY_SIGNALS)}, each at most once (got {sensors.latency_signals!r})")

@@ -312,6 +312,8 @@ class Equilibrium:
         tau: the measured torque there [N m] (``[x, y]``).
         wall_time_s: settling wall time [s].
         p_cop: the F/T centre of pressure there, ``[x_cop, y_cop]`` in B [m].
+        board: the board's commanded ``[roll, pitch]`` there [rad] (still: :func:`settle`
+            ends after the board stops; a slope: ``board.pitch.ramp_to_deg``).
     """
 
     context: object
@@ -322,6 +324,7 @@ class Equilibrium:
     tau: np.ndarray
     wall_time_s: float
     p_cop: np.ndarray
+    board: np.ndarray
 
 
 def settle(loop: ClosedLoop, setup: FullRobotSetup, *, free_s: float | None = None
@@ -381,6 +384,7 @@ def settle(loop: ClosedLoop, setup: FullRobotSetup, *, free_s: float | None = No
         max_velocity=float(np.abs(plant.GetVelocities(pe)).max()),
         step_residual=float(dx.max()), tau=tau, wall_time_s=time.perf_counter() - start,
         p_cop=p_cop,
+        board=evaluate_profile(board_profile_from_scenario(loop.scenario), t_end)[:2],
     )
 
 
@@ -1185,18 +1189,17 @@ def prediction_check(model: FullLinearModel, *, steps: int = 20, scale: float = 
     errors = []
     for k in range(steps):
         za, _ya = pmap.step(za)
-        if k == 0:
-            perturbed = pmap.contact_points()
+        perturbed, _ = pmap.contact_points() if k == 0 else (None, None)
         zb, _yb = pmap.step(zb)
         lin = model.A @ lin
         dev = (za - zb)[model.keep]
         errors.append(float(np.abs(dev - lin).max() / np.abs(lin).max()))
-        if k == 0:
+        if k == 0:  # the first period's worst coordinate and contacts, for one_step_refusal
             count, depth = pmap.contact_points()
             i = int(np.argmax(np.abs(dev - lin)))
             worst = {"state": model.state_names[i], "nonlinear": float(dev[i]),
                      "linear": float(lin[i])}
-            contacts = {"equilibrium": count, "perturbed": perturbed[0], "min_depth_m": depth}
+            contacts = {"equilibrium": count, "perturbed": perturbed, "min_depth_m": depth}
     return {"one_step": errors[0], "max": max(errors), "steps": steps, "scale": scale,
             "errors": errors, "worst": worst, "contacts": contacts}
 
@@ -1775,9 +1778,7 @@ def board_tilt_response(result: FullRobotLinearization, freqs_hz, *, amplitude_d
     a = math.radians(amplitude_deg)
     H_all = board_tilt_linear(result, [2 * math.pi * f for f in freqs_hz])
     limits = _amplitude_limits(result, freqs_hz, H_all)
-    # the tilts are about the board's rest (a slope: board.pitch.ramp_to_deg), not level
-    roll0, pitch0 = evaluate_profile(loop.robot_on_board.board_source.profile, eq.time)[:2]
-    hold = (float(roll0), float(pitch0))
+    hold = (float(eq.board[0]), float(eq.board[1]))  # about the board's rest, not level
     rows = []
     for f, Hf, limit in zip(freqs_hz, H_all, limits, strict=True):
         w = 2 * math.pi * f
@@ -2484,9 +2485,7 @@ def run_full_margins(out_dir: str | Path, *, setup: FullRobotSetup = FullRobotSe
                         "max_velocity": lin.equilibrium.max_velocity,
                         "step_residual": lin.equilibrium.step_residual,
                         "tau": lin.equilibrium.tau, "p_cop_m": lin.equilibrium.p_cop,
-                        # the board's commanded [roll, pitch] there (a slope: board.*.ramp_to_deg)
-                        "board_deg": np.degrees(evaluate_profile(board_profile_from_scenario(
-                            closed.map.loop.scenario), lin.equilibrium.time)[:2])},
+                        "board_deg": np.degrees(lin.equilibrium.board)},
         "evaluations": closed.evaluations + opened.evaluations,
         "gain_swap_reconstruction_error": swap.reconstruction_error(),
     }

@@ -134,10 +134,9 @@ class BoardProfile:
 
     def still_from(self) -> float:
         """The time [s] from which the commanded board stands still (its angles constant):
-        the end of the ramp-in for a constant offset, of the last ramp (which takes
-        ``|ramp_to| / ramp_rate`` plus one smoothed corner, ``min(ramp_in, |ramp_to| /
-        ramp_rate)``) or ``-inf`` for a board that never moves; ``inf`` with any sinusoid of
-        non-zero amplitude."""
+        the end of the ramp-in for a constant offset, of the last ramp (``|ramp_to| /
+        ramp_rate`` plus one smoothed corner, :func:`_ramp_phases`), or ``-inf`` for a board
+        that never moves; ``inf`` with any sinusoid of non-zero amplitude."""
         t = -math.inf
         for ax in (self.roll, self.pitch):
             if any(sn.amplitude != 0.0 for sn in ax.sinusoids):
@@ -145,10 +144,8 @@ class BoardProfile:
             if ax.offset != 0.0:
                 t = max(t, self.start + self.ramp_in)
             if ax.ramp_to != 0.0:
-                if ax.ramp_rate <= 0.0:
-                    raise ValueError("ramp_rate must be > 0 for a ramp")
-                duration = abs(ax.ramp_to) / ax.ramp_rate
-                t = max(t, self.start + duration + min(self.ramp_in, duration))
+                corner, cruise = _ramp_phases(ax, self.ramp_in)
+                t = max(t, self.start + 2.0 * corner + cruise)
         return t
 
     @staticmethod
@@ -209,16 +206,25 @@ def _smoothstep5(x: float) -> tuple[float, float]:
     return x**3 * (10 - 15 * x + 6 * x * x), 30 * x * x * (1 - x) ** 2
 
 
+def _ramp_phases(ax: AxisProfile, blend: float) -> tuple[float, float]:
+    """``(corner, cruise)`` durations [s] of ``ax``'s ramp: each smoothed corner lasts
+    ``min(blend, |ramp_to| / ramp_rate)`` (shortened for short ramps), the cruise at full rate
+    the rest of ``|ramp_to| / ramp_rate``, so that the distance is ``rate (corner + cruise)``
+    and the ramp ends ``2 corner + cruise`` after it starts."""
+    if ax.ramp_rate <= 0.0:
+        raise ValueError("ramp_rate must be > 0 for a ramp")
+    duration = abs(ax.ramp_to) / ax.ramp_rate
+    corner = min(blend, duration)
+    return corner, duration - corner
+
+
 def _ramp(ax: AxisProfile, tau: float, blend: float) -> tuple[float, float]:
     """Position and rate of the smoothed ramp at time ``tau`` after it starts."""
     if ax.ramp_to == 0.0 or tau <= 0.0:
         return 0.0, 0.0
-    if ax.ramp_rate <= 0.0:
-        raise ValueError("ramp_rate must be > 0 for a ramp")
     dist, r = abs(ax.ramp_to), ax.ramp_rate
     sign = math.copysign(1.0, ax.ramp_to)
-    tb = min(blend, dist / r)  # corner duration (shortened for short ramps)
-    tc = dist / r - tb  # cruise duration; distance = r (tb + tc)
+    tb, tc = _ramp_phases(ax, blend)  # corner and cruise durations
 
     # velocity: r * h(tau/tb) up, cruise r, then down; h(x) = 3x^2 - 2x^3, H(x) = x^3 - x^4/2
     def h(x):
