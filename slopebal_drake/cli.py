@@ -622,6 +622,14 @@ def _main_margins(args: argparse.Namespace, rest: list[str]) -> int:
         verdict = "agree" if closed_loop["slow_modes_agree"] else "DISAGREE (see the warning)"
         print(f"full closed loop: the {len(slow)} slowest modes' rates [1/s], linear model / "
               f"nonlinear map: {rates}: they {verdict}")
+    for axis, chk in dict(sections).get("full", {}).get("delay_check", {}).items():
+        if chk["cases"]:
+            rates = ", ".join(f"{c['delay_periods']} periods {c['predicted_rate_1_s']:+.3f} / "
+                              f"{_num(c['simulated_rate_1_s'], 3)}" for c in chk["cases"])
+            print(f"full {axis}: first unstable added delay "
+                  f"{chk['first_unstable_delay_periods']} periods; the swing's rate [1/s], "
+                  f"linear model / simulation: {rates}: they "
+                  f"{'agree' if chk['agrees'] else 'DISAGREE'}")
     print(f"wrote {path}")
     return 0
 

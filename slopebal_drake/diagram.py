@@ -436,6 +436,7 @@ def impact_target_point(scenario: Scenario) -> np.ndarray:
 def build_diagram(scenario: Scenario, *, estimator_mode: str | None = None,
                   log_period: float = 5e-3, replay: bool = False,
                   break_admittance_tau: bool = False,
+                  admittance_tau_delay: Mapping[str, int] | None = None,
                   replace: Mapping[str, Callable[[], System]] | None = None) -> ClosedLoop:
     """Build the experiment's diagram.
 
@@ -450,6 +451,14 @@ def build_diagram(scenario: Scenario, *, estimator_mode: str | None = None,
             F/T feedback is opened at the admittance's torque input, which becomes the
             diagram's input port ``admittance.tau`` (see
             :func:`~slopebal_drake.controller.build_controller`); default False.
+        admittance_tau_delay: analysis only: ``{axis: periods}`` (axes ``lateral``: about
+            ``B_x``, ``sagittal``: about ``B_y``; periods >= 1) of delay added between the F/T
+            resultant's torque and the admittance's ``tau``, on those axes only.  It is the
+            delay a loop's delay margin is about (the loop broken at the same input), which a
+            sensor latency (``sensors.latency_s``) is not: that delays both axes and every
+            other signal the F/T feeds.  Each delayed axis goes through a
+            :class:`~slopebal_drake.systems.sensor_delay.SensorDelay` named
+            ``admittance_tau_delay_<axis>`` (:data:`TAU_DELAY`).  None or empty: none.
         replace: controller blocks swapped for your own systems, ``{block name: factory}``
             (a zero-argument callable returning a new Drake System each time, so the same
             mapping serves every run); see
@@ -462,6 +471,7 @@ def build_diagram(scenario: Scenario, *, estimator_mode: str | None = None,
         :mod:`slopebal_drake.metrics`) to ``VectorLogSink`` systems.
     """
     mode = estimator_mode or scenario.controller.estimator_mode
+    tau_delay = _check_tau_delay(admittance_tau_delay, break_admittance_tau)
     builder = DiagramBuilder()
     extras: dict = {}
 
@@ -531,12 +541,14 @@ def build_diagram(scenario: Scenario, *, estimator_mode: str | None = None,
     params = faults.with_fault_monitoring(params)  # issue 8: every block reports held inputs
     controller = build_controller(params, m.actuated_joint_names(plant, robot),
                                   posture=handles.posture,
-                                  break_admittance_tau=break_admittance_tau,
+                                  break_admittance_tau=break_admittance_tau or bool(tau_delay),
                                   replace=replace)
     builder.AddNamedSystem("controller", controller.diagram)
     if break_admittance_tau:
         builder.ExportInput(controller.diagram.GetInputPort("admittance.tau"), "admittance.tau")
     ctrl = controller.diagram
+    if tau_delay:
+        _close_through_tau_delay(builder, ctrl, tau_delay, scenario.controller.period_s)
     # Sensors -> controller, through a fault injector if the scenario has faults (issue 8),
     # delayed by the scenario's sensing latency if it has one.
     sensed = _with_latency(builder, sensors, scenario)
@@ -582,6 +594,52 @@ class _DelayedPorts:
 
     def GetOutputPort(self, name):
         return self._delay.GetOutputPort(self._names[name])
+
+
+#: Prefix of the names of the :class:`~slopebal_drake.systems.sensor_delay.SensorDelay` systems
+#: that ``build_diagram(admittance_tau_delay=...)`` puts in the F/T feedback, one per delayed
+#: axis: ``admittance_tau_delay_<axis>``, with one port ``tau`` (size 1, N m).
+TAU_DELAY = "admittance_tau_delay"
+TAU_AXES = ("lateral", "sagittal")  # tau[0] about B_x, tau[1] about B_y
+
+
+def _check_tau_delay(delays: Mapping[str, int] | None, break_admittance_tau: bool
+                     ) -> dict[str, int]:
+    """``{axis: periods}`` in :data:`TAU_AXES` order, validated (ValueError naming the field)."""
+    delays = dict(delays or {})
+    for axis, periods in delays.items():
+        if axis not in TAU_AXES:
+            raise ValueError(f"admittance_tau_delay: axis {axis!r} must be one of "
+                             f"{', '.join(TAU_AXES)}")
+        if isinstance(periods, bool) or not isinstance(periods, int | np.integer) or periods < 1:
+            raise ValueError(f"admittance_tau_delay[{axis!r}] must be a whole number of "
+                             f"periods >= 1 (got {periods!r})")
+    if delays and break_admittance_tau:
+        raise ValueError("admittance_tau_delay closes the loop at the admittance's tau, "
+                         "break_admittance_tau opens it there: choose one")
+    return {axis: int(delays[axis]) for axis in TAU_AXES if axis in delays}
+
+
+def _close_through_tau_delay(builder, ctrl, delays: dict[str, int], period: float) -> None:
+    """Connect the controller's ``resultant.tau`` to its (opened) ``admittance.tau``, each axis
+    in ``delays`` through a :class:`SensorDelay` of that many periods, the others directly
+    (Drake's Demultiplexer and Multiplexer split and join the axes)."""
+    from pydrake.systems.primitives import Demultiplexer, Multiplexer
+
+    from slopebal_drake.systems.sensor_delay import SensorDelay
+
+    split = builder.AddNamedSystem("admittance_tau_split", Demultiplexer(2, 1))
+    join = builder.AddNamedSystem("admittance_tau_join", Multiplexer(2))
+    builder.Connect(ctrl.GetOutputPort("resultant.tau"), split.get_input_port())
+    builder.Connect(join.get_output_port(), ctrl.GetInputPort("admittance.tau"))
+    for k, axis in enumerate(TAU_AXES):
+        if axis not in delays:
+            builder.Connect(split.get_output_port(k), join.get_input_port(k))
+            continue
+        delay = builder.AddNamedSystem(f"{TAU_DELAY}_{axis}",
+                                       SensorDelay({"tau": 1}, delays[axis], period))
+        builder.Connect(split.get_output_port(k), delay.get_input_port())
+        builder.Connect(delay.get_output_port(), join.get_input_port(k))
 
 
 def _with_latency(builder, sensors: Sensors, scenario: Scenario):

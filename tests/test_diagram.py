@@ -127,3 +127,57 @@ def test_the_feet_slide_down_a_board_steeper_than_the_friction_allows(ratio, sli
         assert slip > 0.1, slip
     else:
         assert slip < 0.01, slip
+
+
+# ---- an added delay on the admittance's torque (analysis only) -------------------------------
+
+
+def test_an_added_tau_delay_delays_its_axis_only():
+    """``admittance_tau_delay={"lateral": 3}``: the admittance's update at a tick reads the
+    lateral F/T torque of 3 ticks earlier and the sagittal one of that tick (the loop the delay
+    margin is about), once the delay's register has been refilled (5 ticks, see SensorDelay).
+
+    Observed between ticks (after ``AdvanceTo(k T)``, the tick's events still to run) the ports
+    show it one tick shifted: the plant's step runs first in a tick, and the controller's
+    updates, the delay's shift among them, read the F/T after it, which the ports show only
+    from then to the next tick.  So between ticks the sagittal input is the torque shown now,
+    and the lateral one the torque shown n - 1 = 2 observations before."""
+    from pydrake.systems.analysis import Simulator
+
+    from slopebal_drake.diagram import build_diagram
+
+    s = load_scenario("flat_balance")
+    n, T = 3, s.controller.period_s
+    loop = build_diagram(s, admittance_tau_delay={"lateral": n})
+    ctrl, adm = loop.diagram.GetSubsystemByName("controller"), loop.controller.admittance
+    simulator = Simulator(loop.diagram)
+    root = simulator.get_mutable_context()
+    measured, read = [], []
+    for k in range(1, 40):
+        simulator.AdvanceTo(k * T)  # the updates at k T run at the start of the next advance
+        measured.append(ctrl.GetOutputPort("resultant.tau").Eval(ctrl.GetMyContextFromRoot(root)))
+        read.append(adm.GetInputPort("tau").Eval(adm.GetMyContextFromRoot(root)))
+    measured, read = np.array(measured), np.array(read)
+    assert np.ptp(measured[5:], axis=0).min() > 1e-3  # the torque moves: a lag would show
+    np.testing.assert_allclose(read[5:, 0], measured[5 - (n - 1):-(n - 1), 0], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(read[:, 1], measured[:, 1], rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("delay, field", [
+    ({"roll": 3}, "axis 'roll' must be one of lateral, sagittal"),
+    ({"sagittal": 0}, r"admittance_tau_delay\['sagittal'\] must be a whole number"),
+    ({"sagittal": 2.5}, r"admittance_tau_delay\['sagittal'\] must be a whole number"),
+])
+def test_a_bad_tau_delay_is_refused_naming_it(delay, field):
+    from slopebal_drake.diagram import build_diagram
+
+    with pytest.raises(ValueError, match=field):
+        build_diagram(load_scenario("flat_balance"), admittance_tau_delay=delay)
+
+
+def test_a_tau_delay_and_an_opened_loop_are_refused_together():
+    from slopebal_drake.diagram import build_diagram
+
+    with pytest.raises(ValueError, match="choose one"):
+        build_diagram(load_scenario("flat_balance"), admittance_tau_delay={"lateral": 2},
+                      break_admittance_tau=True)

@@ -888,7 +888,7 @@ def test_an_ft_latency_either_side_of_the_lateral_delay_margin(lin):
     and 3 past it the swing grows at the rate of the linear model with that delay, within 15 %
     (measured: -3.1 1/s; +3.16 against +3.35).  The sagittal margin (48 periods) cannot be
     checked this way: a latency of both axes' F/T past 23 periods sets the lateral loop off
-    first."""
+    first (an added delay on one axis' torque checks both margins, below)."""
     swap = fr.GainSwap(lin.closed)
     first = fr.first_unstable_delay(swap, "lateral")
     assert first is not None and 10 < first < 40
@@ -896,3 +896,45 @@ def test_an_ft_latency_either_side_of_the_lateral_delay_margin(lin):
     predicted = math.log(swap.max_abs_eig(delay=first + 3, delay_axes=("lateral",))) / 1e-3
     assert predicted > 1.0
     assert _lateral_swing_rate(lin, first + 3) == pytest.approx(predicted, rel=0.15)
+
+
+# ---- each delay margin against a simulation with a delay on that axis alone -----------------
+
+
+@pytest.mark.parametrize("rate", [0.6, -2.5])
+def test_the_swing_growth_rate_of_a_known_oscillation(rate):
+    """``y = a e^(rate t) sin(2 pi 8.3 t)`` on a slow drift (a push's sway) and an offset: the
+    rate comes back within 2 % (measured: 1.0 % and 0.8 %); past 2 cm the swing is clipped,
+    as the soles' edges would, and the windows from there on are not fitted."""
+    t = np.arange(0.0, 4.0, 2e-3)
+    y = (0.3 + 2e-3 * (1.0 - np.exp(-t / 0.8))
+         + 3e-3 * np.exp(rate * t) * np.sin(2 * math.pi * 8.3 * t))
+    y = np.clip(y - 0.3, -0.021, 0.021)
+    fit = fr.swing_growth_rate(t, y, 8.3)
+    assert fit["windows"] >= 5
+    assert fit["rate_1_s"] == pytest.approx(rate, rel=0.02)
+    assert (fit["peak_m"][fit["fitted"]] <= 2e-2).all()
+    if rate > 0:  # 2 cm reached at 3.0 s: the clipped windows after it are left out
+        assert not fit["fitted"][fit["mid_s"] > 3.1].any()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("axis, window", [("lateral", (10, 40)), ("sagittal", (30, 80))])
+def test_an_added_delay_either_side_of_each_delay_margin(lin, axis, window):
+    """With a delay on one axis' torque alone (``build_diagram(admittance_tau_delay=...)``, the
+    loop broken where the delay margin is), 3 periods short of that axis' first unstable delay
+    the linear model's crossing mode decays and 3 past it grows, and the simulated swing of
+    the axis' COP does the same at the same rate within 5 % (measured: lateral 23 periods,
+    -3.514 / +3.351 1/s against -3.523 / +3.350 at 19.1 / 14.9 Hz; sagittal 48 periods,
+    -0.2087 / +0.2469 against -0.2089 / +0.2465 at 8.5 / 8.3 Hz)."""
+    chk = fr.delay_margin_check(lin, axis)
+    first = chk["first_unstable_delay_periods"]
+    assert first is not None and window[0] < first < window[1]
+    short, past = chk["cases"]
+    assert (short["delay_periods"], past["delay_periods"]) == (first - 3, first + 3)
+    assert short["predicted_rate_1_s"] < 0.0 < past["predicted_rate_1_s"]
+    for case in (short, past):
+        assert not case["diverged"]
+        assert case["windows"] >= 5
+        assert case["simulated_rate_1_s"] == pytest.approx(case["predicted_rate_1_s"], rel=0.05)
+    assert chk["agrees"]

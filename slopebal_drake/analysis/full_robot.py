@@ -268,12 +268,17 @@ def _tighten_ik(ik, tol: float, max_iterations: int) -> None:
 
 
 def build_analysis_loop(setup: FullRobotSetup, *, open_loop: bool = False,
-                        scenario: Scenario | None = None) -> ClosedLoop:
+                        scenario: Scenario | None = None,
+                        admittance_tau_delay: dict[str, int] | None = None) -> ClosedLoop:
     """The experiments' diagram for the analysis: IK tolerance tightened, optionally opened at
-    the admittance's torque input (``open_loop``)."""
+    the admittance's torque input (``open_loop``), or closed there through an added delay of
+    ``{axis: periods}`` (``admittance_tau_delay``: the simulated counterpart of
+    :meth:`GainSwap.closed_loop`'s ``delay``, see :func:`~slopebal_drake.diagram.build_diagram`).
+    """
     s = analysis_scenario(setup) if scenario is None else scenario
     check_period_is_whole_plant_steps(s)
-    loop = build_diagram(s, log_period=setup.log_period, break_admittance_tau=open_loop)
+    loop = build_diagram(s, log_period=setup.log_period, break_admittance_tau=open_loop,
+                         admittance_tau_delay=admittance_tau_delay)
     _tighten_ik(loop.controller.ik, setup.ik_tol, setup.ik_max_iterations)
     return loop
 
@@ -477,9 +482,12 @@ def _board_command(source, profile0: BoardProfile, t0: float, pitch: float, pitc
 
 
 def _fill_sensor_delay(dst_diagram, dst_ctx, name, src_diagram, src_ctx) -> None:
-    """Fill a :class:`~slopebal_drake.systems.sensor_delay.SensorDelay` (``sensors.latency_s``)
-    with the readings the source's controller receives at the equilibrium (its own
-    initialization event would fill it with the plant's not-yet-sampled F/T, zeros)."""
+    """Fill a :class:`~slopebal_drake.systems.sensor_delay.SensorDelay` with what it would hold
+    at the source's equilibrium: a sensing latency (``sensors.latency_s``) with the readings
+    the source's controller receives, an added delay on the admittance's torque
+    (``admittance_tau_delay``) with that axis' F/T torque (its own initialization event would
+    fill it with the plant's not-yet-sampled F/T, zeros)."""
+    from slopebal_drake.diagram import TAU_AXES, TAU_DELAY
     from slopebal_drake.systems.sensor_delay import SensorDelay
 
     delay = dst_diagram.GetSubsystemByName(name) if "/" not in name else None
@@ -487,9 +495,13 @@ def _fill_sensor_delay(dst_diagram, dst_ctx, name, src_diagram, src_ctx) -> None
         return
     ctrl = src_diagram.GetSubsystemByName("controller")
     cctx = ctrl.GetMyContextFromRoot(src_ctx)
-    delay.fill(delay.GetMyMutableContextFromRoot(dst_ctx),
-               [ctrl.GetInputPort(delay.get_input_port(g).get_name()).Eval(cctx)
-                for g in range(delay.num_input_ports())])
+    if name.startswith(TAU_DELAY + "_"):
+        tau = ctrl.GetOutputPort("resultant.tau").Eval(cctx)
+        readings = [tau[TAU_AXES.index(name[len(TAU_DELAY) + 1:])]]
+    else:
+        readings = [ctrl.GetInputPort(delay.get_input_port(g).get_name()).Eval(cctx)
+                    for g in range(delay.num_input_ports())]
+    delay.fill(delay.GetMyMutableContextFromRoot(dst_ctx), readings)
 
 
 def _leaves_with_state(diagram, context, prefix=""):
@@ -2074,6 +2086,169 @@ def first_unstable_delay(swap: GainSwap, axis: str, max_delay: int = 200) -> int
     return hi
 
 
+#: :func:`delay_margin_check`: the simulated added delays lie this many periods either side
+#: of the first unstable one.
+DELAY_CHECK_OFFSET = 3
+#: Modes below this frequency [Hz] are not the ones a delay sets off (the slow sway and the
+#: robot's drift decay at a delay-independent rate; :func:`delay_mode`).
+DELAY_CHECK_MIN_HZ = 1.0
+
+
+def delay_mode(swap: GainSwap, axis: str, delay: int, near: complex | None = None) -> dict:
+    """An oscillatory mode of ``axis`` above :data:`DELAY_CHECK_MIN_HZ` in the loop with
+    ``delay`` added periods on ``axis``: the least damped one, or the one nearest ``near`` in
+    the z-plane (the continuation of a mode tracked over the delay).  A mode is the axis' when
+    its eigenvector moves that axis' F/T COP (``x_cop`` sagittal, ``y_cop`` lateral) more than
+    the other's.
+
+    Returns:
+        ``{"z", "rate_1_s": ln|z| / T, "hz": arg z / (2 pi T)}``.
+    """
+    A = swap.closed_loop(delay=delay, delay_axes=(axis,))
+    ev, vec = np.linalg.eig(A)
+    mdl = swap.model
+    n = mdl.A.shape[0]
+    own, other = (("x_cop", "y_cop") if axis == "sagittal" else ("y_cop", "x_cop"))
+    cop = np.abs(mdl.C[[mdl.output_index(own), mdl.output_index(other)]] @ vec[:n])
+    T = swap.base_params.T
+    hz = np.abs(np.angle(ev)) / (2.0 * math.pi * T)
+    candidates = np.flatnonzero((hz >= DELAY_CHECK_MIN_HZ) & (cop[0] > cop[1]))
+    if near is None:
+        k = candidates[np.argmax(np.abs(ev[candidates]))]
+    else:
+        z0 = complex(near.real, abs(near.imag))  # either of a conjugate pair
+        k = candidates[np.argmin(np.abs(ev[candidates].real - z0.real
+                                        + 1j * (np.abs(ev[candidates].imag) - z0.imag)))]
+    z = complex(ev[k].real, abs(ev[k].imag))
+    return {"z": z, "rate_1_s": math.log(abs(z)) / T, "hz": float(hz[k])}
+
+
+def swing_growth_rate(t, y, hz: float, *, start_s: float = 0.3, max_m: float = 2e-2,
+                      min_m: float = 1e-6) -> dict:
+    """Growth rate [1/s] of the oscillation at ``hz`` in ``y(t)`` [m].
+
+    The swing is ``y`` minus its moving average over one period; its peak is taken per window
+    of two periods from ``start_s`` (the last window ends a period before the log does, where
+    the average is ragged), and the rate is the slope of log(peak) over the first run of
+    consecutive windows whose peak is within ``[min_m, max_m]`` (``max_m``: before the soles'
+    edges, 2 cm).
+
+    Returns:
+        ``{"rate_1_s" (nan with fewer than 5 windows), "windows": how many were fitted,
+        "mid_s", "peak_m", "fitted" (per window), "t", "swing"}``.
+    """
+    t, y = np.asarray(t, float), np.asarray(y, float)
+    dt = float(np.median(np.diff(t)))
+    n = max(1, int(round(1.0 / (hz * dt))))
+    swing = y - np.convolve(y, np.ones(n) / n, mode="same")
+    width = 2.0 / hz
+    starts = np.arange(start_s, t[-1] - 1.5 * width, width)
+    mid = starts + 0.5 * width
+    peak = np.array([np.abs(swing[(t >= a) & (t < a + width)]).max() for a in starts])
+    inside = (peak >= min_m) & (peak <= max_m)
+    fitted = np.zeros_like(inside)
+    for k in range(len(inside)):  # the first run of consecutive windows within range
+        if inside[k]:
+            fitted[k] = True
+        elif fitted.any():
+            break
+    rate = (float(np.polyfit(mid[fitted], np.log(peak[fitted]), 1)[0])
+            if fitted.sum() >= 5 else math.nan)
+    return {"rate_1_s": rate, "windows": int(fitted.sum()), "mid_s": mid, "peak_m": peak,
+            "fitted": fitted, "t": t, "swing": swing}
+
+
+def delay_margin_check(result: FullRobotLinearization, axis: str, *,
+                       setup: FullRobotSetup | None = None,
+                       offset: int = DELAY_CHECK_OFFSET, duration_s: float = 4.0,
+                       impulse_n_s: float = 0.01) -> dict:
+    """The delay margin against the nonlinear simulation, on one axis.
+
+    From the linear model: the first unstable added delay ``d*`` on ``axis``
+    (:func:`first_unstable_delay`), the axis' mode that crosses the unit circle there, and
+    that mode at ``d* - offset`` and ``d* + offset`` periods (:func:`delay_mode`).
+    Simulated: the diagram with that delay between the F/T resultant's torque and the
+    admittance on ``axis`` only
+    (``build_diagram(admittance_tau_delay=...)``, the loop broken where the margin is), from
+    the equilibrium, pushed at the pelvis along the axis (``impulse_n_s`` over 20 ms, 0.1 s
+    in), for ``duration_s``; the swing of the axis' F/T COP (``x_cop`` sagittal, ``y_cop``
+    lateral) at the mode's frequency and its growth rate (:func:`swing_growth_rate`).
+
+    Returns:
+        ``{"axis", "first_unstable_delay_periods", "period_s", "cases": [{"delay_periods",
+        "predicted_rate_1_s", "predicted_hz", "simulated_rate_1_s", "windows", "diverged",
+        "side_agrees", "rate_error"}, ...], "agrees", "trace"}``: ``side_agrees`` when the
+        simulated swing grows where the model is unstable and decays where it is stable;
+        ``rate_error`` = |simulated / predicted - 1|; ``agrees`` when both cases'
+        sides agree.  ``trace``: ``{delay: (t, swing)}`` for :func:`delay_check_figure`.
+        ``cases`` is empty if no added delay up to 200 periods destabilises the axis.
+    """
+    setup = result.setup if setup is None else setup
+    swap = GainSwap(result.closed)
+    first = first_unstable_delay(swap, axis)
+    a = AXES.index(axis)
+    eq = result.equilibrium
+    out = {"axis": axis, "first_unstable_delay_periods": first, "period_s": swap.base_params.T,
+           "cases": [], "trace": {}}
+    # The mode that crosses the unit circle at d*, followed to d* -/+ offset.
+    crossing = delay_mode(swap, axis, first) if first is not None else None
+    for d in ([] if first is None else [max(1, first - offset), first + offset]):
+        mode = delay_mode(swap, axis, d, near=crossing["z"])
+        loop = build_analysis_loop(setup, admittance_tau_delay={axis: d})
+        direction = np.array([1.0, 0.0]) if a == 1 else np.array([0.0, 1.0])
+        run = simulate_from_equilibrium(
+            loop, eq, duration_s,
+            push=(eq.time + 0.1, eq.time + 0.12, impulse_n_s / 0.02 * direction))
+        t = run["logs"]["t"] - eq.time
+        fit = swing_growth_rate(t, run["logs"]["p_cop"][1 - a], mode["hz"])
+        unstable = d >= first
+        sim = fit["rate_1_s"]
+        out["cases"].append({
+            "delay_periods": d, "delay_ms": 1e3 * d * swap.base_params.T,
+            "predicted_rate_1_s": mode["rate_1_s"], "predicted_hz": mode["hz"],
+            "simulated_rate_1_s": sim, "windows": fit["windows"], "diverged": run["diverged"],
+            "side_agrees": bool(np.isfinite(sim) and (sim > 0.0) == unstable),
+            "rate_error": abs(sim / mode["rate_1_s"] - 1.0) if np.isfinite(sim) else None})
+        out["trace"][d] = {k: fit[k] for k in ("t", "swing", "mid_s", "peak_m", "fitted")}
+    out["agrees"] = bool(out["cases"]) and all(c["side_agrees"] for c in out["cases"])
+    return out
+
+
+def delay_check_figure(checks: dict):
+    """The F/T COP's swing after a push with an added delay either side of each axis' first
+    unstable one (``checks``: axis -> :func:`delay_margin_check`): the swing, its fitted peaks
+    (dots), and the linear model's growth rate through them (dashed)."""
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(len(checks), 1, figsize=(8, 2.8 * len(checks) + 0.6),
+                             squeeze=False)
+    for ax, (axis, chk) in zip(axes[:, 0], checks.items(), strict=True):
+        for k, case in enumerate(chk["cases"]):
+            tr, color = chk["trace"][case["delay_periods"]], f"C{k}"
+            inner = (tr["t"] >= 0.2) & (tr["t"] <= tr["t"][-1] - 0.2)  # the average's ends
+            ax.semilogy(tr["t"][inner], np.abs(tr["swing"][inner]) * 1e3, color=color, lw=0.4,
+                        alpha=0.5)
+            sel = tr["fitted"]
+            ax.semilogy(tr["mid_s"][sel], tr["peak_m"][sel] * 1e3, "o", color=color, ms=3,
+                        label=f"{case['delay_periods']} periods: simulated "
+                              f"{case['simulated_rate_1_s']:+.3f} 1/s")
+            if sel.any():
+                tm, lm = tr["mid_s"][sel].mean(), np.log(tr["peak_m"][sel] * 1e3).mean()
+                tt = tr["mid_s"][sel]
+                ax.semilogy(tt, np.exp(lm + case["predicted_rate_1_s"] * (tt - tm)), "--",
+                            color=color, lw=1.0,
+                            label=f"linear model {case['predicted_rate_1_s']:+.3f} 1/s at "
+                                  f"{case['predicted_hz']:.1f} Hz")
+        first = chk["first_unstable_delay_periods"]
+        ax.set_title(f"{axis}: first unstable added delay {first} periods "
+                     f"({'agrees' if chk['agrees'] else 'DISAGREES'})", fontsize=9)
+        ax.set_ylabel(f"|{'x' if axis == 'sagittal' else 'y'}_cop swing| [mm]")
+        ax.legend(fontsize=7, loc="lower right")
+    axes[-1, 0].set_xlabel("time after the equilibrium [s]")
+    fig.tight_layout()
+    return fig
+
+
 def _map_figure(x, y, rho, *, xlabel, ylabel, title, points=(), vlines=(), log=True):
     fig = mg.stability_map_figure(x, y, np.where(np.isnan(rho), np.nan, rho), xlabel=xlabel,
                                   ylabel=ylabel, title=title, points=points, vlines=vlines)
@@ -2416,7 +2591,8 @@ def run_full_margins(out_dir: str | Path, *, setup: FullRobotSetup = FullRobotSe
     ``full_<axis>_map_Kd_Bd_eq12.png`` (eq. 12 with the identified ``K_s``, up to ``K_d =
     K_s``), ``full_<axis>_map_delay.png`` (``B_d`` x added F/T delay),
     ``full_board_tilt.png``, ``full_board_tilt_firm_band.png`` (:func:`firm_band_figure`),
-    ``full_push.png``, ``full_delay_sweep.png`` (:func:`delay_sweep`, with the maps).
+    ``full_push.png``, ``full_delay_check.png`` (:func:`delay_margin_check`),
+    ``full_delay_sweep.png`` (:func:`delay_sweep`, with the maps).
 
     Args:
         out_dir: folder (created).
@@ -2431,7 +2607,7 @@ def run_full_margins(out_dir: str | Path, *, setup: FullRobotSetup = FullRobotSe
         ``{"sagittal": {...}, "lateral": {...}, ...}``: per axis ``gain_margin_db``,
         ``phase_margin_deg``, ``delay_margin_ms``, ``max_abs_eig`` (the ``full`` entry of
         ``margins.json``) and more (see the keys), plus ``closed_loop``, ``destabilising``,
-        ``board_tilt``, ``push``, ``maps``.
+        ``board_tilt``, ``push``, ``delay_check``, ``maps``.
     """
     import matplotlib.pyplot as plt
 
@@ -2522,6 +2698,14 @@ def run_full_margins(out_dir: str | Path, *, setup: FullRobotSetup = FullRobotSe
         plt.close(fig)
         result["push"] = {k: {kk: vv for kk, vv in v.items() if kk != "trace"}
                           for k, v in pushes.items()}
+    say("the delay margins against simulation (an added delay on the admittance's torque, "
+        f"{DELAY_CHECK_OFFSET} periods either side of the first unstable one)")
+    checks = {axis: delay_margin_check(lin, axis, setup=setup) for axis in AXES}
+    fig = delay_check_figure(checks)
+    fig.savefig(out / "full_delay_check.png", dpi=110)
+    plt.close(fig)
+    result["delay_check"] = {axis: {k: v for k, v in c.items() if k != "trace"}
+                             for axis, c in checks.items()}
     if maps:
         say(f"stability maps ({grid} x {grid})")
         result["maps"] = draw_stability_maps(swap, out, grid)
