@@ -625,7 +625,8 @@ def _main_margins(args: argparse.Namespace, rest: list[str]) -> int:
     for axis, chk in dict(sections).get("full", {}).get("delay_check", {}).items():
         if chk["cases"]:
             rates = ", ".join(f"{c['delay_periods']} periods {c['predicted_rate_1_s']:+.3f} / "
-                              f"{_num(c['simulated_rate_1_s'], 3)}" for c in chk["cases"])
+                              + ("-" if c["simulated_rate_1_s"] is None
+                                 else f"{c['simulated_rate_1_s']:+.3f}") for c in chk["cases"])
             print(f"full {axis}: first unstable added delay "
                   f"{chk['first_unstable_delay_periods']} periods; the swing's rate [1/s], "
                   f"linear model / simulation: {rates}: they "
