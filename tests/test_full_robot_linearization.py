@@ -938,3 +938,38 @@ def test_an_added_delay_either_side_of_each_delay_margin(lin, axis, window):
         assert case["windows"] >= 5
         assert case["simulated_rate_1_s"] == pytest.approx(case["predicted_rate_1_s"], rel=0.05)
     assert chk["agrees"]
+
+
+def test_a_swing_that_outgrows_the_soles_is_pushed_again_ten_times_softer(lin, monkeypatch):
+    """``delay_margin_check`` with the simulation replaced by a linear swing of the tracked
+    mode's frequency, amplitude 0.05 m per N s of push, clipped at 2.5 cm, decaying at -2 1/s
+    short of the margin and growing at +6 1/s past it: at 0.01 N s the growth reaches 2 cm
+    within 3 windows, so that case is run again at 0.001 N s (6 windows) and fitted; the
+    decaying one is not run again."""
+    calls = []
+
+    def fake_loop(setup, *, admittance_tau_delay):
+        return admittance_tau_delay["lateral"]
+
+    def fake_simulate(delay, eq, duration, *, push):
+        impulse = float(np.abs(push[2]).max()) * (push[1] - push[0])
+        calls.append((delay, round(impulse, 9)))
+        rate = 6.0 if delay > first else -2.0
+        hz = fr.delay_mode(swap, "lateral", delay, near=crossing)["hz"]
+        t = np.arange(0.0, duration, 2e-3)
+        y = 0.05 * impulse * np.exp(rate * (t - 0.1)) * np.sin(2 * math.pi * hz * t) * (t > 0.1)
+        p_cop = np.vstack([np.zeros_like(t), np.clip(y, -0.025, 0.025)])
+        return {"logs": {"t": t + eq.time, "p_cop": p_cop}, "diverged": False}
+
+    swap = fr.GainSwap(lin.closed)
+    first = fr.first_unstable_delay(swap, "lateral")
+    crossing = fr.delay_mode(swap, "lateral", first)["z"]
+    monkeypatch.setattr(fr, "build_analysis_loop", fake_loop)
+    monkeypatch.setattr(fr, "simulate_from_equilibrium", fake_simulate)
+    chk = fr.delay_margin_check(lin, "lateral")
+    assert calls == [(first - 3, 0.01), (first + 3, 0.01), (first + 3, 0.001)]
+    short, past = chk["cases"]
+    assert (short["impulse_n_s"], past["impulse_n_s"]) == pytest.approx((0.01, 0.001))
+    assert short["simulated_rate_1_s"] == pytest.approx(-2.0, rel=0.02)
+    assert past["simulated_rate_1_s"] == pytest.approx(6.0, rel=0.02)
+    assert chk["agrees"]

@@ -2131,7 +2131,8 @@ def swing_growth_rate(t, y, hz: float, *, start_s: float = 0.3, max_m: float = 2
     of two periods from ``start_s`` (the last window ends a period before the log does, where
     the average is ragged), and the rate is the slope of log(peak) over the first run of
     consecutive windows whose peak is within ``[min_m, max_m]`` (``max_m``: before the soles'
-    edges, 2 cm).
+    edges, 2 cm; ``min_m``: well above what does not scale with the push, the equilibrium's
+    residual motion and the simulation's noise, 1e-9 m on level ground).
 
     Returns:
         ``{"rate_1_s" (nan with fewer than 5 windows), "windows": how many were fitted,
@@ -2161,7 +2162,7 @@ def swing_growth_rate(t, y, hz: float, *, start_s: float = 0.3, max_m: float = 2
 def delay_margin_check(result: FullRobotLinearization, axis: str, *,
                        setup: FullRobotSetup | None = None,
                        offset: int = DELAY_CHECK_OFFSET, duration_s: float = 4.0,
-                       impulse_n_s: float = 0.01) -> dict:
+                       impulse_n_s: float = 1e-2, retries: int = 2) -> dict:
     """The delay margin against the nonlinear simulation, on one axis.
 
     From the linear model: the first unstable added delay ``d*`` on ``axis``
@@ -2170,9 +2171,15 @@ def delay_margin_check(result: FullRobotLinearization, axis: str, *,
     Simulated: the diagram with that delay between the F/T resultant's torque and the
     admittance on ``axis`` only
     (``build_diagram(admittance_tau_delay=...)``, the loop broken where the margin is), from
-    the equilibrium, pushed at the pelvis along the axis (``impulse_n_s`` over 20 ms, 0.1 s
-    in), for ``duration_s``; the swing of the axis' F/T COP (``x_cop`` sagittal, ``y_cop``
-    lateral) at the mode's frequency and its growth rate (:func:`swing_growth_rate`).
+    the equilibrium, pushed at the pelvis along the axis (``impulse_n_s`` [N s] over 20 ms,
+    0.1 s in), for ``duration_s``; the swing of the axis' F/T COP (``x_cop`` sagittal,
+    ``y_cop`` lateral) at the mode's frequency and its growth rate (:func:`swing_growth_rate`).
+    A bigger push stands further above what does not scale with it, so when fewer than 5
+    windows lie between 1e-6 m and 2 cm the case is run again (up to ``retries`` times) with
+    a push 10 times smaller if the swing went past 2 cm, 10 times bigger if it fell below.
+    Short of the margin the rate is the slowest decay of the oscillations near the mode's
+    frequency, which may be another mode's (on an 18 deg slope, lateral: -2.5 1/s where the
+    tracked mode decays at -11.0).
 
     Returns:
         ``{"axis", "first_unstable_delay_periods", "period_s", "cases": [{"delay_periods",
@@ -2192,20 +2199,27 @@ def delay_margin_check(result: FullRobotLinearization, axis: str, *,
            "cases": [], "trace": {}}
     # The mode that crosses the unit circle at d*, followed to d* -/+ offset.
     crossing = delay_mode(swap, axis, first) if first is not None else None
-    for d in ([] if first is None else [max(1, first - offset), first + offset]):
+    delays = [] if first is None else [max(1, first - offset), first + offset]
+    direction = np.array([1.0, 0.0]) if a == 1 else np.array([0.0, 1.0])
+    for d in delays:
         mode = delay_mode(swap, axis, d, near=crossing["z"])
         loop = build_analysis_loop(setup, admittance_tau_delay={axis: d})
-        direction = np.array([1.0, 0.0]) if a == 1 else np.array([0.0, 1.0])
-        run = simulate_from_equilibrium(
-            loop, eq, duration_s,
-            push=(eq.time + 0.1, eq.time + 0.12, impulse_n_s / 0.02 * direction))
-        t = run["logs"]["t"] - eq.time
-        fit = swing_growth_rate(t, run["logs"]["p_cop"][1 - a], mode["hz"])
+        impulse = impulse_n_s
+        for attempt in range(retries + 1):
+            run = simulate_from_equilibrium(
+                loop, eq, duration_s,
+                push=(eq.time + 0.1, eq.time + 0.12, impulse / 0.02 * direction))
+            t = run["logs"]["t"] - eq.time
+            fit = swing_growth_rate(t, run["logs"]["p_cop"][1 - a], mode["hz"])
+            if fit["windows"] >= 5 or attempt == retries:
+                break
+            impulse *= 0.1 if fit["peak_m"].max() > 2e-2 else 10.0
         unstable = d >= first
         sim = fit["rate_1_s"]
         out["cases"].append({
             "delay_periods": d, "delay_ms": 1e3 * d * swap.base_params.T,
             "predicted_rate_1_s": mode["rate_1_s"], "predicted_hz": mode["hz"],
+            "impulse_n_s": impulse,
             "simulated_rate_1_s": sim, "windows": fit["windows"], "diverged": run["diverged"],
             "side_agrees": bool(np.isfinite(sim) and (sim > 0.0) == unstable),
             "rate_error": abs(sim / mode["rate_1_s"] - 1.0) if np.isfinite(sim) else None})
