@@ -631,6 +631,8 @@ def _main_margins(args: argparse.Namespace, rest: list[str]) -> int:
                   f"{chk['first_unstable_delay_periods']} periods; the swing's rate [1/s], "
                   f"linear model / simulation: {rates}: they "
                   f"{'agree' if chk['agrees'] else 'DISAGREE'}")
+        elif chk.get("note"):
+            print(f"full {axis}: the delay margin against simulation: {chk['note']}")
     print(f"wrote {path}")
     return 0
 

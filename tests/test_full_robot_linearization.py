@@ -973,3 +973,15 @@ def test_a_swing_that_outgrows_the_soles_is_pushed_again_ten_times_softer(lin, m
     assert short["simulated_rate_1_s"] == pytest.approx(-2.0, rel=0.02)
     assert past["simulated_rate_1_s"] == pytest.approx(6.0, rel=0.02)
     assert chk["agrees"]
+
+
+def test_a_delay_margin_set_by_no_oscillation_of_the_axis_is_not_checked(lin, monkeypatch):
+    """When the axis' least damped oscillation above 1 Hz is still stable at the first
+    unstable delay (the delay sets off a real or a slow mode), the rate check does not apply:
+    no case is simulated, ``agrees`` is None and a note says why."""
+    monkeypatch.setattr(fr, "delay_mode", lambda *a, **k: {"z": 0.99, "rate_1_s": -10.0,
+                                                           "hz": 5.0})
+    monkeypatch.setattr(fr, "simulate_from_equilibrium", None)  # would fail if called
+    chk = fr.delay_margin_check(lin, "lateral")
+    assert chk["cases"] == [] and chk["agrees"] is None
+    assert "not checked" in chk["note"]

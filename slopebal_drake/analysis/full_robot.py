@@ -2113,6 +2113,9 @@ def delay_mode(swap: GainSwap, axis: str, delay: int, near: complex | None = Non
     T = swap.base_params.T
     hz = np.abs(np.angle(ev)) / (2.0 * math.pi * T)
     candidates = np.flatnonzero((hz >= DELAY_CHECK_MIN_HZ) & (cop[0] > cop[1]))
+    if candidates.size == 0:
+        raise ValueError(f"delay_mode: the loop with {delay} periods added on {axis} has no "
+                         f"oscillatory mode of that axis above {DELAY_CHECK_MIN_HZ:g} Hz")
     if near is None:
         k = candidates[np.argmax(np.abs(ev[candidates]))]
     else:
@@ -2183,12 +2186,15 @@ def delay_margin_check(result: FullRobotLinearization, axis: str, *,
 
     Returns:
         ``{"axis", "first_unstable_delay_periods", "period_s", "cases": [{"delay_periods",
-        "predicted_rate_1_s", "predicted_hz", "simulated_rate_1_s", "windows", "diverged",
-        "side_agrees", "rate_error"}, ...], "agrees", "trace"}``: ``side_agrees`` when the
-        simulated swing grows where the model is unstable and decays where it is stable;
-        ``rate_error`` = |simulated / predicted - 1|; ``agrees`` when both cases'
-        sides agree.  ``trace``: ``{delay: (t, swing)}`` for :func:`delay_check_figure`.
-        ``cases`` is empty if no added delay up to 200 periods destabilises the axis.
+        "delay_ms", "predicted_rate_1_s", "predicted_hz", "impulse_n_s" (the push last run),
+        "simulated_rate_1_s", "windows", "diverged", "side_agrees", "rate_error"}, ...],
+        "agrees", "trace"}``: ``side_agrees`` when the simulated swing grows where the model
+        is unstable and decays where it is stable; ``rate_error`` = |simulated / predicted -
+        1|; ``agrees`` when both cases' sides agree.  ``trace``: per delay, the
+        :func:`swing_growth_rate` arrays, for :func:`delay_check_figure`.
+        ``cases`` is empty and ``agrees`` None if no added delay up to 200 periods
+        destabilises the axis, or (with a ``note``) if the mode that crosses is not one of
+        the axis' oscillations above :data:`DELAY_CHECK_MIN_HZ`.
     """
     setup = result.setup if setup is None else setup
     swap = GainSwap(result.closed)
@@ -2198,8 +2204,17 @@ def delay_margin_check(result: FullRobotLinearization, axis: str, *,
     out = {"axis": axis, "first_unstable_delay_periods": first, "period_s": swap.base_params.T,
            "cases": [], "trace": {}}
     # The mode that crosses the unit circle at d*, followed to d* -/+ offset.
-    crossing = delay_mode(swap, axis, first) if first is not None else None
-    delays = [] if first is None else [max(1, first - offset), first + offset]
+    crossing, delays = None, []
+    if first is not None:
+        try:
+            crossing = delay_mode(swap, axis, first)
+        except ValueError:
+            crossing = {"rate_1_s": 0.0}
+        if crossing["rate_1_s"] <= 0.0:  # d* is set off by a real or a slow mode
+            out["note"] = (f"the mode that crosses at {first} periods is not an oscillation of "
+                           f"{axis} above {DELAY_CHECK_MIN_HZ:g} Hz: not checked")
+        else:
+            delays = [max(1, first - offset), first + offset]
     direction = np.array([1.0, 0.0]) if a == 1 else np.array([0.0, 1.0])
     for d in delays:
         mode = delay_mode(swap, axis, d, near=crossing["z"])
@@ -2224,7 +2239,7 @@ def delay_margin_check(result: FullRobotLinearization, axis: str, *,
             "side_agrees": bool(np.isfinite(sim) and (sim > 0.0) == unstable),
             "rate_error": abs(sim / mode["rate_1_s"] - 1.0) if np.isfinite(sim) else None})
         out["trace"][d] = {k: fit[k] for k in ("t", "swing", "mid_s", "peak_m", "fitted")}
-    out["agrees"] = bool(out["cases"]) and all(c["side_agrees"] for c in out["cases"])
+    out["agrees"] = all(c["side_agrees"] for c in out["cases"]) if out["cases"] else None
     return out
 
 
@@ -2254,8 +2269,9 @@ def delay_check_figure(checks: dict):
                             label=f"linear model {case['predicted_rate_1_s']:+.3f} 1/s at "
                                   f"{case['predicted_hz']:.1f} Hz")
         first = chk["first_unstable_delay_periods"]
-        ax.set_title(f"{axis}: first unstable added delay {first} periods "
-                     f"({'agrees' if chk['agrees'] else 'DISAGREES'})", fontsize=9)
+        verdict = {True: "agrees", False: "DISAGREES", None: "not checked"}[chk["agrees"]]
+        ax.set_title(f"{axis}: first unstable added delay {first} periods ({verdict})",
+                     fontsize=9)
         ax.set_ylabel(f"|{'x' if axis == 'sagittal' else 'y'}_cop swing| [mm]")
         ax.legend(fontsize=7, loc="lower right")
     axes[-1, 0].set_xlabel("time after the equilibrium [s]")
