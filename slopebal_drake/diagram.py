@@ -600,7 +600,9 @@ class _DelayedPorts:
 #: that ``build_diagram(admittance_tau_delay=...)`` puts in the F/T feedback, one per delayed
 #: axis: ``admittance_tau_delay_<axis>``, with one port ``tau`` (size 1, N m).
 TAU_DELAY = "admittance_tau_delay"
-TAU_AXES = ("lateral", "sagittal")  # tau[0] about B_x, tau[1] about B_y
+#: The F/T torque's axes, in its order: tau[0] about B_x (lateral), tau[1] about B_y (sagittal);
+#: also the analysis's axes (`analysis.full_robot.AXES`).
+TAU_AXES = ("lateral", "sagittal")
 
 
 def _check_tau_delay(delays: Mapping[str, int] | None, break_admittance_tau: bool

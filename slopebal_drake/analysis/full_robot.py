@@ -84,6 +84,8 @@ from pydrake.systems.analysis import InitializeParams, Simulator
 from slopebal_drake.analysis import margins as mg
 from slopebal_drake.analysis.linearization import state_offsets
 from slopebal_drake.diagram import (
+    TAU_AXES,
+    TAU_DELAY,
     AdmittanceStabilityWarning,
     ClosedLoop,
     board_profile_from_scenario,
@@ -94,7 +96,7 @@ from slopebal_drake.robot.board import AxisProfile, BoardProfile, Sinusoid, eval
 from slopebal_drake.scenario import ControllerScenario, Scenario, load_scenario, validate
 from slopebal_drake.systems.discrete_admittance import DiscreteAdmittance
 
-AXES = ("lateral", "sagittal")  # index 0: about B_x, 1: about B_y (design.md)
+AXES = TAU_AXES  # ("lateral", "sagittal"), index 0: about B_x, 1: about B_y (design.md)
 #: Outputs of :class:`FullLinearModel` (``C``, ``D`` rows): what the controller measures at a
 #: tick (F/T resultant, after the plant's step) and state functions at the start of the period.
 POST_STEP_OUTPUTS = ("tau_x", "tau_y", "x_cop", "y_cop", "f_z")
@@ -487,7 +489,6 @@ def _fill_sensor_delay(dst_diagram, dst_ctx, name, src_diagram, src_ctx) -> None
     the source's controller receives, an added delay on the admittance's torque
     (``admittance_tau_delay``) with that axis' F/T torque (its own initialization event would
     fill it with the plant's not-yet-sampled F/T, zeros)."""
-    from slopebal_drake.diagram import TAU_AXES, TAU_DELAY
     from slopebal_drake.systems.sensor_delay import SensorDelay
 
     delay = dst_diagram.GetSubsystemByName(name) if "/" not in name else None
