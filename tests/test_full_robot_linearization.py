@@ -192,6 +192,23 @@ def test_a_finite_difference_step_outside_the_measured_range_is_refused(h):
         fr.FullRobotSetup(h=h)
 
 
+@pytest.mark.parametrize("field, value", [("settle_damped_s", -math.inf),
+                                          ("settle_s", float("nan")), ("settle_s", -1.0)])
+def test_a_settling_time_that_is_not_a_time_is_refused(field, value):
+    with pytest.raises(ValueError, match=rf"FullRobotSetup.{field} = .* must be a time >= 0 s"):
+        fr.FullRobotSetup(**{field: value})
+
+
+def test_a_ramped_slope_of_zero_settles_as_the_level_board_does():
+    """A ramp to 0 deg never moves the board (``board_still_from`` is -inf): the damped
+    settling is the setup's default, not -inf (which ended in an OverflowError).  A ramp to
+    10 deg at 4 deg/s from 1 s settles until it stops, plus the 1 s margin: its two smoothed
+    corners take 1.4 s each (``board.ramp_in_s``) and cover 1.4 s of the 2.5 s at full rate
+    between them, so it cruises 1.1 s and stops at 1 + 2 x 1.4 + 1.1 = 4.9 s."""
+    assert fr.ramped_slope_setup(0.0).settle_damped_s == fr.FullRobotSetup().settle_damped_s
+    assert fr.ramped_slope_setup(10.0).settle_damped_s == pytest.approx(4.9 + 1.0)
+
+
 def test_gain_swap_reproduces_the_finite_differences(lin):
     swap = fr.GainSwap(lin.closed)
     assert swap.reconstruction_error() < 1e-9

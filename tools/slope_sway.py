@@ -11,6 +11,9 @@ time constant ``--tau-c`` (0: off), and measures the robot's sway there two ways
   slowest oscillatory modes are printed with their growth rates;
 - with ``--slopes 14,16,...``: linearised only, one line per slope, the sagittal sway (the
   least damped mode between 0.3 and 1.5 Hz) with and without the compensation;
+- with ``--slopes 14,16,... --margins``: the loop margins per slope instead (the experiments'
+  gains, no compensation; the loop broken at the admittance's torque input): gain and delay
+  margins per axis and the first unstable added delay;
 - simulated from the start for ``--duration`` s: the pelvis pitch's standard deviation and the
   F/T COP's range in 4 s windows from the ramp's end, and the rate at which the sway's
   amplitude grows or decays while the COP stays off the sole's edges (the linear regime).
@@ -88,6 +91,31 @@ def sway_table(slopes, tau_c: float, free_s: float) -> None:
         print(f"{slope:g} | " + " | ".join(cells))
 
 
+def margins_table(slopes, free_s: float) -> None:
+    """Print the loop margins per slope (no compensation), linearised after ``free_s`` of
+    settling with the model's own damping: gain margin [dB], delay margin [ms] and its
+    crossover [rad/s], first unstable added delay [periods], per axis."""
+    print("slope [deg] | F/T COP [cm] | max |z| | "
+          + " | ".join(f"{axis}: GM dB, DM ms (at rad/s), first unstable delay"
+                       for axis in fr.AXES))
+    for slope in slopes:
+        try:
+            lin = fr.linearize_ramped_slope(setup_for(slope, 0.0), free_s=free_s)
+        except (fr.LinearizationError, fr.NeutralModeError) as e:
+            print(f"{slope:g} | not linearised ({type(e).__name__})")
+            continue
+        rho = lin.closed.max_abs_eig()
+        red, swap = lin.open.reduced(), fr.GainSwap(lin.closed)
+        cells = []
+        for axis in fr.AXES:
+            m = fr.loop_margins(fr.axis_loop_transfer(red, axis), max_abs_eig=rho).margins
+            cells.append(f"{m.gain_margin_db:.2f}, {m.delay_margin_ms:.1f} "
+                         f"({m.delay_crossover_rad_s:.0f}), "
+                         f"{fr.first_unstable_delay(swap, axis)}")
+        print(f"{slope:g} | {100 * lin.equilibrium.p_cop[0]:+.2f} | {rho:.7f} | "
+              + " | ".join(cells), flush=True)
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--slope", type=float, default=24.0, help="board pitch [deg] (24)")
@@ -97,6 +125,8 @@ def main(argv=None) -> int:
                         help="simulated seconds (30)")
     parser.add_argument("--slopes", default=None,
                         help="comma-separated board pitches [deg]: the linear sway only")
+    parser.add_argument("--margins", action="store_true",
+                        help="with --slopes: the loop margins per slope instead of the sway")
     parser.add_argument("--free-s", type=float, default=0.05,
                         help="with --slopes: settling with the model's own damping before "
                              "the linearisation [s] (0.05)")
@@ -108,8 +138,13 @@ def main(argv=None) -> int:
             slopes = [float(v) for v in args.slopes.split(",")]
         except ValueError:
             parser.error(f"--slopes must be numbers separated by commas (got {args.slopes!r})")
-        sway_table(slopes, args.tau_c if args.tau_c > 0 else 1.0, args.free_s)
+        if args.margins:
+            margins_table(slopes, args.free_s)
+        else:
+            sway_table(slopes, args.tau_c if args.tau_c > 0 else 1.0, args.free_s)
         return 0
+    if args.margins:
+        parser.error("--margins needs --slopes")
     setup = setup_for(args.slope, args.tau_c)
     lin, modes = linear_sway(setup)
     eq = lin.equilibrium

@@ -180,6 +180,10 @@ class FullRobotSetup:
 
     def __post_init__(self):
         object.__setattr__(self, "settings", tuple(tuple(pair) for pair in self.settings))
+        for name in ("settle_damped_s", "settle_s"):
+            value = getattr(self, name)
+            if not 0.0 <= value < math.inf:  # also rejects nan
+                raise ValueError(f"FullRobotSetup.{name} = {value!r} must be a time >= 0 s")
         if not MIN_FD_STEP <= self.h <= MAX_FD_STEP:  # also rejects nan
             raise ValueError(f"FullRobotSetup.h = {self.h!r} must be in [{MIN_FD_STEP:g}, "
                              f"{MAX_FD_STEP:g}] (see its docstring for why)")
@@ -2337,7 +2341,8 @@ def ramped_slope_setup(slope_deg: float, settings=(), *, rate_deg_s: float = 4.0
                                     ("board.pitch.ramp_rate_deg_s", rate_deg_s), *settings), h=h)
     s = analysis_scenario(base)
     sag = s.controller.sag_compensation
-    damped = (board_still_from(s) + margin_s
+    still = board_still_from(s)  # -inf for a level board (slope 0): the setup's own settling
+    damped = (max(still + margin_s, base.settle_damped_s)
               + (SAG_SETTLE_TIME_CONSTANTS * sag.time_constant_s if sag.enabled else 0.0))
     return base.replace(settle_damped_s=damped)
 
