@@ -1,4 +1,4 @@
-"""The full robot linearised on a constant 24 deg slope, against the simulation.
+"""The full robot linearised on constant slopes, against the simulation.
 
 The ``envelope_sag`` study found the spring-sag compensation costing the robot the 24 and
 28 deg constant slopes it holds without it.  Linearised there (``tools/slope_sway.py``), the
@@ -86,3 +86,46 @@ def test_oscillatory_modes_of_a_known_model():
     assert modes[0]["rate_per_s"] == pytest.approx(-0.5, rel=1e-9)
     assert modes[1]["rate_per_s"] == pytest.approx(-3.0, rel=1e-9)
     assert modes[0]["damping_ratio"] == pytest.approx(0.5 / abs(poles[0]), rel=1e-9)
+
+
+# ---- the delay margins on a slope ------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def slope18():
+    setup = fr.ramped_slope_setup(18.0)
+    return setup, fr.linearize_ramped_slope(setup)
+
+
+def _margins(lin, axis):
+    L = fr.axis_loop_transfer(lin.open.reduced(), axis)
+    return fr.loop_margins(L, max_abs_eig=lin.closed.max_abs_eig()).margins
+
+
+@pytest.mark.slow
+def test_on_an_18_deg_slope_the_sagittal_delay_margin_is_a_fast_modes(slope18):
+    """Level ground's sagittal delay margin (47 ms, a 53 rad/s crossover) is set by the slow
+    loop; on an 18 deg slope, knees straighter, a crossover above 100 rad/s sets it below
+    15 ms (measured: 10.9 ms at 157 rad/s), while the loop stays stable and the gain margin
+    hardly moves (8.58 dB against 8.13)."""
+    _setup, lin = slope18
+    assert lin.closed.max_abs_eig() < 1.0
+    m = _margins(lin, "sagittal")
+    assert m.delay_margin_ms < 15.0
+    assert m.delay_crossover_rad_s > 100.0
+    assert 7.0 < m.gain_margin_db < 10.0
+
+
+@pytest.mark.slow
+def test_on_an_18_deg_slope_the_sagittal_delay_margin_holds_in_simulation(slope18):
+    """The delay margin's edges on the slope, simulated with the delay on the sagittal torque
+    alone: 3 periods short of the first unstable delay the swing decays, 3 past it it grows at
+    the linear model's rate within 5 % (measured: first unstable 11 periods; -5.02 1/s against
+    -4.68, +2.024 against +2.028 at 24 Hz)."""
+    setup, lin = slope18
+    chk = fr.delay_margin_check(lin, "sagittal", setup=setup)
+    first = chk["first_unstable_delay_periods"]
+    assert first == math.ceil(_margins(lin, "sagittal").delay_margin_ms)
+    short, past = chk["cases"]
+    assert short["simulated_rate_1_s"] < 0.0 < past["simulated_rate_1_s"]
+    assert past["simulated_rate_1_s"] == pytest.approx(past["predicted_rate_1_s"], rel=0.05)
