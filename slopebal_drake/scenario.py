@@ -33,6 +33,9 @@ SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
 ESTIMATOR_MODES = ("logic", "always_update", "none", "imu_pi", "cop_integral")
 MAX_LATENCY_S = 0.05  # sensors.latency_s bound [s]
 LATENCY_SIGNALS = ("ft", "imu", "encoders")  # what sensors.latency_signals may list
+#: controller.ik_newton_tol's allowed range [m, rad]: from the analysis's tolerance to half the
+#: IK's accepted COM error (ComIkParams.check_com_tol, 2e-4).
+IK_NEWTON_TOL_RANGE = (1e-12, 1e-4)
 ROBOT_VARIANTS = ("series_elastic", "rigid")
 CONTACT_MODELS = ("point", "hydroelastic")
 # The board's commanded angles are kept within +-30 deg (validate); its joints have no
@@ -214,6 +217,11 @@ class ControllerScenario:
     mass_error: float = 0.0
     # Spring-sag compensation after the IK (a what-if beyond the paper; off by default).
     sag_compensation: SagCompensationScenario = field(default_factory=SagCompensationScenario)
+    # The COM IK's Newton residual tolerance [m, rad] (ComIkParams.newton_tol; not the paper's,
+    # an implementation setting), within IK_NEWTON_TOL_RANGE.  On a 20 deg slope 1e-6 leaves a
+    # 0.8 mm, 136 Hz lateral COP ripple that 1e-10 does not (docs/stability.md); on level
+    # ground the two give the same Experiment II to 3 decimals, 2-3 % slower.
+    ik_newton_tol: float = 1e-6
 
 
 @dataclass
@@ -651,6 +659,10 @@ def validate(s: Scenario) -> None:
     _positive("controller.period_s", c.period_s)
     if not -0.5 <= c.mass_error <= 0.5:
         raise ScenarioError(f"controller.mass_error must be in [-0.5, 0.5] (got {c.mass_error})")
+    lo, hi = IK_NEWTON_TOL_RANGE
+    if not lo <= c.ik_newton_tol <= hi:  # also rejects nan
+        raise ScenarioError(f"controller.ik_newton_tol must be in [{lo:g}, {hi:g}] (m, rad; "
+                            f"got {c.ik_newton_tol})")
     _pair("controller.K_d", c.K_d)
     _pair("controller.B_d", c.B_d)
     for i in range(2):

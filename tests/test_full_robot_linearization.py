@@ -199,6 +199,14 @@ def test_a_settling_time_that_is_not_a_time_is_refused(field, value):
         fr.FullRobotSetup(**{field: value})
 
 
+def test_the_analysis_refuses_an_ik_tolerance_it_would_override():
+    from slopebal_drake.scenario import ScenarioError
+
+    setup = fr.FullRobotSetup(settings=(("controller.ik_newton_tol", 1e-8),))
+    with pytest.raises(ScenarioError, match=r"controller.ik_newton_tol: the analysis solves"):
+        fr.analysis_scenario(setup)
+
+
 def test_a_ramped_slope_of_zero_settles_as_the_level_board_does():
     """A ramp to 0 deg never moves the board (``board_still_from`` is -inf): the damped
     settling is the setup's default, not -inf (which ended in an OverflowError).  A ramp to

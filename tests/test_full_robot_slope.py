@@ -129,3 +129,34 @@ def test_on_an_18_deg_slope_the_sagittal_delay_margin_holds_in_simulation(slope1
     short, past = chk["cases"]
     assert short["simulated_rate_1_s"] < 0.0 < past["simulated_rate_1_s"]
     assert past["simulated_rate_1_s"] == pytest.approx(past["predicted_rate_1_s"], rel=0.05)
+
+
+def _lateral_ripple_on_20_deg(ik_newton_tol: float) -> tuple[float, float]:
+    """Peak [m] and frequency [Hz] of the lateral F/T COP's content above 50 Hz in 10-12 s of
+    a run that ramps the board to 20 deg (4 deg/s from 1 s, still from 7.4 s)."""
+    from pydrake.systems.analysis import Simulator
+
+    from slopebal_drake.diagram import collect_logs
+
+    s = fr.analysis_scenario(fr.ramped_slope_setup(20.0))
+    s.controller.ik_newton_tol = ik_newton_tol
+    loop = build_diagram(s, log_period=1e-3)
+    simulator = Simulator(loop.diagram)
+    simulator.AdvanceTo(12.0)
+    logs = collect_logs(loop, simulator.get_context())
+    y = logs["p_cop"][1][logs["t"] > 10.0]
+    f = np.fft.rfftfreq(y.size, 1e-3)
+    Y = np.where(f > 50.0, np.fft.rfft(y - y.mean()), 0.0)
+    return float(np.abs(np.fft.irfft(Y, n=y.size)).max()), float(f[np.argmax(np.abs(Y))])
+
+
+@pytest.mark.slow
+def test_on_a_20_deg_slope_the_ik_tolerance_leaves_a_lateral_limit_cycle():
+    """At 20 deg the lateral loop through the IK's rates has a 1.6 ms delay margin.  With the
+    IK's Newton tolerance at its default (1e-6) that loop settles into a lateral COP ripple
+    above 100 Hz (measured: 0.79 mm at 136 Hz), at 1e-10 it does not (below 1e-3 mm; measured
+    none): a limit cycle whose size is the tolerance's, not noise."""
+    peak, hz = _lateral_ripple_on_20_deg(1e-6)
+    assert peak > 3e-4 and 100.0 < hz < 200.0
+    peak_tight, _ = _lateral_ripple_on_20_deg(1e-10)
+    assert peak_tight < 1e-6

@@ -211,6 +211,13 @@ def analysis_scenario(setup: FullRobotSetup) -> Scenario:
     """The setup's scenario, with its controller override and settings applied, validated
     (:class:`~slopebal_drake.scenario.ScenarioError` naming a bad setting, or a board that never
     stands still: :func:`board_still_from`)."""
+    from slopebal_drake.scenario import ScenarioError
+
+    if any(path == "controller.ik_newton_tol" for path, _value in setup.settings):
+        raise ScenarioError(
+            "controller.ik_newton_tol: the analysis solves the IK to FullRobotSetup.ik_tol "
+            f"({setup.ik_tol:g}) whatever the scenario says, far below the finite differences' "
+            "step; leave it out of the settings")
     s = load_scenario(setup.scenario)
     if setup.controller is not None:
         s = dataclasses.replace(s, controller=dataclasses.replace(setup.controller))
