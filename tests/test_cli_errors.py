@@ -53,6 +53,8 @@ BAD_SCENARIOS = [
      ["board.pitch", "[-30, 30] deg"]),
     ("board_ramp_beyond_range", "board: {roll: {ramp_to_deg: -35}}\n",
      ["board.roll", "[-30, 30] deg"]),
+    ("ik_tolerance_too_loose", "controller: {ik_newton_tol: 0.01}\n",
+     ["controller.ik_newton_tol", "[1e-12, 0.0001]"]),
     ("duration_zero", "duration_s: 0\n", ["duration_s", "> 0"]),
     ("duration_negative", "duration_s: -2\n", ["duration_s", "> 0"]),
     ("negative_seed", "seed: -1\n", ["seed", ">= 0"]),
