@@ -241,7 +241,8 @@ def controller_params_from_scenario(s: Scenario, nominal_com_B: np.ndarray,
     return ControllerParams(resultant=FootForceTorqueParams(T=c.period_s), estimator=estimator,
                             filter=lowpass, compensator=CompensatorParams(T=c.period_s),
                             admittance=admittance,
-                            ik=ComIkParams(T=c.period_s, newton_tol=c.ik_newton_tol),
+                            ik=ComIkParams(T=c.period_s, newton_tol=c.ik_newton_tol,
+                                           velocity=c.ik_velocity),
                             baseline=baseline, sag=sag)
 
 

@@ -36,6 +36,8 @@ LATENCY_SIGNALS = ("ft", "imu", "encoders")  # what sensors.latency_signals may 
 #: controller.ik_newton_tol's allowed range [m, rad]: from the analysis's tolerance to half the
 #: IK's accepted COM error (ComIkParams.check_com_tol, 2e-4).
 IK_NEWTON_TOL_RANGE = (1e-12, 1e-4)
+#: controller.ik_velocity's choices (com_inverse_kinematics.VELOCITY_MODES).
+IK_VELOCITY_MODES = ("backward_difference", "zero")
 ROBOT_VARIANTS = ("series_elastic", "rigid")
 CONTACT_MODELS = ("point", "hydroelastic")
 # The board's commanded angles are kept within +-30 deg (validate); its joints have no
@@ -222,6 +224,10 @@ class ControllerScenario:
     # 0.8 mm, 136 Hz lateral COP ripple that 1e-10 does not (docs/stability.md); on level
     # ground the two give the same Experiment II to 3 decimals, 2-3 % slower.
     ik_newton_tol: float = 1e-6
+    # The velocity reference v_d the IK sends the joint controllers (ComIkParams.velocity, one
+    # of IK_VELOCITY_MODES): "backward_difference" of q_d (the default), or "zero" (position
+    # references only, a what-if).
+    ik_velocity: str = "backward_difference"
 
 
 @dataclass
@@ -659,6 +665,7 @@ def validate(s: Scenario) -> None:
     _positive("controller.period_s", c.period_s)
     if not -0.5 <= c.mass_error <= 0.5:
         raise ScenarioError(f"controller.mass_error must be in [-0.5, 0.5] (got {c.mass_error})")
+    _choice("controller.ik_velocity", c.ik_velocity, IK_VELOCITY_MODES)
     lo, hi = IK_NEWTON_TOL_RANGE
     if not lo <= c.ik_newton_tol <= hi:  # also rejects nan
         raise ScenarioError(f"controller.ik_newton_tol must be in [{lo:g}, {hi:g}] (m, rad; "

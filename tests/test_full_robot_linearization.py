@@ -199,6 +199,25 @@ def test_a_settling_time_that_is_not_a_time_is_refused(field, value):
         fr.FullRobotSetup(**{field: value})
 
 
+@pytest.mark.slow
+def test_without_the_iks_velocity_reference_the_delay_margins_grow(margins):
+    """``controller.ik_velocity: zero`` (the joints get position references only): the loop
+    loses the backward difference of q_d, a high-pass on its way to the joints' dampers, and
+    both delay margins grow (measured: lateral 22.5 -> 29.7 ms, sagittal 47.2 -> 236.6 ms),
+    the gain margins too or nearly (7.46 dB lateral against 5.55; 8.13 sagittal, the static
+    one, unchanged)."""
+    lin0 = fr.linearize_setting(fr.FullRobotSetup(settings=(("controller.ik_velocity",
+                                                             "zero"),)))
+    rho = lin0.closed.max_abs_eig()
+    assert rho < 1.0
+    red = lin0.open.reduced()
+    for axis in fr.AXES:
+        m0 = fr.loop_margins(fr.axis_loop_transfer(red, axis), max_abs_eig=rho).margins
+        m = margins[axis].margins
+        assert m0.delay_margin_ms > 1.2 * m.delay_margin_ms, axis
+        assert m0.gain_margin_db > m.gain_margin_db - 0.1, axis
+
+
 def test_the_analysis_refuses_an_ik_tolerance_it_would_override():
     from slopebal_drake.scenario import ScenarioError
 

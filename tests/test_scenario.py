@@ -242,3 +242,11 @@ def test_shipped_scenarios_set_nothing_they_ignore(name):
     with warnings.catch_warnings():
         warnings.simplefilter("error", IgnoredSettingWarning)
         load_scenario(name)
+
+
+def test_the_ik_velocity_choices_are_the_iks():
+    """``scenario.py`` loads without drake, so it lists the IK's v_d modes itself: the same."""
+    from slopebal_drake.scenario import IK_VELOCITY_MODES
+    from slopebal_drake.systems.com_inverse_kinematics import VELOCITY_MODES
+
+    assert IK_VELOCITY_MODES == VELOCITY_MODES
