@@ -557,6 +557,7 @@ def _main_scenario(args: argparse.Namespace, rest: list[str]) -> int:
          "--out/margins.json", _configure_margins)
 def _main_margins(args: argparse.Namespace, rest: list[str]) -> int:
     from slopebal_drake.analysis.full_robot import (
+        MAX_ADDED_DELAY,
         FullRobotSetup,
         analysis_scenario,
         run_full_margins,
@@ -633,6 +634,9 @@ def _main_margins(args: argparse.Namespace, rest: list[str]) -> int:
                   f"{'agree' if chk['agrees'] else 'DISAGREE'}")
         elif chk.get("note"):
             print(f"full {axis}: the delay margin against simulation: {chk['note']}")
+        elif chk.get("first_unstable_delay_periods") is None:
+            print(f"full {axis}: no added delay up to {MAX_ADDED_DELAY} periods destabilises "
+                  "the loop (nothing to check by simulation)")
     print(f"wrote {path}")
     return 0
 

@@ -2078,7 +2078,12 @@ def delay_sweep_figure(sweeps: dict):
     return fig
 
 
-def first_unstable_delay(swap: GainSwap, axis: str, max_delay: int = 200) -> int | None:
+#: The largest added delay [periods] :func:`first_unstable_delay` tries.
+MAX_ADDED_DELAY = 200
+
+
+def first_unstable_delay(swap: GainSwap, axis: str, max_delay: int = MAX_ADDED_DELAY
+                         ) -> int | None:
     """Smallest added F/T delay on ``axis`` [periods] with ``max |z| > 1`` (bisection on the
     first crossing found by doubling, 1, 2, 4, ... capped at ``max_delay``; None if stable at
     every delay tried).  Only those delays and the bisection's are evaluated: an unstable
@@ -2204,9 +2209,10 @@ def delay_margin_check(result: FullRobotLinearization, axis: str, *,
         is unstable and decays where it is stable; ``rate_error`` = |simulated / predicted -
         1|; ``agrees`` when both cases' sides agree.  ``trace``: per delay, the
         :func:`swing_growth_rate` arrays, for :func:`delay_check_figure`.
-        ``cases`` is empty and ``agrees`` None if no added delay up to 200 periods
-        destabilises the axis, or (with a ``note``) if the mode that crosses is not one of
-        the axis' oscillations above :data:`DELAY_CHECK_MIN_HZ`.
+        ``cases`` is empty and ``agrees`` None if no added delay up to
+        :data:`MAX_ADDED_DELAY` periods destabilises the axis, or (with a ``note``) if the
+        mode that crosses is not one of the axis' oscillations above
+        :data:`DELAY_CHECK_MIN_HZ`.
     """
     setup = result.setup if setup is None else setup
     swap = GainSwap(result.closed)
