@@ -1029,3 +1029,15 @@ def test_a_delay_margin_set_by_no_oscillation_of_the_axis_is_not_checked(lin, mo
     chk = fr.delay_margin_check(lin, "lateral")
     assert chk["cases"] == [] and chk["agrees"] is None
     assert "not checked" in chk["note"]
+
+
+def test_the_delay_check_figure_of_an_axis_no_delay_destabilises_says_so():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no empty legend
+        fig = fr.delay_check_figure({"sagittal": {"cases": [], "trace": {}, "agrees": None,
+                                                  "first_unstable_delay_periods": None}})
+    assert fig.axes[0].get_title() == ("sagittal: no added delay up to 200 periods "
+                                       "destabilises it")

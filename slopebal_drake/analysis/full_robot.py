@@ -2288,10 +2288,13 @@ def delay_check_figure(checks: dict):
                                   f"{case['predicted_hz']:.1f} Hz")
         first = chk["first_unstable_delay_periods"]
         verdict = {True: "agrees", False: "DISAGREES", None: "not checked"}[chk["agrees"]]
-        ax.set_title(f"{axis}: first unstable added delay {first} periods ({verdict})",
+        ax.set_title(f"{axis}: first unstable added delay {first} periods ({verdict})"
+                     if first is not None else
+                     f"{axis}: no added delay up to {MAX_ADDED_DELAY} periods destabilises it",
                      fontsize=9)
         ax.set_ylabel(f"|{'x' if axis == 'sagittal' else 'y'}_cop swing| [mm]")
-        ax.legend(fontsize=7, loc="lower right")
+        if chk["cases"]:
+            ax.legend(fontsize=7, loc="lower right")
     axes[-1, 0].set_xlabel("time after the equilibrium [s]")
     fig.tight_layout()
     return fig
