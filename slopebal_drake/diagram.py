@@ -242,7 +242,8 @@ def controller_params_from_scenario(s: Scenario, nominal_com_B: np.ndarray,
                             filter=lowpass, compensator=CompensatorParams(T=c.period_s),
                             admittance=admittance,
                             ik=ComIkParams(T=c.period_s, newton_tol=c.ik_newton_tol,
-                                           velocity=c.ik_velocity),
+                                           velocity=c.ik_velocity,
+                                           velocity_cutoff_hz=c.ik_velocity_cutoff_hz),
                             baseline=baseline, sag=sag)
 
 

@@ -37,7 +37,7 @@ LATENCY_SIGNALS = ("ft", "imu", "encoders")  # what sensors.latency_signals may 
 #: IK's accepted COM error (ComIkParams.check_com_tol, 2e-4).
 IK_NEWTON_TOL_RANGE = (1e-12, 1e-4)
 #: controller.ik_velocity's choices (com_inverse_kinematics.VELOCITY_MODES).
-IK_VELOCITY_MODES = ("backward_difference", "zero")
+IK_VELOCITY_MODES = ("backward_difference", "zero", "lowpass")
 ROBOT_VARIANTS = ("series_elastic", "rigid")
 CONTACT_MODELS = ("point", "hydroelastic")
 # The board's commanded angles are kept within +-30 deg (validate); its joints have no
@@ -225,9 +225,11 @@ class ControllerScenario:
     # ground the two give the same Experiment II to 3 decimals, 2-3 % slower.
     ik_newton_tol: float = 1e-6
     # The velocity reference v_d the IK sends the joint controllers (ComIkParams.velocity, one
-    # of IK_VELOCITY_MODES): "backward_difference" of q_d (the default), or "zero" (position
-    # references only, a what-if).
+    # of IK_VELOCITY_MODES): "backward_difference" of q_d (the default), "zero" (position
+    # references only, a what-if), or "lowpass" (the difference low-passed at
+    # ik_velocity_cutoff_hz [Hz], in (0, 1 / (2 period_s)); a what-if).
     ik_velocity: str = "backward_difference"
+    ik_velocity_cutoff_hz: float = 20.0
 
 
 @dataclass
@@ -666,6 +668,11 @@ def validate(s: Scenario) -> None:
     if not -0.5 <= c.mass_error <= 0.5:
         raise ScenarioError(f"controller.mass_error must be in [-0.5, 0.5] (got {c.mass_error})")
     _choice("controller.ik_velocity", c.ik_velocity, IK_VELOCITY_MODES)
+    nyquist = 0.5 / c.period_s
+    if not 0.0 < c.ik_velocity_cutoff_hz < nyquist:  # also rejects nan
+        raise ScenarioError(f"controller.ik_velocity_cutoff_hz must be in (0, {nyquist:g}) Hz "
+                            f"(below the controller's Nyquist frequency; got "
+                            f"{c.ik_velocity_cutoff_hz})")
     lo, hi = IK_NEWTON_TOL_RANGE
     if not lo <= c.ik_newton_tol <= hi:  # also rejects nan
         raise ScenarioError(f"controller.ik_newton_tol must be in [{lo:g}, {hi:g}] (m, rad; "

@@ -204,6 +204,35 @@ def test_desired_state_in_actuator_order_with_backward_difference_rate():
     np.testing.assert_allclose(desired[23:], (q_d - q_prev)[index] / system.params.T, atol=1e-9)
 
 
+def test_lowpass_rate_is_the_backward_difference_through_a_first_order_filter():
+    """``velocity="lowpass"``: ``v_d(i) = a v_d(i-1) + (1 - a) (q_d(i) - q_d(i-1)) / T`` with
+    ``a = exp(-2 pi f_c T)``, from ``v_d = 0`` at rest; recomputed here from the q_d the block
+    outputs over four ticks of a moving COM reference."""
+    fc = 5.0
+    system = ComInverseKinematics(params=ComIkParams(velocity="lowpass", velocity_cutoff_hz=fc))
+    context, step = _stepper(system)
+    c0 = system.p_BCom_nominal
+    identity = np.array([1.0, 0.0, 0.0, 0.0])
+    T = system.params.T
+    a = math.exp(-2.0 * math.pi * fc * T)
+    q_prev = system.get_q_d_output_port().Eval(context).copy()
+    v = np.zeros(23)
+    for k in range(1, 5):
+        step(c0 + [0.002 * k, -0.001 * k, 0.0], identity)
+        q_d = system.get_q_d_output_port().Eval(context).copy()
+        v = a * v + (1.0 - a) * (q_d - q_prev) / T
+        q_prev = q_d
+        desired = system.get_desired_state_output_port().Eval(context)
+        np.testing.assert_allclose(desired[23:], v, atol=1e-9)
+    assert np.abs(v).max() > 1e-3  # it moved: a wrong filter would show
+
+
+@pytest.mark.parametrize("fc", [0.0, 500.0, float("nan")])
+def test_a_lowpass_cutoff_outside_zero_to_nyquist_is_refused(fc):
+    with pytest.raises(ValueError, match="velocity_cutoff_hz"):
+        ComIkParams(velocity="lowpass", velocity_cutoff_hz=fc)
+
+
 @pytest.mark.parametrize("variant", m.VARIANTS)
 def test_desired_state_matches_simulation_plant_layout(ik, variant):
     plant = MultibodyPlant(0.0)

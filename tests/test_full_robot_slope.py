@@ -160,3 +160,23 @@ def test_on_a_20_deg_slope_the_ik_tolerance_leaves_a_lateral_limit_cycle():
     assert peak > 3e-4 and 100.0 < hz < 200.0
     peak_tight, _ = _lateral_ripple_on_20_deg(1e-10)
     assert peak_tight < 1e-6
+
+
+# ---- the IK's velocity reference on a 20 deg slope ---------------------------------------------
+
+
+def _lateral_delay_margin_on_20_deg(settings=()) -> float:
+    lin = fr.linearize_ramped_slope(fr.ramped_slope_setup(20.0, settings))
+    return _margins(lin, "lateral").delay_margin_ms
+
+
+@pytest.mark.slow
+def test_on_a_20_deg_slope_a_lowpassed_velocity_reference_restores_the_lateral_margin():
+    """At 20 deg the lateral loop through the IK's rates has a delay margin under 2.5 ms
+    (measured: 1.6 ms at 744 rad/s).  Its ``v_d``, the backward difference of ``q_d``, is a
+    high-pass on the way to the joints' dampers: low-passed at 5 Hz
+    (``controller.ik_velocity: lowpass``), the margin is above 10 ms (measured: 13.2 ms)."""
+    assert _lateral_delay_margin_on_20_deg() < 2.5
+    lowpass = (("controller.ik_velocity", "lowpass"),
+               ("controller.ik_velocity_cutoff_hz", 5.0))
+    assert _lateral_delay_margin_on_20_deg(lowpass) > 10.0

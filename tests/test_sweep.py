@@ -998,6 +998,8 @@ def test_robustness_ci_end_to_end_and_same_seed_same_results(tmp_path):
     ("controller: {ik_newton_tol: 0.0}", "controller.ik_newton_tol"),
     ("controller: {ik_newton_tol: .nan}", "controller.ik_newton_tol"),
     ("controller: {ik_velocity: forward_difference}", "controller.ik_velocity"),
+    ("controller: {ik_velocity_cutoff_hz: 500.0}", "controller.ik_velocity_cutoff_hz"),
+    ("controller: {ik_velocity_cutoff_hz: 0.0}", "controller.ik_velocity_cutoff_hz"),
     ("controller: {mass_error: 0.6}", "controller.mass_error"),
     ("controller: {estimator_mode: imu_pid}", "controller.estimator_mode"),
 ])
@@ -1017,11 +1019,13 @@ def test_mass_error_and_latency_reach_the_diagram():
     s.controller.mass_error = 0.2
     s.sensors.latency_s = 0.004
     s.controller.ik_newton_tol = 1e-10
-    s.controller.ik_velocity = "zero"
+    s.controller.ik_velocity = "lowpass"
+    s.controller.ik_velocity_cutoff_hz = 7.0
     loop = build_diagram(s)
     assert loop.controller.params.admittance.m == pytest.approx(1.2 * nominal)
     assert loop.controller.ik.params.newton_tol == 1e-10
-    assert loop.controller.ik.params.velocity == "zero"
+    assert loop.controller.ik.params.velocity == "lowpass"
+    assert loop.controller.ik.params.velocity_cutoff_hz == 7.0
     delay = loop.diagram.GetSubsystemByName("sensor_latency")
     assert delay.steps == 4
 

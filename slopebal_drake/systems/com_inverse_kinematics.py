@@ -47,8 +47,11 @@ from ._params import as_count, check_positive, set_frozen
 _OWNER = "ComIkParams"
 
 #: Ways to form the velocity reference ``v_d``: ``backward_difference`` is
-#: ``(q_d(i) - q_d(i-1)) / T`` (zero on a held tick); ``zero`` always outputs zeros.
-VELOCITY_MODES = ("backward_difference", "zero")
+#: ``(q_d(i) - q_d(i-1)) / T`` (zero on a held tick); ``zero`` always outputs zeros;
+#: ``lowpass`` is the backward difference through a first-order low-pass,
+#: ``v_d(i) = a v_d(i-1) + (1 - a) (q_d(i) - q_d(i-1)) / T``, ``a = exp(-2 pi f_c T)``
+#: (``velocity_cutoff_hz``; zero on a held tick).
+VELOCITY_MODES = ("backward_difference", "zero", "lowpass")
 
 #: Solvers of :class:`ComIkProgram`: ``newton`` (Newton iterations on the square system, SNOPT
 #: as the fallback) or ``snopt`` (Drake's ``InverseKinematics`` program solved by SNOPT only).
@@ -82,6 +85,7 @@ class ComIkParams:
     check_foot_position_tol: float = 5e-5  # accepted foot (F/T frame origin) error [m]
     check_foot_angle_tol: float = 1e-3  # accepted foot orientation error [rad] (0.057 deg)
     velocity: str = "backward_difference"  # v_d mode, one of VELOCITY_MODES
+    velocity_cutoff_hz: float = 20.0  # f_c of the "lowpass" v_d [Hz], in (0, 1 / (2 T))
     solver: str = "newton"  # one of SOLVERS; "newton" falls back to SNOPT when it fails
     newton_tol: float = 1e-6  # Newton's residual tolerance: every foot position [m], foot
     # rotation-vector [rad] and COM [m] component of the residual within it
@@ -98,8 +102,14 @@ class ComIkParams:
             "check_foot_position_tol",
             "check_foot_angle_tol",
             "newton_tol",
+            "velocity_cutoff_hz",
         ):
             set_frozen(self, name, check_positive(_OWNER, name, getattr(self, name)))
+        if self.velocity_cutoff_hz >= 0.5 / self.T:
+            raise ValueError(
+                f"{_OWNER}.velocity_cutoff_hz = {self.velocity_cutoff_hz:g} Hz must be below "
+                f"the Nyquist frequency 1 / (2 T) = {0.5 / self.T:g} Hz"
+            )
         if self.waist_quaternion_tol >= 0.1:
             raise ValueError(
                 f"{_OWNER}.waist_quaternion_tol = {self.waist_quaternion_tol:g} must be < 0.1 "
@@ -617,7 +627,11 @@ class ComInverseKinematics(LeafSystem):
 
     - ``v_d`` is the backward difference ``(q_d(i) - q_d(i-1)) / T`` (``params.velocity =
       "backward_difference"``, default; zero on a held tick) so that the motor PD's damping acts
-      on the tracking error and not against the commanded motion; ``"zero"`` outputs zeros.
+      on the tracking error and not against the commanded motion; ``"zero"`` outputs zeros;
+      ``"lowpass"`` filters the difference (``velocity_cutoff_hz``), so that the damping still
+      follows slow commanded motion but not the fast changes of ``q_d`` the F/T feedback
+      makes (the difference is a high-pass on the way to the joints' dampers, and it is what
+      costs the closed loop's delay margins: ``docs/stability.md``).
     - The waist orientation is a box on the pelvis quaternion, not an ``OrientationConstraint``:
       the pelvis is the floating base, so the box is linear, updated in place, and exact
       (measured: waist error 2e-3 deg at tol 1e-5 vs 0.09 deg for an ``OrientationConstraint``
@@ -798,7 +812,7 @@ class ComInverseKinematics(LeafSystem):
     # ---- update and outputs ---------------------------------------------------------------
     def _update(self, context, discrete_state):
         x = context.get_discrete_state(self._state_index).get_value()
-        q_prev, _, failures = self._split(x)
+        q_prev, v_prev, failures = self._split(x)
         p_BCom_d = self._p_BCom_d.Eval(context)
         try:
             quat = (
@@ -820,12 +834,16 @@ class ComInverseKinematics(LeafSystem):
             ok = result.success
         if ok:
             q_new = result.q_ik
-            if self.params.velocity == "backward_difference" and self._sq_select is not None:
+            mode = self.params.velocity
+            if mode != "zero" and self._sq_select is not None:
                 v_d = (q_new[self._sq_select] - q_prev[self._sq_select]) / self.params.T
-            elif self.params.velocity == "backward_difference":
+            elif mode != "zero":
                 v_d = (self._sq @ q_new - self._sq @ q_prev) / self.params.T
             else:
                 v_d = np.zeros(m.NUM_JOINTS)
+            if mode == "lowpass":
+                a = math.exp(-2.0 * math.pi * self.params.velocity_cutoff_hz * self.params.T)
+                v_d = a * v_prev + (1.0 - a) * v_d
             x_new = np.concatenate([q_new, v_d, [failures]])
         else:
             x_new = np.concatenate([q_prev, np.zeros(m.NUM_JOINTS), [failures + 1.0]])
