@@ -274,6 +274,26 @@ def test_margins_fd_step_reaches_the_setup_and_the_slow_mode_check_is_printed(
             "they DISAGREE") in out
 
 
+def test_margins_prints_each_axis_delay_check(tmp_path, monkeypatch, capsys):
+    """One line per axis: the rates either side of the first unstable delay and the verdict,
+    or, when no added delay destabilises the axis, that there was nothing to check (a
+    recorder stands in for the computation)."""
+    from slopebal_drake.analysis import full_robot, margins
+
+    case = {"delay_periods": 20, "predicted_rate_1_s": -3.5, "simulated_rate_1_s": None}
+    checks = {"lateral": {"cases": [case], "first_unstable_delay_periods": 23,
+                          "agrees": False},
+              "sagittal": {"cases": [], "first_unstable_delay_periods": None, "agrees": None}}
+    monkeypatch.setattr(margins, "run_reduced_margins", lambda out, **kw: {})
+    monkeypatch.setattr(full_robot, "run_full_margins", lambda out, **kw: {"delay_check": checks})
+    assert cli.main(["margins", "--out", str(tmp_path / "m")]) == 0
+    out = capsys.readouterr().out
+    assert ("full lateral: first unstable added delay 23 periods; the swing's rate [1/s], "
+            "linear model / simulation: 20 periods -3.500 / -: they DISAGREE") in out
+    assert ("full sagittal: no added delay up to 200 periods destabilises the loop (nothing "
+            "to check by simulation)") in out
+
+
 def test_a_failed_full_robot_analysis_is_one_line_and_exit_status_1(tmp_path, monkeypatch,
                                                                     capsys):
     """The full robot's analysis refusing (here a recorder raising the neutral-mode error) ends
