@@ -2109,6 +2109,10 @@ DELAY_CHECK_OFFSET = 3
 #: Modes below this frequency [Hz] are not the ones a delay sets off (the slow sway and the
 #: robot's drift decay at a delay-independent rate; :func:`delay_mode`).
 DELAY_CHECK_MIN_HZ = 1.0
+#: :func:`swing_growth_rate` fits the windows whose swing peak lies in this range [m]: above
+#: what does not scale with the push (the equilibrium's residual motion and the simulation's
+#: noise, 1e-9 m on level ground), below the soles' edges.
+SWING_FIT_RANGE_M = (1e-6, 2e-2)
 
 
 def delay_mode(swap: GainSwap, axis: str, delay: int, near: complex | None = None) -> dict:
@@ -2143,16 +2147,15 @@ def delay_mode(swap: GainSwap, axis: str, delay: int, near: complex | None = Non
     return {"z": z, "rate_1_s": math.log(abs(z)) / T, "hz": float(hz[k])}
 
 
-def swing_growth_rate(t, y, hz: float, *, start_s: float = 0.3, max_m: float = 2e-2,
-                      min_m: float = 1e-6) -> dict:
+def swing_growth_rate(t, y, hz: float, *, start_s: float = 0.3,
+                      min_m: float = SWING_FIT_RANGE_M[0],
+                      max_m: float = SWING_FIT_RANGE_M[1]) -> dict:
     """Growth rate [1/s] of the oscillation at ``hz`` in ``y(t)`` [m].
 
     The swing is ``y`` minus its moving average over one period; its peak is taken per window
     of two periods from ``start_s`` (the last window ends a period before the log does, where
     the average is ragged), and the rate is the slope of log(peak) over the first run of
-    consecutive windows whose peak is within ``[min_m, max_m]`` (``max_m``: before the soles'
-    edges, 2 cm; ``min_m``: well above what does not scale with the push, the equilibrium's
-    residual motion and the simulation's noise, 1e-9 m on level ground).
+    consecutive windows whose peak is within ``[min_m, max_m]`` (:data:`SWING_FIT_RANGE_M`).
 
     Returns:
         ``{"rate_1_s" (nan with fewer than 5 windows), "windows": how many were fitted,
@@ -2182,7 +2185,8 @@ def swing_growth_rate(t, y, hz: float, *, start_s: float = 0.3, max_m: float = 2
 def delay_margin_check(result: FullRobotLinearization, axis: str, *,
                        setup: FullRobotSetup | None = None,
                        offset: int = DELAY_CHECK_OFFSET, duration_s: float = 4.0,
-                       impulse_n_s: float = 1e-2, retries: int = 2) -> dict:
+                       impulse_n_s: float = 1e-2, retries: int = 2,
+                       swap: GainSwap | None = None) -> dict:
     """The delay margin against the nonlinear simulation, on one axis.
 
     From the linear model: the first unstable added delay ``d*`` on ``axis``
@@ -2195,8 +2199,9 @@ def delay_margin_check(result: FullRobotLinearization, axis: str, *,
     0.1 s in), for ``duration_s``; the swing of the axis' F/T COP (``x_cop`` sagittal,
     ``y_cop`` lateral) at the mode's frequency and its growth rate (:func:`swing_growth_rate`).
     A bigger push stands further above what does not scale with it, so when fewer than 5
-    windows lie between 1e-6 m and 2 cm the case is run again (up to ``retries`` times) with
-    a push 10 times smaller if the swing went past 2 cm, 10 times bigger if it fell below.
+    windows lie in :data:`SWING_FIT_RANGE_M` the case is run again (up to ``retries`` times)
+    with a push 10 times smaller if the swing went past the range, 10 times bigger if it fell
+    below.  ``swap``: the :class:`GainSwap` of ``result.closed``, if the caller has one.
     Short of the margin the rate is the slowest decay of the oscillations near the mode's
     frequency, which may be another mode's (on an 18 deg slope, lateral: -2.5 1/s where the
     tracked mode decays at -11.0).
@@ -2215,7 +2220,7 @@ def delay_margin_check(result: FullRobotLinearization, axis: str, *,
         :data:`DELAY_CHECK_MIN_HZ`.
     """
     setup = result.setup if setup is None else setup
-    swap = GainSwap(result.closed)
+    swap = GainSwap(result.closed) if swap is None else swap
     first = first_unstable_delay(swap, axis)
     a = AXES.index(axis)
     eq = result.equilibrium
@@ -2246,7 +2251,7 @@ def delay_margin_check(result: FullRobotLinearization, axis: str, *,
             fit = swing_growth_rate(t, run["logs"]["p_cop"][1 - a], mode["hz"])
             if fit["windows"] >= 5 or attempt == retries:
                 break
-            impulse *= 0.1 if fit["peak_m"].max() > 2e-2 else 10.0
+            impulse *= 0.1 if fit["peak_m"].max() > SWING_FIT_RANGE_M[1] else 10.0
         unstable = d >= first
         sim = fit["rate_1_s"]
         out["cases"].append({
@@ -2752,7 +2757,7 @@ def run_full_margins(out_dir: str | Path, *, setup: FullRobotSetup = FullRobotSe
                           for k, v in pushes.items()}
     say("the delay margins against simulation (an added delay on the admittance's torque, "
         f"{DELAY_CHECK_OFFSET} periods either side of the first unstable one)")
-    checks = {axis: delay_margin_check(lin, axis, setup=setup) for axis in AXES}
+    checks = {axis: delay_margin_check(lin, axis, setup=setup, swap=swap) for axis in AXES}
     fig = delay_check_figure(checks)
     fig.savefig(out / "full_delay_check.png", dpi=110)
     plt.close(fig)
