@@ -16,6 +16,7 @@ import os
 
 import numpy as np
 import pytest
+from pydrake.math import RollPitchYaw, RotationMatrix
 from pydrake.systems.analysis import Simulator
 
 from slopebal_drake import cli, experiments
@@ -236,6 +237,76 @@ def test_default_blocks_keep_the_papers_structure():
             assert (count if system is monitored else count.value()) == 1.0
     for system in (FootForceTorqueResultant(), AttitudeCompensator()):
         assert system.ToAutoDiffXd().HasOutputPort("fault")
+
+
+def _random_block_input(rng, name, size):
+    """A plausible value for a block's input port (unit quaternion, posture near nominal, a
+    standing foot's wrench, small angles and torques)."""
+    if name == "imu_orientation":
+        return RotationMatrix(RollPitchYaw(rng.uniform(-0.3, 0.3, 3))).ToQuaternion().wxyz()
+    if name == "q":
+        return nominal_posture_vector() + rng.normal(0.0, 0.05, size)
+    if name.startswith("wrench"):
+        return STAND + np.concatenate([rng.normal(0.0, 3.0, 5), rng.normal(0.0, 20.0, 1)])
+    if name == "p_cop":
+        return rng.uniform(-0.12, 0.15, size)  # inside and outside the firm region
+    if name == "tau":
+        return rng.normal(0.0, 5.0, size)
+    return rng.normal(0.0, 0.05, size)  # angles [rad], rates [rad/s]
+
+
+BLOCKS_WITH_FAULTS = {
+    "resultant": lambda plant: FootForceTorqueResultant(),
+    "estimator_logic": lambda plant: LogicTerrainEstimator(
+        plant, EstimatorParams(fault_monitor=True)),
+    "estimator_always_update": lambda plant: LogicTerrainEstimator(
+        plant, EstimatorParams(mode="always_update", fault_monitor=True)),
+    "estimator_none": lambda plant: LogicTerrainEstimator(
+        plant, EstimatorParams(mode="none", alpha_est_init=(0.01, -0.02), fault_monitor=True)),
+    "filter": lambda plant: InclinationFilter(FilterParams(fault_monitor=True)),
+    "compensator": lambda plant: AttitudeCompensator(),
+    "admittance": lambda plant: DiscreteAdmittance(AdmittanceParams(fault_monitor=True)),
+}
+
+
+@pytest.mark.parametrize("name", list(BLOCKS_WITH_FAULTS))
+def test_autodiff_copy_holds_and_counts_faults_as_the_float_block(kin_plant, name):
+    """The AutoDiffXd copy of each monitored block (what Drake's Linearize and the reduced
+    model's analysis convert to) follows its float original tick by tick through a seeded
+    sequence with non-finite samples on random ports: the same outputs (to 1e-12), every
+    output finite, and a fault count equal to the number of ticks this test corrupted."""
+    from pydrake.autodiffutils import AutoDiffXd, ExtractValue
+    from pydrake.systems.analysis import Simulator_
+
+    rng = np.random.default_rng(sum(map(ord, name)))  # seeded, one sequence per block
+    system = BLOCKS_WITH_FAULTS[name](kin_plant)
+    ad = system.ToAutoDiffXd()
+    c, c_ad = system.CreateDefaultContext(), ad.CreateDefaultContext()
+    sim, sim_ad = Simulator(system, c), Simulator_[AutoDiffXd](ad, c_ad)
+    T = 1e-3  # every block's period
+    ports = [system.get_input_port(i) for i in range(system.num_input_ports())]
+    corrupted = 0
+    for k in range(80):
+        values = [_random_block_input(rng, p.get_name(), p.size()) for p in ports]
+        if k > 2 and rng.random() < 0.25:  # a bad sample on one port, one element
+            i = rng.integers(len(ports))
+            values[i] = np.array(values[i], dtype=float)
+            values[i][rng.integers(ports[i].size())] = rng.choice([NAN, INF, -INF])
+            corrupted += 1
+        for i, v in enumerate(values):
+            system.get_input_port(i).FixValue(c, v)
+            ad.get_input_port(i).FixValue(c_ad, v)
+        sim.AdvanceTo((k + 0.5) * T)  # the tick at k T reads these inputs
+        sim_ad.AdvanceTo((k + 0.5) * T)
+        for j in range(system.num_output_ports()):
+            out = system.get_output_port(j).Eval(c)
+            out_ad = ExtractValue(ad.get_output_port(j).Eval(c_ad)).reshape(-1)
+            port = system.get_output_port(j).get_name()
+            assert np.all(np.isfinite(out)), (k, port, out)
+            np.testing.assert_allclose(out_ad, out, rtol=1e-12, atol=1e-12, err_msg=f"{k} {port}")
+    assert 10 <= corrupted < 40  # the sequence did exercise the holds
+    assert system.GetOutputPort("fault_count").Eval(c)[0] == corrupted
+    assert ExtractValue(ad.GetOutputPort("fault_count").Eval(c_ad))[0, 0] == corrupted
 
 
 def test_ik_holds_on_non_finite_reference():

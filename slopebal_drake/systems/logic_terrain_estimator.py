@@ -415,7 +415,7 @@ def LogicTerrainEstimator_(T):
             else:
                 alpha_foot = new_foot
                 if p.mode == "logic":
-                    cop = [c.value() for c in cop] if T is not float else cop
+                    cop = [c.value() for c in cop]  # AutoDiffXd: the gate reads values
                     update = p.in_region(cop[0], cop[1])  # (21)
                 else:
                     update = p.mode == "always_update"
@@ -424,13 +424,9 @@ def LogicTerrainEstimator_(T):
             discrete_state.get_mutable_vector(self._state_index).set_value(
                 np.array([*alpha_est, *alpha_foot, 1.0 if update else 0.0])
             )
-            if p.fault_monitor:
-                if T is float:
-                    count = float(context.get_discrete_state(self._fault_index).get_value()[1])
-                    values = [float(faulty), count + float(faulty)]
-                else:
-                    count = scalar_value(context.get_discrete_state(self._fault_index)[1])
-                    values = constants(T, [float(faulty), count + float(faulty)])
+            if p.fault_monitor:  # floats returned above, by _update_float
+                count = scalar_value(context.get_discrete_state(self._fault_index)[1])
+                values = constants(T, [float(faulty), count + float(faulty)])
                 discrete_state.get_mutable_vector(self._fault_index).set_value(values)
 
         def _calc_alpha_est(self, context, output):
