@@ -1041,3 +1041,57 @@ def test_the_delay_check_figure_of_an_axis_no_delay_destabilises_says_so():
                                                   "first_unstable_delay_periods": None}})
     assert fig.axes[0].get_title() == ("sagittal: no added delay up to 200 periods "
                                        "destabilises it")
+
+
+#: What :func:`fr.run_full_margins` (``slopebal margins``' full-robot half) draws.
+FULL_MARGINS_FIGURES = {
+    *(f"full_{axis}_{kind}.png" for axis in ("sagittal", "lateral")
+      for kind in ("bode", "nyquist", "eigenvalues", "map_Kd_Bd", "map_Kd_Bd_eq12",
+                   "map_delay")),
+    "full_closed_loop_eigenvalues.png", "full_board_tilt.png",
+    "full_board_tilt_firm_band.png", "full_push.png", "full_delay_check.png",
+    "full_delay_sweep.png",
+}
+
+
+@pytest.mark.slow
+def test_run_full_margins_writes_every_figure_and_the_issues_interface(lin, margins, tmp_path):
+    """The whole ``slopebal margins`` full-robot pipeline on this module's linearisation, short
+    (one tilt frequency, 3 x 3 maps; 50-60 s): every figure its docstring names is a PNG,
+    the result is strict JSON (margins.json), each axis carries the issue's four numbers with
+    that axis' gains from the scenario file, and its verdicts are the module's checks' ones."""
+    import json
+
+    result = fr.run_full_margins(tmp_path, grid=3, freqs_hz=(0.5,), tilt_amplitudes_deg=(2.0,),
+                                 lin=lin)
+    written = {p.name for p in tmp_path.glob("*.png")}
+    assert written == FULL_MARGINS_FIGURES
+    for name in written:
+        data = (tmp_path / name).read_bytes()
+        assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 10_000, name
+    json.dumps(result, allow_nan=False)
+    controller = load_scenario("flat_balance").controller
+    for a, axis in enumerate(("lateral", "sagittal")):  # about x, about y
+        entry = result[axis]
+        for key in ("gain_margin_db", "phase_margin_deg", "delay_margin_ms", "max_abs_eig"):
+            assert math.isfinite(entry[key]), (axis, key)
+        assert (entry["K_d"], entry["B_d"]) == (controller.K_d[a], controller.B_d[a]), axis
+        assert entry["gain_margin_db"] == pytest.approx(margins[axis].margins.gain_margin_db)
+        assert entry["first_unstable_added_delay_periods"] == math.ceil(entry["delay_margin_ms"])
+        assert result["delay_check"][axis]["agrees"], axis
+        assert not result["push"][axis]["diverged"], axis
+    assert result["closed_loop"]["max_abs_eig"] < 1.0
+    assert result["closed_loop"]["slow_modes_agree"]
+    dest = result["destabilising"]["paper_gains"]
+    assert dest["max_abs_eig"] > 1.0 and dest["simulation_diverged"]
+    (row,) = result["board_tilt"]["2"]
+    assert row["f_hz"] == 0.5 and not row["diverged"]
+    for out in ("waist_pitch", "x_cop"):
+        assert abs(row[out]["gain_error"]) < 0.2 and abs(row[out]["phase_error_deg"]) < 20.0
+
+
+def test_run_full_margins_refuses_a_linearisation_of_another_setup(lin, tmp_path):
+    other = fr.FullRobotSetup(settings=(("controller.K_d[1]", 300.0),))
+    with pytest.raises(ValueError, match="lin must be linearize_setting"):
+        fr.run_full_margins(tmp_path / "m", setup=other, lin=lin)
+    assert not (tmp_path / "m").exists()

@@ -2639,7 +2639,8 @@ def closed_loop_eigenvalue_figure(spectra: dict):
 def run_full_margins(out_dir: str | Path, *, setup: FullRobotSetup = FullRobotSetup(),
                      grid: int = 15, freqs_hz=TILT_FREQS_HZ,
                      tilt_amplitudes_deg=(2.0, 0.2), tilt_kwargs: dict | None = None,
-                     push: bool = True, maps: bool = True, progress=None) -> dict:
+                     push: bool = True, maps: bool = True, progress=None,
+                     lin: FullRobotLinearization | None = None) -> dict:
     """Margins of the full robot per axis, its checks and plots, written to ``out_dir``.
 
     Files: ``full_<axis>_{bode,nyquist,eigenvalues}.png`` (the loop broken at the admittance's
@@ -2659,6 +2660,8 @@ def run_full_margins(out_dir: str | Path, *, setup: FullRobotSetup = FullRobotSe
         tilt_kwargs: passed to :func:`board_tilt_response` (window lengths).
         push: run the push checks; maps: draw the stability maps.
         progress: ``f(message)`` called between stages (None: silent).
+        lin: ``setup``'s linearisation if already made (:func:`linearize_setting`); None:
+            made here.
 
     Returns:
         ``{"sagittal": {...}, "lateral": {...}, ...}``: per axis ``gain_margin_db``,
@@ -2668,12 +2671,16 @@ def run_full_margins(out_dir: str | Path, *, setup: FullRobotSetup = FullRobotSe
     """
     import matplotlib.pyplot as plt
 
+    if lin is not None and (lin.setup != setup or lin.open is None):
+        raise ValueError("lin must be linearize_setting(setup) with its open loop: it was "
+                         "made for another setup, or without open_loop")
     say = progress or (lambda _msg: None)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
-    say("linearising the full closed loop (settle, then finite differences)")
-    lin = linearize_setting(setup)
+    if lin is None:
+        say("linearising the full closed loop (settle, then finite differences)")
+        lin = linearize_setting(setup)
     closed, opened = lin.closed, lin.open
     rho = closed.max_abs_eig()
     ev = closed.eigenvalues()
