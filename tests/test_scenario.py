@@ -110,6 +110,15 @@ BAD_CASES = [
     ("robot_variant: rigid\nspring_scale: {waist: 2}\ncontroller: {compliant: false}",
      "spring_scale.waist"),
     ("spring_scale: {legs: 2}", "spring_scale.legs"),  # eq. (12) needs a K_s for such springs
+    ("impact: {target_height_m: 0.2}", "impact.target_height_m must be in [0.3, 0.95] m"),
+    ("impact: {target_height_m: 1.0}", "impact.target_height_m"),
+    ("bottle: {radius_m: 0.07}", "bottle.radius_m must be in (0, 0.06] m"),
+    ("sensors: {ft_force_bias_n: [1.0, 2.0]}", "sensors.ft_force_bias_n must be a list of 3"),
+    ("sensors: {imu_bias_rad: [0.0]}", "sensors.imu_bias_rad must be a list of 3"),
+    ("controller: {cop_region: [-0.03, 0.1, -0.09]}", "controller.cop_region must be [x-, x+"),
+    ("controller: 3", "controller must be a mapping"),
+    ("faults: [{signal: q, kind: nan, start_s: 1.0, seed: -1}]", "faults[0].seed must be >= 0"),
+    ("duration_s: [1", "not valid YAML"),
 ]
 
 
