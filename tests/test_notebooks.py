@@ -42,6 +42,9 @@ def test_notebook_executes_in_test_mode(path, monkeypatch, tmp_path):
 
     monkeypatch.setenv("SLOPEBAL_TEST_MODE", "1")
     monkeypatch.setenv("MPLBACKEND", "Agg")
+    # The notebooks write their runs into tempfile.mkdtemp() folders: under tmp_path, which
+    # pytest removes, rather than left in /tmp after every suite.
+    monkeypatch.setenv("TMPDIR", str(tmp_path))
     nb = nbformat.read(path, as_version=4)
     km = _kernel_manager()
     assert km.format_kernel_cmd()[0] == sys.executable
@@ -57,3 +60,5 @@ def test_notebook_executes_in_test_mode(path, monkeypatch, tmp_path):
     ]
     assert not errors
     assert os.environ["SLOPEBAL_TEST_MODE"] == "1"
+    if "tempfile.mkdtemp" in "".join(c.source for c in nb.cells):
+        assert any(p.is_dir() for p in tmp_path.iterdir()), "the kernel ignored TMPDIR"
