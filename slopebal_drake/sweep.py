@@ -1177,6 +1177,10 @@ def run_study(spec: StudySpec, out_dir: Path | str, *, workers: int = 2,
             client.close()
 
 
+#: Where a local cluster's scheduler serves its HTTP routes: a free port on this host only.
+LOCAL_DASHBOARD_ADDRESS = "127.0.0.1:0"
+
+
 def _dask_config() -> dict:
     """The Dask settings of a study (the driver's and, through the nannies, the workers')."""
     # A dead worker fails its tasks at once (no silent re-tries by the scheduler): the driver
@@ -1287,8 +1291,11 @@ def _run_study(spec: StudySpec, out_dir: Path, scheduler_client, workers: int, p
         if scheduler_client is not None:
             client = scheduler_client
         else:
+            # dashboard_address=None does not turn the scheduler's HTTP server off: it takes
+            # Dask's default :8787, so a second study, or the user's own dashboard, made
+            # distributed warn "Port 8787 is already in use".  Any free port, local only.
             cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                                   dashboard_address=None, silence_logs=50)
+                                   dashboard_address=LOCAL_DASHBOARD_ADDRESS, silence_logs=50)
             client = Client(cluster)
         state["client"] = client
         futures = as_completed()  # filled by fill()

@@ -697,6 +697,24 @@ def _results(out: Path) -> dict:
     return {r["params"]["rate"]: r for r in sweep.load_results(out).values()}
 
 
+def test_a_local_study_takes_no_fixed_port(tmp_path, worker_env, recwarn):
+    """With Dask's default dashboard port 8787 taken (by another study, or the user's own
+    dashboard) a local study still runs, on a free port, without distributed's warning."""
+    import socket
+
+    spec = sweep.study_from_yaml_text(FAULTY_SPEC.replace("[1, 2, 3, 4, 5, 6]", "[1, 4]"))
+    with socket.socket() as taken:
+        try:
+            taken.bind(("127.0.0.1", 8787))
+            taken.listen()
+        except OSError:
+            pass  # taken already: the case this test is about
+        outcome = sweep.run_study(spec, tmp_path / "out", workers=1, run_fn=fake_run,
+                                  progress=False)
+    assert sorted(_results(tmp_path / "out")) == [1, 4] and not outcome.failed
+    assert not [w for w in recwarn if "already in use" in str(w.message)]
+
+
 def test_failures_are_recorded_and_rerun_completes_only_the_missing(tmp_path, worker_env):
     spec = sweep.study_from_yaml_text(FAULTY_SPEC)
     out = tmp_path / "out"
