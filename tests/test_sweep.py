@@ -70,6 +70,14 @@ def worker_env(tmp_path, monkeypatch):
 
 
 # ---- spec loading -------------------------------------------------------------------------
+_MC = "monte_carlo: {parameters: [{path: seed}]}"  # the smallest valid study body
+
+
+def _grid(name: str, axis: str, values: str) -> str:
+    return (f"{{name: '{name}', axes: [{{name: '{axis}', values: {values}, "
+            "paths: [board.pitch.offset_deg]}]}")
+
+
 @pytest.mark.parametrize("text, field", [
     ("nme: x\ngrid: []", "unknown field nme"),
     ("name: x\nestimator_modes: [magic]\nmonte_carlo: {parameters: [{path: seed}]}",
@@ -111,6 +119,38 @@ def worker_env(tmp_path, monkeypatch):
      "(impact_speed_m_s, K_s_error_x, K_s_error_y): 'seed' is an integer field"),
     ("name: x\nbisection: [{name: b, parameter: impact.enabled, low: 0, high: 1}]",
      "'impact.enabled' is a true/false field"),
+    ("[1, 2]", "a study must be a YAML mapping"),
+    (f"name: 'a b'\n{_MC}", "name must be letters, digits, '_', '-', '.' (got 'a b')"),
+    (f"name: x\nestimator_modes: []\n{_MC}", "estimator_modes must list at least one mode"),
+    (f"name: x\nestimator_modes: [logic, logic]\n{_MC}", "estimator_modes lists a mode twice"),
+    (f"name: x\ngrid: [{_grid('g h', 'a', '[1]')}]", "grid[0].name must be letters"),
+    (f"name: x\ngrid: [{_grid('g', 'a', '[1]')}, {_grid('g', 'a', '[1]')}]",
+     "grid[1].name 'g' is used twice"),
+    (f"name: x\ngrid: [{_grid('g', 'a-b', '[1]')}]", "grid[0].axes[0].name must be letters"),
+    (f"name: x\ngrid: [{_grid('g', 'a', '[]')}]", "grid[0].axes[0].values must list at least"),
+    (f"name: x\ngrid: [{_grid('g', 'a', '[1, 1]')}]", "grid[0].axes[0].values lists a value twice"),
+    ("name: x\ngrid: [{name: g, axes: [{name: a, values: [1], paths: []}]}]",
+     "grid[0].axes[0].paths must list at least one scenario path"),
+    ("name: x\nbisection: [{name: b, parameter: impact_speed_m_s, low: 0.5, high: 1, "
+     "tolerance: 0}]", "bisection[0].tolerance must be > 0"),
+    ("name: x\nbisection: [{name: b, parameter: impact_speed_m_s, low: 0.5, high: 1, "
+     "max_iterations: 31}]", "bisection[0].max_iterations must be in [0, 30] (got 31)"),
+    ("name: x\nmonte_carlo: {seed: -1, parameters: [{path: seed}]}",
+     "monte_carlo.seed must be >= 0"),
+    ("name: x\nmonte_carlo: {parameters: []}", "monte_carlo.parameters must list at least one"),
+    ("name: x\nmonte_carlo: {parameters: [{path: board.friction, low: 0.9, high: 0.5}]}",
+     "monte_carlo.parameters[0]: low must be <= high"),
+    ("name: x\nmonte_carlo: {parameters: [{path: board.friction, kind: normal, std: -1}]}",
+     "monte_carlo.parameters[0].std must be >= 0"),
+    ("name: x\nmonte_carlo: {parameters: [{path: controller.estimator_mode, kind: choice, "
+     "values: []}]}", "monte_carlo.parameters[0].values must list at least one value"),
+    ("name: x\nmonte_carlo: {parameters: [{path: board.friction, low: .inf, high: 1}]}",
+     "monte_carlo.parameters[0].low must be finite"),
+    (f"name: x\nset: {{'board..friction': 1.0}}\n{_MC}",
+     "setting 'board..friction': not a scenario path"),
+    (f"name: x\nset: {{'board.friction[0]': 1.0}}\n{_MC}",
+     "setting 'board.friction[0]': index [0] of a non-list"),
+    (f"name: x\nset: {{K_s_error_x: 20.0}}\n{_MC}", "K_s_error_x must be in (-0.9, 10)"),
 ])
 def test_bad_specs_are_one_line_errors_naming_the_field(text, field):
     with pytest.raises(sweep.StudyError) as info:
