@@ -283,28 +283,34 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
         ScenarioError: unknown name, missing file, unknown key, wrong type, or a value out of
             range; the message names the field.
     """
-    text = str(name_or_path)
-    path = Path(text)
-    if not path.suffix:
-        candidate = SCENARIO_DIR / f"{text}.yaml"
-        if not candidate.is_file():
-            raise ScenarioError(
-                f"unknown scenario {text!r}: choose one of {', '.join(builtin_scenarios())} "
-                "or give a path to a .yaml file"
-            )
-        path = candidate
-    if not path.is_file():
-        raise ScenarioError(f"scenario file not found: {path}")
-    try:
-        text = path.read_text()
-    except OSError as e:
-        raise ScenarioError(f"scenario file {path} cannot be read: {e.strerror}") from None
-    except UnicodeDecodeError:
-        raise ScenarioError(f"scenario file {path} is not UTF-8 text (a YAML file)") from None
+    path, text = read_named_yaml(name_or_path, SCENARIO_DIR, "scenario", builtin_scenarios,
+                                 ScenarioError)
     try:
         return scenario_from_yaml_text(text)
     except ScenarioError as e:
         raise ScenarioError(f"{path.name}: {e}") from None
+
+
+def read_named_yaml(name_or_path: str | Path, folder: Path, kind: str, names, error):
+    """``(path, text)`` of a shipped ``kind`` file (a name without a suffix: ``folder/NAME.yaml``)
+    or of a YAML path; anything else raises ``error`` (an exception class) in one line: an
+    unknown name (listing ``names()``), a missing or unreadable file, text that is not UTF-8."""
+    text = str(name_or_path)
+    path = Path(text)
+    if not path.suffix:
+        candidate = folder / f"{text}.yaml"
+        if not candidate.is_file():
+            raise error(f"unknown {kind} {text!r}: choose one of {', '.join(names())} or give "
+                        "a path to a .yaml file")
+        path = candidate
+    if not path.is_file():
+        raise error(f"{kind} file not found: {path}")
+    try:
+        return path, path.read_text()
+    except OSError as e:
+        raise error(f"{kind} file {path} cannot be read: {e.strerror}") from None
+    except UnicodeDecodeError:
+        raise error(f"{kind} file {path} is not UTF-8 text (a YAML file)") from None
 
 
 def scenario_from_yaml_text(text: str) -> Scenario:

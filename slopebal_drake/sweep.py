@@ -105,6 +105,7 @@ from slopebal_drake.scenario import (
     load_scenario,
     number_text_hint,
     one_line,
+    read_named_yaml,
     validate,
 )
 
@@ -269,22 +270,7 @@ def load_study(name_or_path: str | Path) -> StudySpec:
         StudyError: unknown name, missing file, unknown key, wrong type, or a value out of
             range; the message names the field.
     """
-    text = str(name_or_path)
-    path = Path(text)
-    if not path.suffix:
-        candidate = STUDY_DIR / f"{text}.yaml"
-        if not candidate.is_file():
-            raise StudyError(f"unknown study {text!r}: choose one of "
-                             f"{', '.join(builtin_studies())} or give a path to a .yaml file")
-        path = candidate
-    if not path.is_file():
-        raise StudyError(f"study file not found: {path}")
-    try:
-        data = path.read_text()
-    except OSError as e:
-        raise StudyError(f"study file {path} cannot be read: {e.strerror}") from None
-    except UnicodeDecodeError:
-        raise StudyError(f"study file {path} is not UTF-8 text (a YAML file)") from None
+    path, data = read_named_yaml(name_or_path, STUDY_DIR, "study", builtin_studies, StudyError)
     try:
         return study_from_yaml_text(data, root=path.parent)
     except StudyError as e:
