@@ -54,7 +54,10 @@ def test_notebook_executes_in_test_mode(path, monkeypatch, tmp_path):
         timeout=TIMEOUT,
         resources={"metadata": {"path": str(tmp_path)}},
     )
-    client.execute()
+    # cleanup_kc: nbclient stops only the kernels it started itself, so a kernel manager passed
+    # in would leave every notebook's kernel (0.3-0.7 GB each) running until the worker exits.
+    client.execute(cleanup_kc=True)
+    assert not km.is_alive()
     errors = [
         o for c in nb.cells if c.cell_type == "code" for o in c.outputs if o.output_type == "error"
     ]
