@@ -1077,7 +1077,8 @@ def test_run_full_margins_writes_every_figure_and_the_issues_interface(lin, marg
             assert math.isfinite(entry[key]), (axis, key)
         assert (entry["K_d"], entry["B_d"]) == (controller.K_d[a], controller.B_d[a]), axis
         assert entry["gain_margin_db"] == pytest.approx(margins[axis].margins.gain_margin_db)
-        assert entry["first_unstable_added_delay_periods"] == math.ceil(entry["delay_margin_ms"])
+        assert entry["first_unstable_added_delay_periods"] == math.ceil(
+            entry["delay_margin_ms"] / (1e3 * controller.period_s)), axis
         assert result["delay_check"][axis]["agrees"], axis
         assert not result["push"][axis]["diverged"], axis
     assert result["closed_loop"]["max_abs_eig"] < 1.0
