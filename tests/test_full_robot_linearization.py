@@ -1057,7 +1057,7 @@ FULL_MARGINS_FIGURES = {
 @pytest.mark.slow
 def test_run_full_margins_writes_every_figure_and_the_issues_interface(lin, margins, tmp_path):
     """The whole ``slopebal margins`` full-robot pipeline on this module's linearisation, short
-    (one tilt frequency, 3 x 3 maps; 50-60 s): every figure its docstring names is a PNG,
+    (one tilt frequency, 3 x 3 maps; 60-75 s): every figure its docstring names is a PNG,
     the result is strict JSON (margins.json), each axis carries the issue's four numbers with
     that axis' gains from the scenario file, and its verdicts are the module's checks' ones."""
     import json

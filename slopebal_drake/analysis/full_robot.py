@@ -93,7 +93,13 @@ from slopebal_drake.diagram import (
 )
 from slopebal_drake.robot import model as m
 from slopebal_drake.robot.board import AxisProfile, BoardProfile, Sinusoid, evaluate_profile
-from slopebal_drake.scenario import ControllerScenario, Scenario, load_scenario, validate
+from slopebal_drake.scenario import (
+    ControllerScenario,
+    Scenario,
+    ScenarioError,
+    load_scenario,
+    validate,
+)
 from slopebal_drake.systems.discrete_admittance import DiscreteAdmittance
 
 AXES = TAU_AXES  # ("lateral", "sagittal"), index 0: about B_x, 1: about B_y (design.md)
@@ -211,8 +217,6 @@ def analysis_scenario(setup: FullRobotSetup) -> Scenario:
     """The setup's scenario, with its controller override and settings applied, validated
     (:class:`~slopebal_drake.scenario.ScenarioError` naming a bad setting, or a board that never
     stands still: :func:`board_still_from`)."""
-    from slopebal_drake.scenario import ScenarioError
-
     if any(path == "controller.ik_newton_tol" for path, _value in setup.settings):
         raise ScenarioError(
             "controller.ik_newton_tol: the analysis solves the IK to FullRobotSetup.ik_tol "
@@ -240,8 +244,6 @@ def board_still_from(s: Scenario) -> float:
     :meth:`~slopebal_drake.robot.board.BoardProfile.still_from`).  The full robot is
     linearised standing on a still board, so a board that never stops (a sinusoid) is a
     :class:`~slopebal_drake.scenario.ScenarioError` naming the axis."""
-    from slopebal_drake.scenario import ScenarioError
-
     t = board_profile_from_scenario(s).still_from()
     if t == math.inf:
         axis = next(a for a in ("roll", "pitch")

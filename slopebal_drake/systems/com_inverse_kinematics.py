@@ -696,6 +696,8 @@ class ComInverseKinematics(LeafSystem):
         self._q_d_select = _selection(self._q_d_map)
         self._desired_select = _selection(self._desired_map)
         self._sq_select = _selection(self._sq)
+        # The "lowpass" v_d's pole a = exp(-2 pi f_c T), once (not on every tick).
+        self._v_pole = math.exp(-2.0 * math.pi * self.params.velocity_cutoff_hz * self.params.T)
         self._p_BCom_d = self.DeclareVectorInputPort("p_BCom_d", 3)
         self._R_body = self.DeclareVectorInputPort("R_body", 4)
         x0 = np.concatenate([self.program.q_ik_nominal, np.zeros(m.NUM_JOINTS), [0.0]])
@@ -842,8 +844,7 @@ class ComInverseKinematics(LeafSystem):
             else:
                 v_d = np.zeros(m.NUM_JOINTS)
             if mode == "lowpass":
-                a = math.exp(-2.0 * math.pi * self.params.velocity_cutoff_hz * self.params.T)
-                v_d = a * v_prev + (1.0 - a) * v_d
+                v_d = self._v_pole * v_prev + (1.0 - self._v_pole) * v_d
             x_new = np.concatenate([q_new, v_d, [failures]])
         else:
             x_new = np.concatenate([q_prev, np.zeros(m.NUM_JOINTS), [failures + 1.0]])
