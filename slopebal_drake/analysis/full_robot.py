@@ -2702,8 +2702,8 @@ def run_full_margins(out_dir: str | Path, *, setup: FullRobotSetup = FullRobotSe
         entry = fm.as_dict()
         entry.update(K_d=params.K_d[a], B_d=params.B_d[a], K_s=params.K_s[a],
                      compliant=params.compliant,
-                     closed_loop_max_abs_eig_from_open=mg.max_abs_eig(L),
-                     first_unstable_added_delay_periods=first_unstable_delay(swap, axis))
+                     closed_loop_max_abs_eig_from_open=mg.max_abs_eig(L))
+        # first_unstable_added_delay_periods: from the delay check below, which bisects it.
         result[axis] = entry
         label = (f"full robot {axis} (K_d {params.K_d[a]:g}, B_d {params.B_d[a]:g}, "
                  f"eq. {12 if params.compliant else 13})")
@@ -2767,6 +2767,8 @@ def run_full_margins(out_dir: str | Path, *, setup: FullRobotSetup = FullRobotSe
     say("the delay margins against simulation (an added delay on the admittance's torque, "
         f"{DELAY_CHECK_OFFSET} periods either side of the first unstable one)")
     checks = {axis: delay_margin_check(lin, axis, setup=setup, swap=swap) for axis in AXES}
+    for axis, chk in checks.items():
+        result[axis]["first_unstable_added_delay_periods"] = chk["first_unstable_delay_periods"]
     fig = delay_check_figure(checks)
     fig.savefig(out / "full_delay_check.png", dpi=110)
     plt.close(fig)
